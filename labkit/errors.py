@@ -1,0 +1,52 @@
+"""The one error hierarchy of labkit.
+
+Every error labkit raises on purpose is a :class:`LabkitError`. Errors about
+arguments also derive from :class:`ValueError`, so ordinary ``except
+ValueError`` code keeps working. The command-line interface turns any
+``LabkitError`` into one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BagReadError",
+    "DatasetError",
+    "InputError",
+    "LabkitError",
+    "LogFormatError",
+    "MapFormatError",
+    "ScanFormatError",
+    "TopicNotFoundError",
+]
+
+
+class LabkitError(Exception):
+    """Base class of every error labkit raises on purpose."""
+
+
+class InputError(LabkitError, ValueError):
+    """An argument has the wrong shape, type or value."""
+
+
+class ScanFormatError(InputError):
+    """A laser scan is inconsistent (ranges do not match angles, bad limits)."""
+
+
+class MapFormatError(LabkitError):
+    """A map file (yaml, pgm, Wean ``.dat``) is missing, malformed or inconsistent."""
+
+
+class BagReadError(LabkitError):
+    """A ROS bag cannot be read: missing, truncated, corrupt or unsupported."""
+
+
+class TopicNotFoundError(BagReadError):
+    """A bag does not contain the requested topic."""
+
+
+class LogFormatError(LabkitError):
+    """A text log (CMU Wean Hall, CARMEN) is malformed."""
+
+
+class DatasetError(LabkitError):
+    """A shipped dataset is missing, unknown or fails its checksum."""
