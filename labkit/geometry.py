@@ -70,12 +70,28 @@ def wrap_angle(theta: Any) -> FloatArray:
     """
     t = as_float_array(theta, "theta", finite=False)
     w = np.mod(t + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(w >= np.pi, w - 2.0 * np.pi, w)
+    w = np.where(w >= np.pi, w - 2.0 * np.pi, w)
+    # angles already in range are returned exactly (t + pi - pi would round them)
+    return np.where((t >= -np.pi) & (t < np.pi), t, w)
 
 
 def angle_diff(a: Any, b: Any) -> FloatArray:
     """Return the wrapped difference ``a - b`` in ``[-pi, pi)`` [rad]."""
     return wrap_angle(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
+
+
+def _check_broadcast(
+    shape_a: tuple[int, ...], shape_b: tuple[int, ...], name_a: str, name_b: str
+) -> None:
+    """Raise InputError unless the leading (batch) shapes broadcast."""
+    try:
+        np.broadcast_shapes(shape_a, shape_b)
+    except ValueError as err:
+        msg = (
+            f"{name_a} and {name_b} must have broadcastable batch shapes, "
+            f"got {shape_a} and {shape_b}"
+        )
+        raise InputError(msg) from err
 
 
 def _exp_coefficients(omega: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -84,7 +100,8 @@ def _exp_coefficients(omega: FloatArray) -> tuple[FloatArray, FloatArray]:
     w = np.where(small, 1.0, omega)
     w2 = omega * omega
     a = np.where(small, 1.0 - w2 / 6.0 + w2 * w2 / 120.0, np.sin(w) / w)
-    b = np.where(small, omega / 2.0 - omega * w2 / 24.0, (1.0 - np.cos(w)) / w)
+    # 1 - cos(w) = 2 sin^2(w / 2) avoids the cancellation of 1 - cos(w) for small w
+    b = np.where(small, omega / 2.0 - omega * w2 / 24.0, 2.0 * np.sin(w / 2.0) ** 2 / w)
     return a, b
 
 
@@ -155,6 +172,7 @@ def se2_compose(a: Any, b: Any) -> FloatArray:
     """
     pa = as_poses(a, "a")
     pb = as_poses(b, "b")
+    _check_broadcast(pa.shape[:-1], pb.shape[:-1], "a", "b")
     c, s = np.cos(pa[..., 2]), np.sin(pa[..., 2])
     x = pa[..., 0] + c * pb[..., 0] - s * pb[..., 1]
     y = pa[..., 1] + s * pb[..., 0] + c * pb[..., 1]
@@ -202,6 +220,7 @@ def transform_points(pose: Any, points: Any) -> FloatArray:
     if q.ndim < 2:
         msg = f"points must have shape (..., M, 2), got {q.shape}"
         raise InputError(msg)
+    _check_broadcast(p.shape[:-1], q.shape[:-2], "pose", "points")
     c = np.cos(p[..., 2])[..., None]
     s = np.sin(p[..., 2])[..., None]
     x = p[..., 0][..., None] + c * q[..., 0] - s * q[..., 1]
