@@ -1,0 +1,203 @@
+"""The ``labkit`` command: demos, benchmarks, datasets and the student bundle.
+
+Every sub-command is a small function taking the parsed arguments and
+returning an exit status. Any :class:`labkit.errors.LabkitError` (and an
+unreadable path) becomes one line on stderr and exit status 2, never a
+traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from labkit.errors import LabkitError
+
+__all__ = ["main"]
+
+Command = Callable[[argparse.Namespace], int]
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from labkit.bench import format_report, run_benchmarks
+
+    results = run_benchmarks(quick=args.quick)
+    if args.json:
+        print(format_report(results), file=sys.stderr)
+        print(json.dumps(results, sort_keys=True))
+    else:
+        print(format_report(results))
+    return 0
+
+
+def _cmd_demo_localize(args: argparse.Namespace) -> int:
+    from labkit.demos import run_localize_demo
+
+    metrics = run_localize_demo(
+        bag=args.bag,
+        map_yaml=args.map,
+        out_dir=Path(args.out),
+        n_particles=args.particles,
+        seed=args.seed,
+        measurement=args.measurement,
+        motion=args.motion,
+        topics=_topics(args),
+        progress=not args.no_progress,
+        augmented=not args.no_injection,
+    )
+    print(json.dumps(metrics, indent=2, sort_keys=True))
+    return 0
+
+
+def _cmd_demo_map(args: argparse.Namespace) -> int:
+    from labkit.demos import run_map_demo
+
+    metrics = run_map_demo(
+        bag=args.bag,
+        out_dir=Path(args.out),
+        resolution=args.resolution,
+        topics=_topics(args),
+        progress=not args.no_progress,
+        pose_source=args.poses,
+    )
+    print(json.dumps(metrics, indent=2, sort_keys=True))
+    return 0
+
+
+def _cmd_demo_trials(args: argparse.Namespace) -> int:
+    from labkit.demos import run_trials
+
+    summary = run_trials(
+        dataset=args.dataset, n_seeds=args.seeds, n_particles=args.particles,
+        progress=not args.no_progress,
+    )
+    print(json.dumps(summary, indent=2, sort_keys=True))
+    return 0
+
+
+def _cmd_datasets(args: argparse.Namespace) -> int:
+    from labkit import datasets
+
+    if args.action == "list":
+        for name in datasets.list_datasets():
+            info = datasets.dataset_info(name)
+            print(f"{name:32s} {info.get('format', ''):8s} {info.get('description', '')}")
+        return 0
+    if args.action == "info":
+        if not args.name:
+            print("labkit: error: datasets info needs a NAME", file=sys.stderr)
+            return 2
+        print(json.dumps(datasets.dataset_info(args.name), indent=2, sort_keys=True))
+        return 0
+    if args.action == "verify":
+        failed = 0
+        for name, ok, message in datasets.verify_datasets():
+            print(f"{'ok  ' if ok else 'FAIL'} {name}: {message}")
+            failed += not ok
+        return 1 if failed else 0
+    datasets.build_datasets(names=[args.name] if args.name else None)
+    return 0
+
+
+def _cmd_bundle(args: argparse.Namespace) -> int:
+    from labkit.bundle import build_bundle
+
+    path = build_bundle(Path(args.out))
+    print(path)
+    return 0
+
+
+def _topics(args: argparse.Namespace) -> dict[str, str]:
+    return {
+        "scan_topic": args.scan_topic,
+        "odom_topic": args.odom_topic,
+        "cmd_topic": args.cmd_topic,
+        "ground_truth_topic": args.ground_truth_topic,
+    }
+
+
+def _add_bag_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--bag",
+        help="ROS 1 .bag, ROS 2 bag folder, CMU Wean Hall or CARMEN log (.log/.log.gz), "
+        "or the name of a shipped dataset (see `labkit datasets list`)",
+    )
+    p.add_argument("--scan-topic", default="/scan")
+    p.add_argument("--odom-topic", default="/odom")
+    p.add_argument("--cmd-topic", default="/cmd_vel")
+    p.add_argument("--ground-truth-topic", default=None,
+                   help="ground-truth pose topic (default: the kit's, if the bag has it)")
+    p.add_argument("--out", default="out/demo", help="output folder (created)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``labkit`` command."""
+    parser = argparse.ArgumentParser(prog="labkit", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    bench = sub.add_parser("bench", help="measure the speed of the reference kernels")
+    bench.add_argument("--json", action="store_true", help="print one JSON object last")
+    bench.add_argument("--quick", action="store_true", help="fewer repeats")
+    bench.set_defaults(func=_cmd_bench)
+
+    demo = sub.add_parser("demo", help="run a demo on a recorded bag").add_subparsers(
+        dest="demo", required=True
+    )
+    loc = demo.add_parser("localize", help="global relocalization (MCL) into a map")
+    _add_bag_options(loc)
+    loc.add_argument("--map", help="map_server yaml (or Wean .dat[.gz]) of the bag's world")
+    loc.add_argument("--particles", type=int, default=None)
+    loc.add_argument("--seed", type=int, default=0)
+    loc.add_argument("--measurement", choices=["field", "beam"], default="field")
+    loc.add_argument("--motion", choices=["auto", "odometry", "velocity"], default="auto")
+    loc.add_argument("--no-injection", action="store_true",
+                     help="plain MCL: no random-particle injection")
+    loc.set_defaults(func=_cmd_demo_localize)
+
+    mp = demo.add_parser("map", help="log-odds occupancy map with known poses")
+    _add_bag_options(mp)
+    mp.add_argument("--resolution", type=float, default=0.05, help="m per cell")
+    mp.add_argument("--poses", choices=["auto", "ground_truth", "odometry"], default="auto")
+    mp.set_defaults(func=_cmd_demo_map)
+
+    tr = demo.add_parser("trials", help="relocalization success over many seeds")
+    tr.add_argument("--dataset", default="arena_relocalization")
+    tr.add_argument("--seeds", type=int, default=20)
+    tr.add_argument("--particles", type=int, default=None)
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(func=_cmd_demo_trials)
+
+    ds = sub.add_parser("datasets", help="the shipped TurtleBot3 recordings")
+    ds.add_argument("action", choices=["list", "info", "verify", "build"])
+    ds.add_argument("name", nargs="?")
+    ds.set_defaults(func=_cmd_datasets)
+
+    bundle = sub.add_parser("bundle", help="build the student bundle (no reference solutions)")
+    bundle.add_argument("--out", default="dist")
+    bundle.set_defaults(func=_cmd_bundle)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``labkit`` command; return its exit status."""
+    args = build_parser().parse_args(argv)
+    func: Command = args.func
+    try:
+        return func(args)
+    except LabkitError as err:
+        print(f"labkit: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"labkit: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("labkit: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

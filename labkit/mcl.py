@@ -1,0 +1,510 @@
+"""Monte Carlo localization, built only from labkit's other modules.
+
+Design
+------
+The graded functions (:func:`initialize_particles_uniform`,
+:func:`estimate_pose`, :func:`mcl_step`) are plain functions with everything
+they need passed in, so a student's versions can stand in for them.
+:class:`ParticleFilter` is the full filter used by the demos: augmented MCL
+(Probabilistic Robotics Table 8.3) with ``w_slow`` / ``w_fast`` random
+particle injection, resampling only when the effective sample size falls
+below a threshold, prediction from commanded twists (velocity model) or
+from wheel odometry (odometry model, Table 5.6), and weighting by the beam
+model (Table 6.1, z* from :class:`labkit.raycast.Raycaster`) or the
+likelihood field (Table 6.3). The filter calls its building blocks through
+an :class:`MCLFunctions` record, whose defaults are the reference
+implementations; :meth:`MCLFunctions.from_namespace` takes a student's.
+
+Particles are ``(N, 3)`` poses of the robot base in the map frame; weights are
+kept as log-weights ``log_w`` ``(N,)`` between steps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector, positive
+from labkit.errors import InputError
+from labkit.geometry import se2_compose, wrap_angle
+from labkit.grid import OccupancyGrid
+from labkit.motion import sample_motion_model_odometry, sample_motion_model_velocity
+from labkit.raycast import Raycaster
+from labkit.resampling import effective_sample_size, normalize_log_weights, resample
+from labkit.sensor import (
+    BeamModelParams,
+    DistanceField,
+    LikelihoodFieldParams,
+    likelihood_field_log_likelihood,
+    scan_log_likelihood,
+)
+
+__all__ = [
+    "FilterConfig",
+    "MCLFunctions",
+    "MCLParams",
+    "ParticleFilter",
+    "estimate_pose",
+    "initialize_particles_uniform",
+    "mcl_step",
+    "pose_spread",
+]
+
+
+@dataclass(frozen=True)
+class MCLParams:
+    """Parameters of one :func:`mcl_step`.
+
+    Parameters
+    ----------
+    motion_cov : (3, 3) ndarray [(m/s)^2, (m/s)^2, (rad/s)^2]
+        Covariance of the body-frame twist noise.
+    beam : BeamModelParams
+        Beam mixture parameters (``z_max`` is the raycaster's max range).
+    sensor_offset : (3,) ndarray [m, m, rad]
+        Laser pose in the base frame.
+    """
+
+    motion_cov: FloatArray = field(default_factory=lambda: np.diag([0.02, 0.005, 0.05]) ** 2)
+    beam: BeamModelParams = field(default_factory=BeamModelParams)
+    sensor_offset: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+
+def initialize_particles_uniform(
+    grid: OccupancyGrid, n: int, rng: np.random.Generator
+) -> FloatArray:
+    """Draw particles uniformly over the free space of a map.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    n : int
+        Number of particles, >= 1.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (n, 3) ndarray [m, m, rad]
+        Positions uniform over the area of the free cells (a free cell is
+        picked uniformly, then a point uniformly inside it), headings uniform
+        on ``[-pi, pi)``.
+
+    Raises
+    ------
+    InputError
+        If ``n < 1`` or the map has no free cell.
+
+    References
+    ----------
+    Probabilistic Robotics, Section 8.3.2 (global localization).
+    """
+    if int(n) != n or n < 1:
+        msg = f"n must be a positive integer, got {n!r}"
+        raise InputError(msg)
+    free = np.argwhere(grid.free)
+    if len(free) == 0:
+        msg = "the map has no free cell to put particles in"
+        raise InputError(msg)
+    cells = free[rng.integers(0, len(free), size=int(n))]
+    # A point inside cell [r, c]: (r + v, c + u) cells from the origin, u, v ~ U[0, 1).
+    offsets = rng.random((int(n), 2))
+    xy = grid.to_world(cells + offsets - 0.5)
+    theta = rng.uniform(-np.pi, np.pi, size=int(n))
+    return np.column_stack([xy, wrap_angle(theta)])
+
+
+def estimate_pose(particles: Any, w: Any) -> FloatArray:
+    """Weighted mean pose, with the circular mean for the heading.
+
+    Parameters
+    ----------
+    particles : (N, 3) array_like [m, m, rad]
+    w : (N,) array_like
+        Normalised weights (non-negative, summing to one).
+
+    Returns
+    -------
+    (3,) ndarray [m, m, rad]
+        ``[sum w x, sum w y, atan2(sum w sin(theta), sum w cos(theta))]``.
+
+    Examples
+    --------
+    >>> p = np.array([[0.0, 0.0, np.pi - 0.1], [2.0, 0.0, -np.pi + 0.1]])
+    >>> np.round(estimate_pose(p, [0.5, 0.5]), 6).tolist()
+    [1.0, 0.0, -3.141593]
+    """
+    p = as_batch(particles, "particles", 3)
+    weights = _check_weights(w, len(p))
+    xy = weights @ p[:, :2]
+    theta = np.arctan2(weights @ np.sin(p[:, 2]), weights @ np.cos(p[:, 2]))
+    return np.array([xy[0], xy[1], float(wrap_angle(theta))])
+
+
+def pose_spread(particles: Any, w: Any) -> FloatArray:
+    """Spread of a weighted particle cloud.
+
+    Returns
+    -------
+    (2,) ndarray [m, rad]
+        ``[sqrt(weighted variance of x + of y), circular standard deviation
+        sqrt(-2 ln R) of theta]``, where ``R`` is the mean resultant length.
+    """
+    p = as_batch(particles, "particles", 3)
+    weights = _check_weights(w, len(p))
+    mean = weights @ p[:, :2]
+    var = weights @ np.sum((p[:, :2] - mean) ** 2, axis=1)
+    r = np.hypot(weights @ np.cos(p[:, 2]), weights @ np.sin(p[:, 2]))
+    return np.array([np.sqrt(max(var, 0.0)), np.sqrt(-2.0 * np.log(max(min(r, 1.0), 1e-300)))])
+
+
+def _check_weights(w: Any, n: int) -> FloatArray:
+    weights = as_vector(w, "w")
+    if weights.shape != (n,):
+        msg = f"w must have shape ({n},) to match the particles, got {weights.shape}"
+        raise InputError(msg)
+    if np.any(weights < 0) or not np.isclose(weights.sum(), 1.0, rtol=0, atol=1e-6):
+        msg = f"w must be non-negative and sum to one, got sum {weights.sum():.6g}"
+        raise InputError(msg)
+    return weights
+
+
+def mcl_step(
+    particles: Any,
+    twist: Any,
+    dt: float,
+    z: Any,
+    angles: Any,
+    raycaster: Raycaster,
+    params: MCLParams,
+    rng: np.random.Generator,
+) -> FloatArray:
+    """One step of Monte Carlo localization: predict, weight, resample.
+
+    Parameters
+    ----------
+    particles : (N, 3) array_like [m, m, rad]
+    twist : (3,) array_like [m/s, m/s, rad/s]
+        Commanded body-frame twist held over ``dt``.
+    dt : float [s]
+    z : (K,) array_like [m]
+        Measured ranges (invalid beams are skipped by the likelihood).
+    angles : (K,) array_like [rad]
+        Beam angles in the sensor frame.
+    raycaster : Raycaster
+        Gives the expected ranges z* on the map.
+    params : MCLParams
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (N, 3) ndarray
+        The resampled particles.
+
+    Notes
+    -----
+    The loop it vectorises (Probabilistic Robotics Table 4.3 / 8.2)::
+
+        for i in range(N):
+            x_i = sample_motion_model_velocity(x_i, u, dt)     # predict
+            w_i = p(z | x_i, m)                                # weight
+        draw N particles with probability proportional to w_i  # resample
+    """
+    p = as_batch(particles, "particles", 3)
+    predicted = sample_motion_model_velocity(p, twist, dt, params.motion_cov, rng)
+    sensor_poses = se2_compose(predicted, params.sensor_offset)
+    z_star = raycaster.cast(sensor_poses, angles)
+    log_w = scan_log_likelihood(z, z_star, params.beam)
+    w = normalize_log_weights(log_w)
+    return predicted[resample(w, rng)]
+
+
+@dataclass(frozen=True)
+class MCLFunctions:
+    """The building blocks :class:`ParticleFilter` calls; defaults are labkit's references.
+
+    A student's functions replace them with :meth:`from_namespace`, so the
+    demos run on the student's own code.
+    """
+
+    initialize_particles_uniform: Callable[..., Any] = initialize_particles_uniform
+    sample_motion_model_velocity: Callable[..., Any] = sample_motion_model_velocity
+    sample_motion_model_odometry: Callable[..., Any] = sample_motion_model_odometry
+    scan_log_likelihood: Callable[..., Any] = scan_log_likelihood
+    likelihood_field_log_likelihood: Callable[..., Any] = likelihood_field_log_likelihood
+    normalize_log_weights: Callable[..., Any] = normalize_log_weights
+    effective_sample_size: Callable[..., Any] = effective_sample_size
+    resample: Callable[..., Any] = resample
+    estimate_pose: Callable[..., Any] = estimate_pose
+
+    @classmethod
+    def from_namespace(cls, namespace: Mapping[str, Any]) -> MCLFunctions:
+        """Take every building block found (and callable) in ``namespace``, e.g. ``globals()``."""
+        found = {
+            f.name: namespace[f.name]
+            for f in fields(cls)
+            if callable(namespace.get(f.name))
+        }
+        return cls(**found)
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Settings of :class:`ParticleFilter`.
+
+    Parameters
+    ----------
+    n_particles : int
+        Particles kept after initialisation.
+    motion : {"odometry", "velocity"}
+        Predict from wheel odometry (Table 5.6) or from commanded twists.
+    motion_cov : (3, 3) ndarray
+        Twist noise of the velocity model [(m/s)^2, (m/s)^2, (rad/s)^2].
+    odom_alphas : (4,) ndarray
+        Noise of the odometry model (Table 5.6).
+    measurement : {"field", "beam"}
+        Likelihood field (Table 6.3) or beam mixture (Table 6.1).
+    n_beams : int
+        Beams used per scan, evenly spread over the valid ones.
+    likelihood_scale : float
+        Exponent applied to the scan likelihood (``log_w += scale * log p``);
+        below one it tempers the over-confidence of treating beams as
+        independent.
+    resample_ess : float
+        Resample when ESS < ``resample_ess * N``.
+    alpha_slow, alpha_fast : float
+        Augmented MCL averaging rates (Table 8.3); ``alpha_fast = 0``
+        disables random-particle injection.
+    """
+
+    n_particles: int = 3000
+    motion: Literal["odometry", "velocity"] = "odometry"
+    motion_cov: FloatArray = field(default_factory=lambda: np.diag([0.03, 0.01, 0.1]) ** 2)
+    odom_alphas: FloatArray = field(default_factory=lambda: np.array([0.1, 0.02, 0.1, 0.05]))
+    measurement: Literal["field", "beam"] = "field"
+    n_beams: int = 60
+    likelihood_scale: float = 0.3
+    beam: BeamModelParams = field(default_factory=BeamModelParams)
+    field_params: LikelihoodFieldParams = field(default_factory=LikelihoodFieldParams)
+    resample_ess: float = 0.5
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+
+    def __post_init__(self) -> None:
+        positive(self.n_particles, "n_particles")
+        positive(self.n_beams, "n_beams")
+        positive(self.likelihood_scale, "likelihood_scale")
+        if self.motion not in ("odometry", "velocity"):
+            msg = f"motion must be 'odometry' or 'velocity', got {self.motion!r}"
+            raise InputError(msg)
+        if self.measurement not in ("field", "beam"):
+            msg = f"measurement must be 'field' or 'beam', got {self.measurement!r}"
+            raise InputError(msg)
+        if not 0.0 <= self.alpha_slow <= self.alpha_fast <= 1.0:
+            msg = f"need 0 <= alpha_slow <= alpha_fast <= 1, got {self.alpha_slow}, {self.alpha_fast}"
+            raise InputError(msg)
+
+    def with_(self, **changes: Any) -> FilterConfig:
+        """Return a copy with some settings changed."""
+        return replace(self, **changes)
+
+
+class ParticleFilter:
+    """Augmented Monte Carlo localization on an occupancy grid.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        The map the robot localizes in.
+    config : FilterConfig
+    rng : numpy.random.Generator
+    laser_pose : (3,) array_like [m, m, rad]
+        Pose of the laser in the base frame.
+    max_range : float [m]
+        The sensor's maximum range (z_max).
+    functions : MCLFunctions, optional
+        Building blocks to call; the reference implementations by default.
+
+    References
+    ----------
+    Probabilistic Robotics, Table 8.2 (MCL) and Table 8.3 (augmented MCL).
+    """
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        config: FilterConfig,
+        rng: np.random.Generator,
+        *,
+        laser_pose: Any = (0.0, 0.0, 0.0),
+        max_range: float = 3.5,
+        functions: MCLFunctions | None = None,
+    ) -> None:
+        self.grid = grid
+        self.config = config
+        self.rng = rng
+        self.laser_pose = as_poses(laser_pose, "laser_pose").reshape(3)
+        self.max_range = positive(max_range, "max_range")
+        self.fn = functions or MCLFunctions()
+        self.beam_params = replace(config.beam, z_max=self.max_range)
+        self.field_params = replace(config.field_params, z_max=self.max_range)
+        self._raycaster: Raycaster | None = None
+        self._field: DistanceField | None = None
+        self.particles = np.zeros((0, 3))
+        self.log_w = np.zeros(0)
+        self.log_w_slow = -np.inf
+        self.log_w_fast = -np.inf
+        self.injected = 0
+
+    # -- set-up -------------------------------------------------------------
+    def initialize_global(self) -> None:
+        """Spread the particles uniformly over free space (the wake-up robot problem)."""
+        n = self.config.n_particles
+        self.particles = as_batch(
+            self.fn.initialize_particles_uniform(self.grid, n, self.rng), "particles", 3
+        )
+        self.log_w = np.full(n, -np.log(n))
+        self.log_w_slow = self.log_w_fast = -np.inf
+
+    def initialize_at(self, pose: Any, std: Any = (0.1, 0.1, 0.1)) -> None:
+        """Start from a Gaussian around a known pose (position tracking)."""
+        n = self.config.n_particles
+        mean = as_poses(pose, "pose").reshape(3)
+        sd = as_float_array(std, "std").reshape(3)
+        p = mean + self.rng.standard_normal((n, 3)) * sd
+        p[:, 2] = wrap_angle(p[:, 2])
+        self.particles = p
+        self.log_w = np.full(n, -np.log(n))
+
+    @property
+    def raycaster(self) -> Raycaster:
+        """The beam model's raycaster, built on first use."""
+        if self._raycaster is None:
+            self._raycaster = Raycaster(self.grid, self.max_range)
+        return self._raycaster
+
+    @property
+    def field(self) -> DistanceField:
+        """The likelihood field's distance map, built on first use."""
+        if self._field is None:
+            self._field = DistanceField(self.grid)
+        return self._field
+
+    # -- the filter ---------------------------------------------------------
+    def predict_velocity(self, twist: Any, dt: float) -> None:
+        """Move every particle by a commanded body-frame twist held for ``dt`` seconds."""
+        self.particles = self.fn.sample_motion_model_velocity(
+            self.particles, twist, dt, self.config.motion_cov, self.rng
+        )
+
+    def predict_odometry(self, odom_prev: Any, odom_now: Any) -> None:
+        """Move every particle by the odometry increment between two odometry poses."""
+        self.particles = self.fn.sample_motion_model_odometry(
+            self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng
+        )
+
+    def scan_log_likelihoods(self, z: Any, angles: Any) -> FloatArray:
+        """``(N,)`` log p(z | x_i, m) for a scan, on a subsample of the valid beams."""
+        ranges = as_vector(z, "z", finite=False)
+        ang = as_vector(angles, "angles")
+        if ranges.shape != ang.shape:
+            msg = f"z and angles must have the same shape, got {ranges.shape} and {ang.shape}"
+            raise InputError(msg)
+        idx = _spread_valid(ranges, self.beam_params.range_min, self.max_range, self.config.n_beams)
+        if idx.size == 0:
+            return np.zeros(len(self.particles))
+        if self.config.measurement == "beam":
+            sensor = se2_compose(self.particles, self.laser_pose)
+            z_star = self.raycaster.cast(sensor, ang[idx])
+            ll = self.fn.scan_log_likelihood(ranges[idx], z_star, self.beam_params)
+        else:
+            ll = self.fn.likelihood_field_log_likelihood(
+                self.particles, ranges[idx], ang[idx], self.field, self.field_params,
+                self.laser_pose,
+            )
+        return np.asarray(ll, dtype=np.float64)
+
+    def update(self, z: Any, angles: Any) -> bool:
+        """Weight by a scan; resample (with injection) when the ESS is low.
+
+        Returns
+        -------
+        bool
+            Whether the particles were resampled.
+        """
+        ll = self.config.likelihood_scale * self.scan_log_likelihoods(z, angles)
+        self._track_average_likelihood(ll)
+        self.log_w = self.log_w + ll
+        w = np.asarray(self.fn.normalize_log_weights(self.log_w), dtype=np.float64)
+        self.log_w = np.log(np.maximum(w, 1e-300))
+        n = len(self.particles)
+        ess = float(self.fn.effective_sample_size(w))
+        if ess >= self.config.resample_ess * n and self._injection_probability() == 0.0:
+            return False
+        self._resample(w)
+        return True
+
+    def _track_average_likelihood(self, ll: FloatArray) -> None:
+        """Update log w_slow and log w_fast with the log of the weighted mean likelihood."""
+        w_prev = np.exp(self.log_w - np.max(self.log_w))
+        w_prev /= w_prev.sum()
+        m = float(np.max(ll))
+        log_avg = m + float(np.log(w_prev @ np.exp(ll - m)))
+        if not np.isfinite(self.log_w_slow):
+            self.log_w_slow = self.log_w_fast = log_avg
+            return
+        c = self.config
+        if c.alpha_slow > 0:
+            self.log_w_slow = float(
+                np.logaddexp(np.log1p(-c.alpha_slow) + self.log_w_slow, np.log(c.alpha_slow) + log_avg)
+            )
+        if c.alpha_fast > 0:
+            self.log_w_fast = float(
+                np.logaddexp(np.log1p(-c.alpha_fast) + self.log_w_fast, np.log(c.alpha_fast) + log_avg)
+            )
+
+    def _injection_probability(self) -> float:
+        if self.config.alpha_fast == 0 or not np.isfinite(self.log_w_slow):
+            return 0.0
+        return float(max(0.0, 1.0 - np.exp(self.log_w_fast - self.log_w_slow)))
+
+    def _resample(self, w: FloatArray) -> None:
+        n = len(self.particles)
+        idx = np.asarray(self.fn.resample(w, self.rng), dtype=np.intp)
+        new = self.particles[idx]
+        n_inject = int(self.rng.binomial(n, self._injection_probability()))
+        if n_inject:
+            slots = self.rng.choice(n, size=n_inject, replace=False)
+            new[slots] = as_batch(
+                self.fn.initialize_particles_uniform(self.grid, n_inject, self.rng), "particles", 3
+            )
+        self.injected = n_inject
+        self.particles = new
+        self.log_w = np.full(n, -np.log(n))
+
+    # -- read-out -----------------------------------------------------------
+    @property
+    def weights(self) -> FloatArray:
+        """``(N,)`` normalised weights."""
+        w = np.exp(self.log_w - np.max(self.log_w))
+        return w / w.sum()
+
+    def estimate(self) -> FloatArray:
+        """``(3,)`` weighted mean pose (circular mean heading)."""
+        return np.asarray(self.fn.estimate_pose(self.particles, self.weights), dtype=np.float64)
+
+    def spread(self) -> FloatArray:
+        """``(2,)`` ``[position spread m, heading spread rad]`` of the cloud."""
+        return pose_spread(self.particles, self.weights)
+
+
+def _spread_valid(z: FloatArray, range_min: float, range_max: float, k: int) -> np.ndarray:
+    """Indices of up to ``k`` valid beams spread evenly over the valid ones."""
+    with np.errstate(invalid="ignore"):
+        valid = np.flatnonzero(np.isfinite(z) & (z >= max(range_min, 1e-9)) & (z <= range_max))
+    if valid.size <= k:
+        return valid
+    pick = np.linspace(0, valid.size - 1, k).round().astype(np.intp)
+    return valid[pick]
