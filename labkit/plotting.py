@@ -1,0 +1,853 @@
+"""Figures for the notebooks and the demos (the only labkit module importing matplotlib).
+
+Two layers
+----------
+* **Axes helpers** (``plot_*``) draw onto an ``Axes`` you pass in and return
+  the main artist; the demos compose them into their own figures.
+* **Figure helpers** (``fig_*``) build one complete figure and return it, so
+  that a narrative notebook cell is a single call. They use
+  :class:`matplotlib.figure.Figure` directly (no pyplot state), which Jupyter
+  displays once when it is the value of a cell; :func:`setup_notebook`
+  registers that display.
+
+Conventions
+-----------
+Maps are drawn in world coordinates (metres) with ``origin="lower"``, so row
+0 of a grid is at the bottom (see :mod:`labkit.grid`); the map's yaw is not
+drawn (the extent is the unrotated one). Free space is white, occupied black,
+unknown grey. Ground truth is green, estimates red, particles blue. Angles
+are shown in degrees on labels only.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib as mpl
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PathCollection
+from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
+from numpy.typing import NDArray
+
+from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector
+from labkit.errors import InputError
+from labkit.grid import OccupancyGrid
+
+__all__ = [
+    "COLORS",
+    "fig_beam_components",
+    "fig_bresenham",
+    "fig_deprivation",
+    "fig_integration_errors",
+    "fig_inverse_sensor_model",
+    "fig_likelihood_grid",
+    "fig_log_odds",
+    "fig_map_comparison",
+    "fig_particle_snapshots",
+    "fig_particles",
+    "fig_pose_errors",
+    "fig_resample_counts",
+    "fig_resampler_variance",
+    "fig_samples",
+    "fig_scan",
+    "fig_trajectories",
+    "fig_weights",
+    "figure_to_png",
+    "new_figure",
+    "particle_animation",
+    "plot_log_odds",
+    "plot_map",
+    "plot_particles",
+    "plot_pose",
+    "plot_pose_errors",
+    "plot_scan",
+    "plot_trajectories",
+    "save_figure",
+    "save_particle_animation",
+    "setup_notebook",
+]
+
+COLORS: dict[str, str] = {
+    "truth": "tab:green",
+    "estimate": "tab:red",
+    "particles": "tab:blue",
+    "odometry": "tab:orange",
+    "command": "tab:purple",
+    "beam": "tab:red",
+}
+_UNKNOWN_SHADE = 0.78  # grey level of unknown cells (1 = white = free, 0 = black = occupied)
+
+
+# -- set-up ---------------------------------------------------------------------------------
+def setup_notebook(dpi: int = 90) -> None:
+    """Set the plot style and make Jupyter display returned figures as PNG.
+
+    Call it once in the first cell of a notebook. Outside IPython it only
+    sets the style.
+    """
+    mpl.rcParams.update(
+        {
+            "figure.dpi": dpi,
+            "figure.figsize": (6.4, 4.2),
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "axes.spines.top": False,
+            "axes.spines.right": False,
+            "legend.frameon": False,
+            "image.interpolation": "nearest",
+        }
+    )
+    try:
+        from IPython import get_ipython
+        from IPython.core.pylabtools import select_figure_formats
+    except ImportError:  # pragma: no cover - IPython ships with Jupyter
+        return
+    shell = get_ipython()
+    if shell is not None:
+        select_figure_formats(shell, {"png"}, bbox_inches="tight", dpi=dpi)  # type: ignore[no-untyped-call]
+
+
+def new_figure(
+    nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None
+) -> tuple[Figure, list[Axes]]:
+    """Create a figure (without pyplot) and its axes, as a flat list in row-major order."""
+    if nrows < 1 or ncols < 1:
+        msg = f"nrows and ncols must be >= 1, got {nrows} and {ncols}"
+        raise InputError(msg)
+    size = figsize or (4.6 * ncols, 4.0 * nrows)
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, [ax for row in axes for ax in row]
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Save ``fig`` (PNG, PDF or SVG by the suffix), creating parent folders; return the path."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    return out
+
+
+# -- maps, poses, particles -----------------------------------------------------------------
+def _map_shade(data: NDArray[np.int8]) -> FloatArray:
+    """Grey level per cell: white free, black occupied, grey unknown."""
+    shade = 1.0 - np.clip(data.astype(np.float64), 0.0, 100.0) / 100.0
+    return np.where(data < 0, _UNKNOWN_SHADE, shade)
+
+
+def plot_map(ax: Axes, grid: OccupancyGrid, *, title: str | None = None) -> AxesImage:
+    """Draw an occupancy grid in world coordinates [m]; return the image artist."""
+    image = ax.imshow(
+        _map_shade(grid.data),
+        cmap="gray",
+        vmin=0.0,
+        vmax=1.0,
+        origin="lower",
+        extent=grid.extent,
+        interpolation="nearest",
+    )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(False)
+    if title is not None:
+        ax.set_title(title)
+    return image
+
+
+def plot_pose(
+    ax: Axes, pose: Any, *, color: str, label: str | None = None, length: float = 0.25
+) -> None:
+    """Draw a pose ``(3,)`` [m, m, rad] as a dot with a heading arrow of ``length`` metres."""
+    p = as_poses(pose, "pose").reshape(3)
+    ax.plot(p[0], p[1], "o", color=color, markersize=7, label=label, zorder=5)
+    ax.annotate(
+        "",
+        xy=(p[0] + length * np.cos(p[2]), p[1] + length * np.sin(p[2])),
+        xytext=(p[0], p[1]),
+        arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2},
+        zorder=5,
+    )
+
+
+def plot_particles(
+    ax: Axes,
+    grid: OccupancyGrid | None,
+    particles: Any,
+    weights: Any = None,
+    true_pose: Any = None,
+    estimate: Any = None,
+    title: str | None = None,
+    *,
+    max_particles: int = 2000,
+) -> PathCollection:
+    """Draw a particle cloud ``(N, 3)`` on a map, with optional truth and estimate.
+
+    Particles are dots (darker = heavier when ``weights`` ``(N,)`` is given),
+    with short heading ticks when there are at most 400 of them; at most
+    ``max_particles`` are drawn (evenly subsampled). Returns the scatter.
+    """
+    p = as_batch(particles, "particles", 3)
+    keep = np.linspace(0, max(len(p) - 1, 0), min(len(p), max_particles)).astype(np.intp)
+    p = p[keep]
+    if grid is not None:
+        plot_map(ax, grid)
+    colors: Any = COLORS["particles"]
+    if weights is not None:
+        w = as_vector(weights, "weights")[keep]
+        colors = mpl.colormaps["Blues"](0.35 + 0.65 * w / max(float(w.max()), 1e-300))
+    dots = ax.scatter(p[:, 0], p[:, 1], s=6, c=colors, linewidths=0, zorder=3, label="particles")
+    if 0 < len(p) <= 400:
+        tick = 0.15
+        ends = p[:, :2] + tick * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        ax.add_collection(
+            LineCollection(
+                list(np.stack([p[:, :2], ends], axis=1)),
+                colors=COLORS["particles"],
+                linewidths=0.6,
+                alpha=0.6,
+                zorder=3,
+            )
+        )
+    if true_pose is not None:
+        plot_pose(ax, true_pose, color=COLORS["truth"], label="truth")
+    if estimate is not None:
+        plot_pose(ax, estimate, color=COLORS["estimate"], label="estimate")
+    if title is not None:
+        ax.set_title(title)
+    return dots
+
+
+def plot_trajectories(
+    ax: Axes,
+    trajectories: Mapping[str, Any],
+    grid: OccupancyGrid | None = None,
+    *,
+    title: str | None = None,
+    arrows: bool = True,
+) -> None:
+    """Draw labelled trajectories ``(T, 3)`` [m, m, rad], with a heading arrow at each end."""
+    if grid is not None:
+        plot_map(ax, grid)
+    palette = list(COLORS.values())
+    for i, (name, traj) in enumerate(trajectories.items()):
+        t = as_batch(traj, f"trajectories[{name!r}]", 3)
+        color = COLORS.get(name.split()[0].lower(), palette[i % len(palette)])
+        ax.plot(t[:, 0], t[:, 1], "-", color=color, label=name, lw=1.8)
+        if arrows and len(t):
+            plot_pose(ax, t[-1], color=color, length=0.12)
+    if grid is None:
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    ax.legend(loc="best")
+    if title is not None:
+        ax.set_title(title)
+
+
+def plot_scan(
+    ax: Axes,
+    grid: OccupancyGrid | None,
+    sensor_pose: Any,
+    endpoints: Any,
+    *,
+    title: str | None = None,
+    rays: bool = True,
+) -> None:
+    """Draw beam end points ``(K, 2)`` [m] from a sensor pose ``(3,)``, on an optional map."""
+    s = as_poses(sensor_pose, "sensor_pose").reshape(3)
+    e = _as_points(endpoints, "endpoints")
+    if grid is not None:
+        plot_map(ax, grid)
+    if rays:
+        segs = np.stack([np.broadcast_to(s[:2], e.shape), e], axis=1)
+        ax.add_collection(
+            LineCollection(list(segs), colors=COLORS["beam"], linewidths=0.4, alpha=0.3)
+        )
+    ax.plot(e[:, 0], e[:, 1], ".", color=COLORS["beam"], markersize=4, label="beam end points")
+    plot_pose(ax, s, color=COLORS["truth"], label="sensor")
+    ax.legend(loc="upper right")
+    if title is not None:
+        ax.set_title(title)
+
+
+def _as_points(x: Any, name: str) -> FloatArray:
+    """Return ``x`` as a float array of shape ``(K, 2)`` (NaN rows allowed)."""
+    arr = as_float_array(x, name, finite=False)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        msg = f"{name} must have shape (K, 2), got {arr.shape}"
+        raise InputError(msg)
+    return arr
+
+
+def plot_pose_errors(ax: Axes, times: Any, pos_err: Any, head_err: Any) -> Axes:
+    """Plot position error [m] on ``ax`` and heading error [rad, shown in deg] on a twin axis.
+
+    Returns the twin axis (heading).
+    """
+    t = as_vector(times, "times")
+    e_pos = as_vector(pos_err, "pos_err")
+    e_head = as_vector(head_err, "head_err")
+    if not t.shape == e_pos.shape == e_head.shape:
+        msg = (
+            "times, pos_err, head_err must have equal shapes, "
+            f"got {t.shape}, {e_pos.shape}, {e_head.shape}"
+        )
+        raise InputError(msg)
+    ax.plot(t, e_pos, color=COLORS["estimate"], label="position error [m]")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position error [m]", color=COLORS["estimate"])
+    ax.set_ylim(bottom=0.0)
+    twin = ax.twinx()
+    twin.plot(t, np.degrees(np.abs(e_head)), color="tab:gray", lw=1.0)
+    twin.set_ylabel("|heading error| [deg]", color="tab:gray")
+    twin.set_ylim(bottom=0.0)
+    twin.grid(False)
+    return twin
+
+
+def plot_log_odds(
+    ax: Axes, log_odds: Any, resolution: float, origin: Any, *, title: str | None = None
+) -> AxesImage:
+    """Draw a log-odds grid ``(H, W)`` as occupancy probability (white 0, black 1)."""
+    lo = as_float_array(log_odds, "log_odds", finite=False)
+    if lo.ndim != 2:
+        msg = f"log_odds must have shape (H, W), got {lo.shape}"
+        raise InputError(msg)
+    prob = 1.0 / (1.0 + np.exp(-np.clip(lo, -50.0, 50.0)))
+    o = as_float_array(origin, "origin").reshape(-1)
+    h, w = lo.shape
+    extent = (o[0], o[0] + w * resolution, o[1], o[1] + h * resolution)
+    image = ax.imshow(
+        1.0 - prob,
+        cmap="gray",
+        vmin=0.0,
+        vmax=1.0,
+        origin="lower",
+        extent=extent,
+        interpolation="nearest",
+    )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(False)
+    if title is not None:
+        ax.set_title(title)
+    return image
+
+
+# -- animation ------------------------------------------------------------------------------
+def save_particle_animation(
+    path_gif: str | Path,
+    grid: OccupancyGrid,
+    frames: Sequence[Any],
+    *,
+    true_poses: Any = None,
+    estimates: Any = None,
+    times: Any = None,
+    fps: int = 5,
+    title: str = "Monte Carlo localization",
+    max_particles: int = 1000,
+    dpi: int = 70,
+) -> Path:
+    """Write an animated GIF of particle clouds over a map (matplotlib's PillowWriter).
+
+    Parameters
+    ----------
+    path_gif : str or Path
+        Output file; parent folders are created.
+    grid : OccupancyGrid
+    frames : sequence of (N_t, 3) array_like [m, m, rad]
+        Particles at each step (N_t may change between frames).
+    true_poses, estimates : (T, 3) array_like, optional
+        One pose per frame; drawn as a trail up to the current frame.
+    times : (T,) array_like [s], optional
+        Shown in the frame title.
+    fps : int
+        Frames per second of the GIF.
+
+    Returns
+    -------
+    Path
+        ``path_gif``.
+    """
+    n = len(frames)
+    if n == 0:
+        msg = "frames must contain at least one particle array, got none"
+        raise InputError(msg)
+    truth = None if true_poses is None else _per_frame(true_poses, "true_poses", n)
+    est = None if estimates is None else _per_frame(estimates, "estimates", n)
+    stamps = None if times is None else as_vector(times, "times")
+    fig, (ax,) = new_figure(figsize=(5.5, 5.0))
+
+    def draw(k: int) -> list[Any]:
+        ax.clear()
+        label = f"{title}: step {k + 1}/{n}"
+        if stamps is not None:
+            label += f", t = {stamps[k] - stamps[0]:.1f} s"
+        plot_particles(
+            ax,
+            grid,
+            frames[k],
+            title=label,
+            max_particles=max_particles,
+            true_pose=None if truth is None else truth[k],
+            estimate=None if est is None else est[k],
+        )
+        if truth is not None:
+            ax.plot(truth[: k + 1, 0], truth[: k + 1, 1], "-", color=COLORS["truth"], lw=1)
+        if est is not None:
+            ax.plot(est[: k + 1, 0], est[: k + 1, 1], "-", color=COLORS["estimate"], lw=1)
+        return []
+
+    out = Path(path_gif)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    anim = FuncAnimation(fig, draw, frames=n, blit=False, repeat=False)
+    anim.save(str(out), writer=PillowWriter(fps=max(1, int(fps))), dpi=dpi)
+    return out
+
+
+def _per_frame(x: Any, name: str, n: int) -> FloatArray:
+    arr = as_batch(x, name, 3)
+    if len(arr) != n:
+        msg = f"{name} must have one pose per frame ({n}), got {len(arr)}"
+        raise InputError(msg)
+    return arr
+
+
+def particle_animation(
+    path_gif: str | Path, grid: OccupancyGrid, frames: Sequence[Any], **kwargs: Any
+) -> Any:
+    """Save a particle GIF (see :func:`save_particle_animation`) and return it for display.
+
+    Returns an ``IPython.display.Image``, which a notebook shows as the
+    animation when it is the value of a cell.
+    """
+    from IPython.display import Image
+
+    path = save_particle_animation(path_gif, grid, frames, **kwargs)
+    return Image(filename=str(path))  # type: ignore[no-untyped-call]
+
+
+# -- figure helpers for notebook 1 (motion) -------------------------------------------------
+def fig_trajectories(
+    trajectories: Mapping[str, Any], *, grid: OccupancyGrid | None = None, title: str | None = None
+) -> Figure:
+    """One figure of labelled trajectories ``(T, 3)``, optionally over a map."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.0))
+    plot_trajectories(ax, trajectories, grid, title=title)
+    return fig
+
+
+def fig_samples(
+    samples: Mapping[str, Any],
+    start: Any,
+    *,
+    mean_paths: Mapping[str, Any] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Scatter of sampled end poses ``(N, 3)`` per label, with the start pose and mean paths."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.0))
+    palette = ["tab:blue", "tab:orange", "tab:purple", "tab:brown"]
+    for i, (name, pts) in enumerate(samples.items()):
+        p = as_batch(pts, f"samples[{name!r}]", 3)
+        ax.scatter(
+            p[:, 0], p[:, 1], s=4, alpha=0.35, color=palette[i % 4], label=name, linewidths=0
+        )
+    for name, path in (mean_paths or {}).items():
+        t = as_batch(path, f"mean_paths[{name!r}]", 3)
+        ax.plot(t[:, 0], t[:, 1], "k--", lw=1, label=name)
+    plot_pose(ax, start, color=COLORS["truth"], label="start", length=0.1)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", markerscale=3)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_integration_errors(
+    dts: Any, errors: Mapping[str, Any], *, title: str | None = None
+) -> Figure:
+    """Log-log plot of end-point error [m] against step ``dt`` [s], one line per integrator."""
+    h = as_vector(dts, "dts")
+    fig, (ax,) = new_figure(figsize=(6.0, 4.2))
+    for name, err in errors.items():
+        e = as_vector(err, f"errors[{name!r}]")
+        ax.loglog(h, np.maximum(e, 1e-17), "o-", label=name)
+    ax.set_xlabel("integration step dt [s]")
+    ax.set_ylabel("end-point position error [m]")
+    ax.legend(loc="best")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+# -- figure helpers for notebook 2 (beam model) ---------------------------------------------
+def fig_beam_components(
+    z: Any,
+    components: Mapping[str, Any],
+    mixture: Any,
+    *,
+    z_star: float,
+    z_max: float,
+    measured: Any = None,
+    title: str | None = None,
+) -> Figure:
+    """Densities [1/m] of the beam components (weighted) and their mixture over ranges ``z``.
+
+    ``measured`` (optional ``(M,)`` ranges [m]) adds a normalised histogram.
+    """
+    zz = as_vector(z, "z")
+    fig, (ax,) = new_figure(figsize=(7.0, 4.2))
+    if measured is not None:
+        ax.hist(
+            as_vector(measured, "measured"),
+            bins=80,
+            range=(0.0, z_max),
+            density=True,
+            color="0.8",
+            label="measured ranges",
+        )
+    for name, dens in components.items():
+        ax.plot(zz, as_vector(dens, f"components[{name!r}]"), lw=1.2, label=name)
+    ax.plot(zz, as_vector(mixture, "mixture"), "k", lw=2, label="mixture p(z | z*)")
+    ax.axvline(z_star, color="0.4", ls=":", label=f"z* = {z_star:.2f} m")
+    ax.set_xlim(0.0, z_max * 1.03)
+    ax.set_xlabel("measured range z [m]")
+    ax.set_ylabel("density [1/m]")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.legend(loc="upper left", fontsize=8)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_scan(
+    grid: OccupancyGrid,
+    sensor_pose: Any,
+    endpoints: Any,
+    *,
+    title: str | None = None,
+    zoom: float | None = None,
+) -> Figure:
+    """Draw a scan's end points over a map; ``zoom`` [m] crops a square around the sensor."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.5))
+    plot_scan(ax, grid, sensor_pose, endpoints, title=title)
+    _zoom(ax, sensor_pose, zoom)
+    return fig
+
+
+def _zoom(ax: Axes, pose: Any, half: float | None) -> None:
+    if half is not None:
+        p = as_poses(pose, "pose").reshape(3)
+        ax.set_xlim(p[0] - half, p[0] + half)
+        ax.set_ylim(p[1] - half, p[1] + half)
+
+
+def fig_likelihood_grid(
+    grid: OccupancyGrid,
+    xs: Any,
+    ys: Any,
+    log_lik: Any,
+    true_pose: Any,
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Scan log-likelihood over a grid of positions ``(len(ys), len(xs))`` around the truth.
+
+    Left: ``exp(l - max l)`` over the map near the truth; right: the
+    log-likelihood itself (relative to its maximum).
+    """
+    x, y = as_vector(xs, "xs"), as_vector(ys, "ys")
+    ll = as_float_array(log_lik, "log_lik", finite=False)
+    if ll.shape != (len(y), len(x)):
+        msg = f"log_lik must have shape (len(ys), len(xs)) = {(len(y), len(x))}, got {ll.shape}"
+        raise InputError(msg)
+    rel = ll - np.max(ll[np.isfinite(ll)])
+    ext = (x[0], x[-1], y[0], y[-1])
+    fig, (a0, a1) = new_figure(1, 2, figsize=(10.0, 4.4))
+    plot_map(a0, grid)
+    a0.imshow(np.exp(rel), origin="lower", extent=ext, cmap="magma", alpha=0.75, vmin=0.0, vmax=1.0)
+    plot_pose(a0, true_pose, color=COLORS["truth"], label="truth", length=0.1)
+    half = max(x[-1] - x[0], y[-1] - y[0])
+    _zoom(a0, true_pose, half)
+    a0.set_title("likelihood exp(l - max l)")
+    a0.legend(loc="upper right")
+    im = a1.imshow(np.maximum(rel, -200.0), origin="lower", extent=ext, cmap="viridis")
+    best = np.unravel_index(int(np.nanargmax(ll)), ll.shape)
+    a1.plot(x[best[1]], y[best[0]], "r+", markersize=12, label="maximum")
+    plot_pose(a1, true_pose, color=COLORS["truth"], label="truth", length=0.05)
+    a1.set_aspect("equal")
+    a1.set_xlabel("x [m]")
+    a1.set_title("log-likelihood - max (clipped at -200)")
+    a1.grid(False)
+    a1.legend(loc="upper right")
+    fig.colorbar(im, ax=a1, shrink=0.8)
+    if title is not None:
+        fig.suptitle(title)
+    return fig
+
+
+# -- figure helpers for notebook 3 (mapping) ------------------------------------------------
+def fig_bresenham(
+    cells: Any, start: tuple[float, float], end: tuple[float, float], *, title: str | None = None
+) -> Figure:
+    """Cells ``(M, 2)`` ``[row, col]`` of a traced line, with the ideal segment in cell units.
+
+    ``start`` and ``end`` are ``(row, col)`` in (fractional) cell coordinates
+    of cell centres; the plot has col on x and row on y, row 0 at the bottom.
+    """
+    rc = np.asarray(cells, dtype=np.int64)
+    if rc.ndim != 2 or rc.shape[1] != 2:
+        msg = f"cells must have shape (M, 2), got {rc.shape}"
+        raise InputError(msg)
+    fig, (ax,) = new_figure(figsize=(6.0, 4.5))
+    for r, c in rc:
+        ax.add_patch(mpl.patches.Rectangle((c - 0.5, r - 0.5), 1, 1, color="tab:blue", alpha=0.5))
+    ax.plot([start[1], end[1]], [start[0], end[0]], "k-", lw=1.5, label="ideal segment")
+    ax.plot(rc[:, 1], rc[:, 0], "o", color="tab:blue", markersize=3, label="cell centres")
+    lo, hi = rc.min(axis=0) - 1, rc.max(axis=0) + 1
+    ax.set_xlim(lo[1] - 0.5, hi[1] + 0.5)
+    ax.set_ylim(lo[0] - 0.5, hi[0] + 0.5)
+    ax.set_xticks(np.arange(lo[1], hi[1] + 1))
+    ax.set_yticks(np.arange(lo[0], hi[0] + 1))
+    ax.set_aspect("equal")
+    ax.set_xlabel("col (x)")
+    ax.set_ylabel("row (y)")
+    ax.legend(loc="upper left")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_inverse_sensor_model(
+    cell_ranges: Any,
+    log_odds: Mapping[str, Any],
+    *,
+    z: float,
+    alpha: float,
+    z_max: float,
+    title: str | None = None,
+) -> Figure:
+    """Inverse sensor model log-odds against the range of a cell along the beam, per case."""
+    r = as_vector(cell_ranges, "cell_ranges")
+    fig, (ax,) = new_figure(figsize=(7.0, 4.0))
+    for name, lo in log_odds.items():
+        ax.step(r, as_vector(lo, f"log_odds[{name!r}]"), where="mid", label=name)
+    ax.axvspan(z - alpha / 2, z + alpha / 2, color="0.85", label=f"hit +- alpha/2 (z = {z} m)")
+    ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {z_max} m")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("range of the cell along the beam r [m]")
+    ax.set_ylabel("inverse sensor model [log-odds]")
+    ax.legend(loc="best", fontsize=8)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_log_odds(
+    log_odds: Any, resolution: float, origin: Any, *, poses: Any = None, title: str | None = None
+) -> Figure:
+    """Draw a log-odds map as occupancy probability, with an optional path ``(T, 3)``."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.5))
+    plot_log_odds(ax, log_odds, resolution, origin, title=title)
+    if poses is not None:
+        p = as_batch(poses, "poses", 3)
+        ax.plot(p[:, 0], p[:, 1], "-", color=COLORS["truth"], lw=1, label="robot path")
+        ax.legend(loc="upper right")
+    return fig
+
+
+def fig_map_comparison(
+    built: OccupancyGrid, reference: OccupancyGrid, *, title: str | None = None
+) -> Figure:
+    """Built map, reference map and their differing cells, side by side."""
+    if built.shape != reference.shape:
+        msg = f"maps must have the same shape, got {built.shape} and {reference.shape}"
+        raise InputError(msg)
+    fig, axes = new_figure(1, 3, figsize=(13.0, 4.6))
+    plot_map(axes[0], built, title="built (trinary)")
+    plot_map(axes[1], reference, title="reference")
+    diff = _trinary(built.data) != _trinary(reference.data)
+    plot_map(axes[2], reference, title=f"differing cells: {100 * diff.mean():.2f} %")
+    shown = np.ma.masked_where(~diff, diff.astype(float))
+    axes[2].imshow(
+        shown,
+        origin="lower",
+        extent=reference.extent,
+        cmap="autumn",
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+        alpha=0.9,
+    )
+    if title is not None:
+        fig.suptitle(title)
+    return fig
+
+
+def _trinary(data: NDArray[np.int8]) -> NDArray[np.int8]:
+    """Map occupancy percent to map_server's trinary classes {-1, 0, 100} (65 / 19.6 %)."""
+    out = np.full(data.shape, -1, dtype=np.int8)
+    out[(data >= 0) & (data <= 19)] = 0
+    out[data >= 65] = 100
+    return out
+
+
+# -- figure helpers for notebook 4 (resampling) ---------------------------------------------
+def fig_weights(w: Any, *, title: str | None = None, log: bool = False) -> Figure:
+    """Stem plot of normalised weights ``(N,)`` against the particle index."""
+    weights = as_vector(w, "w", finite=False)
+    fig, (ax,) = new_figure(figsize=(7.0, 3.2))
+    ax.vlines(np.arange(len(weights)), 0.0, weights, color=COLORS["particles"], lw=1)
+    ax.set_xlabel("particle index i")
+    ax.set_ylabel("weight w_i")
+    if log:
+        ax.set_yscale("log")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_resample_counts(w: Any, counts: Mapping[str, Any], *, title: str | None = None) -> Figure:
+    """Bar the copies of each particle per resampler against the expected ``N w_i``."""
+    weights = as_vector(w, "w")
+    idx = np.arange(len(weights))
+    fig, (ax,) = new_figure(figsize=(8.0, 3.6))
+    width = 0.8 / max(len(counts), 1)
+    for k, (name, c) in enumerate(counts.items()):
+        ax.bar(
+            idx + (k - (len(counts) - 1) / 2) * width,
+            as_vector(c, f"counts[{name!r}]"),
+            width=width,
+            label=name,
+        )
+    ax.plot(idx, len(weights) * weights, "k_", markersize=14, mew=2, label="expected N w_i")
+    ax.set_xlabel("particle index i")
+    ax.set_ylabel("copies after resampling")
+    ax.legend(loc="best")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_resampler_variance(
+    w: Any, variances: Mapping[str, Any], *, title: str | None = None
+) -> Figure:
+    """Variance of the number of copies of each particle, per resampler (log scale)."""
+    weights = as_vector(w, "w")
+    idx = np.arange(len(weights))
+    fig, (ax,) = new_figure(figsize=(8.0, 3.6))
+    for name, v in variances.items():
+        ax.plot(idx, np.maximum(as_vector(v, f"variances[{name!r}]"), 1e-6), "o-", ms=3, label=name)
+    n = len(weights)
+    ax.plot(idx, n * weights * (1 - weights), "k--", lw=1, label="binomial N w (1 - w)")
+    ax.set_yscale("log")
+    ax.set_xlabel("particle index i")
+    ax.set_ylabel("variance of copies")
+    ax.legend(loc="best", fontsize=8)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_deprivation(unique_counts: Mapping[str, Any], *, title: str | None = None) -> Figure:
+    """Distinct particles left after each of repeated resampling steps, per method."""
+    fig, (ax,) = new_figure(figsize=(6.5, 3.8))
+    for name, u in unique_counts.items():
+        counts = as_vector(u, f"unique_counts[{name!r}]")
+        ax.plot(np.arange(len(counts)), counts, label=name)
+    ax.set_xlabel("resampling steps (no motion, no new measurement)")
+    ax.set_ylabel("distinct particles")
+    ax.set_yscale("log")
+    ax.legend(loc="best")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+# -- figure helpers for notebook 5 (MCL) ----------------------------------------------------
+def fig_particles(
+    grid: OccupancyGrid,
+    particles: Any,
+    weights: Any = None,
+    *,
+    true_pose: Any = None,
+    estimate: Any = None,
+    title: str | None = None,
+) -> Figure:
+    """One particle cloud on a map."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.5))
+    plot_particles(ax, grid, particles, weights, true_pose, estimate, title)
+    ax.legend(loc="upper right", markerscale=2)
+    return fig
+
+
+def fig_particle_snapshots(
+    grid: OccupancyGrid,
+    frames: Sequence[Any],
+    *,
+    titles: Sequence[str],
+    true_poses: Any = None,
+    estimates: Any = None,
+    ncols: int = 3,
+) -> Figure:
+    """Several particle clouds ``(N, 3)`` side by side (e.g. over time)."""
+    if len(frames) != len(titles) or not frames:
+        msg = f"need >= 1 frame and one title per frame, got {len(frames)} and {len(titles)}"
+        raise InputError(msg)
+    nrows = -(-len(frames) // ncols)
+    fig, axes = new_figure(nrows, ncols, figsize=(4.2 * ncols, 4.0 * nrows))
+    truth = None if true_poses is None else _per_frame(true_poses, "true_poses", len(frames))
+    est = None if estimates is None else _per_frame(estimates, "estimates", len(frames))
+    for k, ax in enumerate(axes):
+        if k >= len(frames):
+            ax.set_axis_off()
+            continue
+        plot_particles(
+            ax,
+            grid,
+            frames[k],
+            None,
+            None if truth is None else truth[k],
+            None if est is None else est[k],
+            titles[k],
+            max_particles=1500,
+        )
+    return fig
+
+
+def fig_pose_errors(
+    times: Any,
+    pos_err: Any,
+    head_err: Any,
+    *,
+    converged_at: float | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Position and heading error against time, with an optional convergence marker [s]."""
+    fig, (ax,) = new_figure(figsize=(7.0, 3.6))
+    plot_pose_errors(ax, times, pos_err, head_err)
+    if converged_at is not None:
+        ax.axvline(converged_at, color="k", ls=":", label=f"converged at {converged_at:.1f} s")
+        ax.legend(loc="upper right")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def figure_to_png(fig: Figure, dpi: int = 90) -> bytes:
+    """PNG bytes of a figure (used by the widgets and by tests)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
