@@ -1,0 +1,122 @@
+"""``labkit bench``: speed of the reference kernels, each beside a naive baseline.
+
+All figures are measured in one run, single process, on a 384 x 384 map at
+0.05 m with max range 3.5 m (:func:`labkit.raycast.make_benchmark_map`), so
+the ratios to the baselines are what to compare between machines; absolute
+numbers move with the load. Each timing is the best of a few repeats after a
+warm-up call (numba compiles or loads its cache on the first call).
+
+Keys of the result (issue 2): ``raycast_mrays_per_s``, ``raycast_within_one_cell``,
+``baseline_raycast_mrays_per_s``, ``mcl_step_beam_ms``, ``likelihood_field_ms_10k``,
+``map_update_ms``, ``map_update_matches_naive``, ``systematic_resample_ms_100k``;
+plus the baselines and ratios ``*_speedup``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from labkit.mapping import benchmark_map_update
+from labkit.mcl import MCLParams, mcl_step
+from labkit.raycast import Raycaster, benchmark_raycast, make_benchmark_map, random_free_poses
+from labkit.resampling import systematic_resample
+from labkit.sensor import BeamModelParams, benchmark_likelihood_field
+
+__all__ = ["format_report", "run_benchmarks"]
+
+TARGETS = {
+    "raycast_mrays_per_s": (">=", 20.0),
+    "raycast_within_one_cell": (">=", 0.99),
+    "mcl_step_beam_ms": ("<=", 25.0),
+    "likelihood_field_ms_10k": ("<=", 40.0),
+    "map_update_ms": ("<=", 0.5),
+    "systematic_resample_ms_100k": ("<=", 3.0),
+}
+
+
+def _best_ms(fn: Callable[[], Any], repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
+
+
+def _naive_systematic(w: np.ndarray, u0: float) -> np.ndarray:
+    """Probabilistic Robotics Table 4.4 as a plain Python loop (the baseline)."""
+    n = len(w)
+    out = np.empty(n, dtype=np.intp)
+    r, c, i = u0 / n, w[0], 0
+    for m in range(n):
+        u = r + m / n
+        while u > c and i < n - 1:
+            i += 1
+            c += w[i]
+        out[m] = i
+    return out
+
+
+def bench_resampling(repeats: int) -> dict[str, float]:
+    """Systematic resampling of 1e5 weights, reference vs a plain Python loop."""
+    rng = np.random.default_rng(0)
+    w = rng.random(100_000)
+    w /= w.sum()
+    systematic_resample(w, 0.5)  # warm-up
+    fast = _best_ms(lambda: systematic_resample(w, 0.5), repeats)
+    naive = _best_ms(lambda: _naive_systematic(w, 0.5), 1)
+    return {
+        "systematic_resample_ms_100k": fast,
+        "baseline_systematic_resample_ms_100k": naive,
+        "systematic_resample_speedup": naive / fast,
+    }
+
+
+def bench_mcl_step(repeats: int) -> dict[str, float]:
+    """One beam-model MCL step (motion + 1000 x 360 raycasts + likelihood + resampling)."""
+    grid = make_benchmark_map(0)
+    rng = np.random.default_rng(1)
+    particles = random_free_poses(grid, 1000, rng)
+    angles = np.arange(360) * (2 * np.pi / 360)
+    caster = Raycaster(grid, 3.5)
+    truth = random_free_poses(grid, 1, rng)
+    z = caster.cast(truth, angles)[0]
+    params = MCLParams(beam=BeamModelParams(z_max=3.5))
+    twist = np.array([0.2, 0.0, 0.5])
+    mcl_step(particles, twist, 0.2, z, angles, caster, params, rng)  # warm-up
+    ms = _best_ms(lambda: mcl_step(particles, twist, 0.2, z, angles, caster, params, rng), repeats)
+    return {"mcl_step_beam_ms": ms}
+
+
+def run_benchmarks(quick: bool = False) -> dict[str, Any]:
+    """Run every benchmark; return a flat dict of figures (see the module docstring)."""
+    repeats = 2 if quick else 5
+    out: dict[str, Any] = {}
+    out.update(benchmark_raycast(repeats=repeats))
+    out["raycast_speedup"] = out["raycast_mrays_per_s"] / out["baseline_raycast_mrays_per_s"]
+    out.update(bench_mcl_step(repeats))
+    out.update(benchmark_likelihood_field())
+    out.update(benchmark_map_update(repeats=repeats))
+    out.update(bench_resampling(repeats))
+    return out
+
+
+def format_report(results: dict[str, Any]) -> str:
+    """A human-readable table of the figures, with the issue's targets."""
+    lines = []
+    for key in sorted(results):
+        value = results[key]
+        shown = f"{value:.4g}" if isinstance(value, float) else str(value)
+        target = TARGETS.get(key)
+        note = ""
+        if target is not None and isinstance(value, float):
+            op, limit = target
+            ok = value >= limit if op == ">=" else value <= limit
+            note = f"  (target {op} {limit}: {'met' if ok else 'MISSED'})"
+        lines.append(f"{key:40s} {shown}{note}")
+    return "\n".join(lines)

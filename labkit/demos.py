@@ -1,0 +1,646 @@
+"""The demos behind ``labkit demo``: mapping and global relocalization on recordings.
+
+Design
+------
+A demo is three steps, each a function of its own so notebooks and tests can
+call them one at a time:
+
+1. *load*: :func:`load_recording` reads a ROS 1 bag, a ROS 2 bag folder, a
+   CMU Wean Hall or CARMEN log, or a shipped dataset by name;
+   :func:`load_grid` reads a map_server yaml or a Wean ``.dat`` map.
+2. *run*: :func:`localize` runs :class:`labkit.mcl.ParticleFilter` over every
+   scan (prediction from odometry or from commanded twists) and returns a
+   :class:`LocalizationRun`; :func:`build_map` integrates every scan into a
+   :class:`labkit.mapping.OccupancyMapper` at known poses.
+3. *report*: :func:`localization_metrics` turns a run into numbers
+   (convergence time, errors after convergence when ground truth exists, and
+   always the *scan fit*: the mean distance from scan endpoints at the
+   estimated pose to the nearest occupied cell, which needs no ground
+   truth), and the ``run_*_demo`` functions write PNG, GIF, JSON and maps.
+
+Demos take an optional :class:`labkit.mcl.MCLFunctions`, so a student's own
+functions can drive the whole demo.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labkit._checks import FloatArray
+from labkit.errors import InputError, LabkitError
+from labkit.geometry import angle_diff, se2_compose
+from labkit.grid import OccupancyGrid
+from labkit.io.recording import Recording, interpolate_poses, twists_at
+from labkit.mcl import FilterConfig, MCLFunctions, ParticleFilter
+from labkit.sensor import DistanceField, beam_endpoints, valid_beams
+
+__all__ = [
+    "LocalizationRun",
+    "MapMismatchError",
+    "build_map",
+    "load_grid",
+    "load_recording",
+    "localization_metrics",
+    "localize",
+    "run_localize_demo",
+    "run_map_demo",
+    "run_trials",
+    "scan_fit",
+]
+
+#: Success thresholds of global relocalization (issue 3).
+POSITION_TOL = 0.2
+HEADING_TOL = np.radians(10.0)
+#: Scan fit [m] above which, after localization, the map is declared not to match.
+MISMATCH_FIT = 0.25
+DEFAULT_BAG = "arena_relocalization"
+DEFAULT_MAP = "arena_map"
+
+
+class MapMismatchError(LabkitError):
+    """The scans do not fit the map even after localization: wrong map for this bag."""
+
+
+# -- load -------------------------------------------------------------------------------------
+def _resolve(path_or_name: str | Path) -> Path:
+    """A path as given, or the file of the shipped dataset of that name."""
+    p = Path(path_or_name)
+    if p.exists():
+        return p
+    from labkit import datasets
+
+    if str(path_or_name) in datasets.list_datasets():
+        return datasets.dataset_path(str(path_or_name))
+    msg = f"no such file, folder or shipped dataset: {str(path_or_name)!r}"
+    raise InputError(msg)
+
+
+def _log_kind(path: Path) -> str:
+    """``"wean"`` or ``"carmen"``, from the first informative lines of a text log."""
+    opener: Any = gzip.open if path.suffix == ".gz" else open
+    try:
+        with opener(path, "rt", errors="replace") as f:
+            for _, line in zip(range(2000), f, strict=False):
+                head = line.split(maxsplit=1)[:1]
+                if head and head[0] in ("FLASER", "ROBOTLASER1", "ODOM"):
+                    return "carmen"
+                if head and head[0] in ("O", "L"):
+                    return "wean"
+    except (OSError, EOFError, UnicodeError) as err:
+        msg = f"{path}: cannot read log: {err}"
+        raise LabkitError(msg) from err
+    msg = f"{path}: neither a CMU Wean Hall log (O/L lines) nor a CARMEN log (FLASER lines)"
+    raise LabkitError(msg)
+
+
+def load_recording(bag: str | Path, topics: Mapping[str, str | None] | None = None) -> Recording:
+    """Read a recording: ROS 1 / ROS 2 bag, Wean or CARMEN log, or a shipped dataset name.
+
+    Parameters
+    ----------
+    bag : str or Path
+    topics : mapping, optional
+        ``scan_topic``, ``odom_topic``, ``cmd_topic``, ``ground_truth_topic``
+        overrides for bags (None values keep the defaults).
+
+    Raises
+    ------
+    LabkitError
+        ``BagReadError``, ``TopicNotFoundError``, ``LogFormatError`` or
+        ``InputError`` with the file named.
+    """
+    path = _resolve(bag)
+    name = path.name.lower()
+    if name.endswith((".log", ".log.gz", ".txt", ".txt.gz")) or (
+        name.endswith(".gz") and not name.endswith(".bag.gz")
+    ):
+        from labkit.io import logs
+
+        reader = logs.read_wean_log if _log_kind(path) == "wean" else logs.read_carmen_log
+        return reader(path)
+    from labkit.io.bags import read_bag
+
+    kwargs = {k: v for k, v in (topics or {}).items() if v is not None}
+    return read_bag(path, **kwargs)
+
+
+def load_grid(map_path: str | Path) -> OccupancyGrid:
+    """Read a map_server yaml (any mode) or a CMU Wean ``.dat`` / ``.dat.gz`` map."""
+    path = _resolve(map_path)
+    if path.name.lower().endswith((".dat", ".dat.gz")):
+        from labkit.io.logs import read_wean_map
+
+        return read_wean_map(path)
+    from labkit.io.maps import load_map
+
+    return load_map(path)
+
+
+# -- run: localization ------------------------------------------------------------------------
+@dataclass
+class LocalizationRun:
+    """What a relocalization run produced, one entry per scan.
+
+    Attributes
+    ----------
+    times : (T,) ndarray [s] since the first scan
+    estimates : (T, 3) ndarray [m, m, rad]
+    spreads : (T, 2) ndarray [m, rad]
+    truth : (T, 3) ndarray or None
+    fit : (T,) ndarray [m]
+        Scan fit at the estimate (see :func:`scan_fit`).
+    frames : list of (n, 3) ndarray
+        Particle snapshots (subsampled) at ``frame_steps``.
+    frame_steps : list of int
+    seconds_per_scan : float
+        Wall-clock filter time per scan.
+    """
+
+    times: FloatArray
+    estimates: FloatArray
+    spreads: FloatArray
+    truth: FloatArray | None
+    fit: FloatArray
+    frames: list[FloatArray] = field(default_factory=list)
+    frame_steps: list[int] = field(default_factory=list)
+    seconds_per_scan: float = 0.0
+
+
+def scan_fit(
+    recording: Recording, field_: DistanceField, poses: FloatArray, steps: Iterable[int]
+) -> FloatArray:
+    """Mean distance [m] from each scan's valid endpoints to the nearest occupied cell.
+
+    Parameters
+    ----------
+    recording : Recording
+    field_ : DistanceField
+        Distance map of the map the poses are in.
+    poses : (T, 3) ndarray
+        Robot pose at each scan.
+    steps : iterable of int
+        Scan indices to score.
+
+    Returns
+    -------
+    (len(steps),) ndarray [m]
+        NaN for a scan without a valid beam. A well localized robot in the
+        right map scores about the map resolution; a lost one, or one in
+        the wrong map, scores tenths of metres.
+    """
+    scans = recording.scans
+    angles = scans.angles
+    out = []
+    for k in steps:
+        z = np.asarray(scans.ranges[k], dtype=np.float64)
+        ok = valid_beams(z, scans.range_min, scans.range_max)
+        ok &= z < scans.range_max
+        if not ok.any():
+            out.append(np.nan)
+            continue
+        ends = beam_endpoints(poses[k][None], z[ok], angles[ok], recording.laser_pose)[0]
+        out.append(float(np.mean(field_.lookup(ends))))
+    return np.asarray(out, dtype=np.float64)
+
+
+def _motion_kind(recording: Recording, motion: str) -> str:
+    if motion == "auto":
+        return "odometry" if recording.odom is not None and len(recording.odom) > 1 else "velocity"
+    if motion == "odometry" and (recording.odom is None or len(recording.odom) < 2):
+        msg = f"{recording.source}: --motion odometry needs odometry, and the recording has none"
+        raise InputError(msg)
+    if motion == "velocity" and recording.cmd is None:
+        msg = f"{recording.source}: --motion velocity needs commanded twists (cmd_vel), none found"
+        raise InputError(msg)
+    return motion
+
+
+def localize(
+    recording: Recording,
+    grid: OccupancyGrid,
+    config: FilterConfig,
+    rng: np.random.Generator,
+    *,
+    functions: MCLFunctions | None = None,
+    n_frames: int = 40,
+    progress: bool = False,
+    max_scans: int | None = None,
+) -> LocalizationRun:
+    """Global relocalization over every scan of a recording.
+
+    Parameters
+    ----------
+    recording : Recording
+    grid : OccupancyGrid
+        The map of the recording's world.
+    config : FilterConfig
+        Its ``motion`` chooses odometry or commanded twists.
+    rng : numpy.random.Generator
+    functions : MCLFunctions, optional
+        The filter's building blocks (reference by default).
+    n_frames : int
+        Particle snapshots kept for the animation.
+    progress : bool
+        Show a tqdm progress bar.
+    max_scans : int, optional
+        Stop after this many scans.
+
+    Returns
+    -------
+    LocalizationRun
+    """
+    scans = recording.scans
+    n = len(scans) if max_scans is None else min(len(scans), int(max_scans))
+    if n < 2:
+        msg = f"{recording.source}: need at least 2 scans to localize, got {n}"
+        raise InputError(msg)
+    pf = ParticleFilter(
+        grid, config, rng, laser_pose=recording.laser_pose, max_range=scans.range_max,
+        functions=functions,
+    )
+    stamps = scans.stamps[:n]
+    odom = interpolate_poses(recording.odom, stamps) if config.motion == "odometry" else None
+    cmd = twists_at(recording.cmd, stamps) if config.motion == "velocity" else None
+    truth = (
+        None if recording.ground_truth is None
+        else interpolate_poses(recording.ground_truth, stamps)
+    )
+    frame_steps = sorted(set(np.linspace(0, n - 1, min(n, n_frames)).round().astype(int)))
+    est, spread, frames = np.zeros((n, 3)), np.zeros((n, 2)), []
+    angles = scans.angles
+    pf.initialize_global()
+    t0 = time.perf_counter()
+    for k in _progress(range(n), progress, "localizing"):
+        if k > 0:
+            if odom is not None:
+                pf.predict_odometry(odom[k - 1], odom[k])
+            else:
+                assert cmd is not None
+                pf.predict_velocity(cmd[k - 1], (stamps[k] - stamps[k - 1]) * 1e-9)
+        pf.update(np.asarray(scans.ranges[k], dtype=np.float64), angles)
+        est[k], spread[k] = pf.estimate(), pf.spread()
+        if k in frame_steps:
+            frames.append(pf.particles[:: max(1, len(pf.particles) // 1500)].copy())
+    elapsed = time.perf_counter() - t0
+    fit = scan_fit(recording, pf.field, est, range(n))
+    return LocalizationRun(
+        times=(stamps - stamps[0]) * 1e-9, estimates=est, spreads=spread, truth=truth,
+        fit=fit, frames=frames, frame_steps=list(frame_steps), seconds_per_scan=elapsed / n,
+    )
+
+
+def _progress(it: Iterable[int], show: bool, desc: str) -> Iterable[int]:
+    if not show:
+        return it
+    from tqdm import tqdm
+
+    return tqdm(it, desc=desc, unit="scan", leave=False)
+
+
+# -- report -----------------------------------------------------------------------------------
+def _settled_from(ok: np.ndarray) -> int | None:
+    """First index from which ``ok`` stays true to the end, or None."""
+    if ok.size == 0 or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return 0 if bad.size == 0 else int(bad[-1] + 1)
+
+
+def kidnap_index(truth: FloatArray, jump: float = 0.5) -> int | None:
+    """Index of the first scan after the ground truth jumps by more than ``jump`` metres."""
+    steps = np.hypot(*np.diff(truth[:, :2], axis=0).T)
+    idx = np.flatnonzero(steps > jump)
+    return None if idx.size == 0 else int(idx[0] + 1)
+
+
+def localization_metrics(run: LocalizationRun, resolution: float) -> dict[str, Any]:
+    """Numbers that judge a relocalization run.
+
+    With ground truth: position and heading error over time, convergence
+    time (from when both stay under 0.2 m and 10 degrees to the end), mean
+    errors after convergence, success, and for a kidnapped robot whether it
+    recovered. Always: the scan fit [m] (see :func:`scan_fit`) and the time
+    from which the fit stays under ``3 * resolution + 0.05`` m with the cloud
+    spread under 0.5 m, a convergence measure that needs no ground truth.
+    """
+    fit_ok = np.nan_to_num(run.fit, nan=np.inf) < 3 * resolution + 0.05
+    fit_ok &= run.spreads[:, 0] < 0.5
+    k_fit = _settled_from(_smooth_ok(fit_ok))
+    tail = run.fit[len(run.fit) * 3 // 4 :]
+    m: dict[str, Any] = {
+        "scans": len(run.times),
+        "duration_s": float(run.times[-1]),
+        "filter_ms_per_scan": 1e3 * run.seconds_per_scan,
+        "scan_fit_final_m": float(np.nanmedian(tail)) if np.isfinite(tail).any() else None,
+        "converged_by_fit": k_fit is not None,
+        "convergence_time_by_fit_s": None if k_fit is None else float(run.times[k_fit]),
+        "final_estimate": run.estimates[-1].round(4).tolist(),
+        "final_spread_m": float(run.spreads[-1, 0]),
+        "has_ground_truth": run.truth is not None,
+    }
+    if run.truth is None:
+        m["success"] = bool(k_fit is not None)
+        return m
+    pos = np.hypot(*(run.estimates[:, :2] - run.truth[:, :2]).T)
+    head = np.abs(angle_diff(run.estimates[:, 2], run.truth[:, 2]))
+    ok = (pos < POSITION_TOL) & (head < HEADING_TOL)
+    k = _settled_from(ok)
+    kid = kidnap_index(run.truth)
+    m.update(
+        converged=k is not None,
+        convergence_time_s=None if k is None else float(run.times[k]),
+        position_error_after_convergence_m=None if k is None else float(pos[k:].mean()),
+        heading_error_after_convergence_deg=None if k is None else float(np.degrees(head[k:].mean())),
+        final_position_error_m=float(pos[-1]),
+        final_heading_error_deg=float(np.degrees(head[-1])),
+        kidnapped_at_s=None if kid is None else float(run.times[kid]),
+    )
+    if kid is not None:
+        m["recovered"] = k is not None and k >= kid
+        m["recovery_time_s"] = None if not m["recovered"] else float(run.times[k] - run.times[kid])
+    m["success"] = bool(k is not None)
+    return m
+
+
+def _smooth_ok(ok: np.ndarray, window: int = 5) -> np.ndarray:
+    """True where most of the last ``window`` steps were ok (one bad scan is not divergence)."""
+    c = np.convolve(ok.astype(float), np.ones(window) / window, mode="full")[: len(ok)]
+    return c >= 0.6
+
+
+def _errors(run: LocalizationRun) -> tuple[FloatArray, FloatArray]:
+    assert run.truth is not None
+    pos = np.hypot(*(run.estimates[:, :2] - run.truth[:, :2]).T)
+    return pos, angle_diff(run.estimates[:, 2], run.truth[:, 2])
+
+
+def write_localization_outputs(
+    run: LocalizationRun, grid: OccupancyGrid, metrics: Mapping[str, Any], out_dir: Path
+) -> list[Path]:
+    """Write snapshots (PNG), the animation (GIF), errors or scan fit (PNG), metrics.json."""
+    from labkit import plotting
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = [out_dir / "metrics.json"]
+    written[0].write_text(json.dumps(dict(metrics), indent=2, sort_keys=True) + "\n")
+    picks = sorted({0, len(run.frames) // 8, len(run.frames) // 4, len(run.frames) // 2,
+                    len(run.frames) - 1})
+    fig, axes = plotting.new_figure(ncols=len(picks), figsize=(4.2 * len(picks), 4.4))
+    for ax, i in zip(axes, picks, strict=True):
+        k = run.frame_steps[i]
+        plotting.plot_particles(
+            ax, grid, run.frames[i], estimate=run.estimates[k],
+            true_pose=None if run.truth is None else run.truth[k],
+            title=f"t = {run.times[k]:.1f} s",
+        )
+        _zoom_to_data(ax, run, grid)
+    written.append(plotting.save_figure(fig, out_dir / "snapshots.png"))
+    truth = None if run.truth is None else run.truth[run.frame_steps]
+    written.append(plotting.save_particle_animation(
+        out_dir / "localization.gif", grid, run.frames, true_poses=truth,
+        estimates=run.estimates[run.frame_steps], times=run.times[run.frame_steps],
+    ))
+    fig, (ax,) = plotting.new_figure(figsize=(7.0, 3.5))
+    if run.truth is not None:
+        pos, head = _errors(run)
+        plotting.plot_pose_errors(ax, run.times, pos, head)
+        ax.set_title("error against ground truth")
+        written.append(plotting.save_figure(fig, out_dir / "errors.png"))
+    else:
+        ax.plot(run.times, run.fit, label="scan fit [m]")
+        ax.plot(run.times, run.spreads[:, 0], label="cloud spread [m]")
+        ax.set_xlabel("time [s]")
+        ax.set_yscale("log")
+        ax.legend()
+        ax.set_title("no ground truth: scan fit and spread")
+        written.append(plotting.save_figure(fig, out_dir / "scan_fit.png"))
+    return written
+
+
+def _zoom_to_data(ax: Any, run: LocalizationRun, grid: OccupancyGrid) -> None:
+    """Limit a map plot to the known part of the map (with a margin)."""
+    known = np.argwhere(grid.data >= 0)
+    if known.size == 0:
+        return
+    lo = grid.to_world(known.min(axis=0)) - 0.5
+    hi = grid.to_world(known.max(axis=0)) + 0.5
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+
+
+def _filter_config(
+    recording: Recording, n_particles: int | None, measurement: str, motion: str, augmented: bool
+) -> FilterConfig:
+    config = FilterConfig(measurement=measurement, motion=_motion_kind(recording, motion))
+    changes: dict[str, Any] = {}
+    if n_particles is not None:
+        changes["n_particles"] = n_particles
+    if not augmented:
+        changes["alpha_fast"] = 0.0
+        changes["alpha_slow"] = 0.0
+    return config.with_(**changes)
+
+
+def run_localize_demo(
+    bag: str | Path | None = None,
+    map_yaml: str | Path | None = None,
+    out_dir: Path = Path("out/demo"),
+    *,
+    n_particles: int | None = None,
+    seed: int = 0,
+    measurement: str = "field",
+    motion: str = "auto",
+    topics: Mapping[str, str | None] | None = None,
+    progress: bool = True,
+    augmented: bool = True,
+    functions: MCLFunctions | None = None,
+) -> dict[str, Any]:
+    """``labkit demo localize``: relocalize globally, write pictures and metrics.
+
+    Defaults to the shipped arena relocalization drive and its map.
+
+    Raises
+    ------
+    MapMismatchError
+        After writing the outputs, when the scans still do not fit the map
+        (the map is not of this bag's world).
+    """
+    recording = load_recording(bag or DEFAULT_BAG, topics)
+    grid = load_grid(map_yaml or DEFAULT_MAP)
+    config = _filter_config(recording, n_particles, measurement, motion, augmented)
+    run = localize(recording, grid, config, np.random.default_rng(seed), functions=functions,
+                   progress=progress)
+    metrics = localization_metrics(run, grid.resolution)
+    metrics.update(bag=str(bag or DEFAULT_BAG), map=str(map_yaml or DEFAULT_MAP), seed=seed,
+                   particles=config.n_particles, measurement=config.measurement,
+                   motion=config.motion)
+    write_localization_outputs(run, grid, metrics, out_dir)
+    fit = metrics["scan_fit_final_m"]
+    if fit is None or fit > MISMATCH_FIT:
+        shown = "no valid beam" if fit is None else f"{fit:.2f} m"
+        msg = (
+            f"the scans of {metrics['bag']} do not fit the map {metrics['map']}: "
+            f"scan endpoints lie {shown} from the nearest wall after localization "
+            f"(a matching map gives under {MISMATCH_FIT} m); outputs are in {out_dir}"
+        )
+        raise MapMismatchError(msg)
+    return metrics
+
+
+# -- mapping ----------------------------------------------------------------------------------
+def _mapping_poses(recording: Recording, pose_source: str) -> tuple[FloatArray, str]:
+    """Robot poses at the scan times, and where they came from."""
+    stamps = recording.scans.stamps
+    if pose_source in ("auto", "ground_truth") and recording.ground_truth is not None:
+        return interpolate_poses(recording.ground_truth, stamps), "ground_truth"
+    if pose_source == "ground_truth":
+        msg = f"{recording.source}: --poses ground_truth asked, but the recording has none"
+        raise InputError(msg)
+    if recording.odom is None:
+        msg = f"{recording.source}: no ground truth and no odometry: cannot map with known poses"
+        raise InputError(msg)
+    return interpolate_poses(recording.odom, stamps), "odometry"
+
+
+def _map_bounds(
+    recording: Recording, poses: FloatArray, max_range: float, margin: float = 0.5
+) -> tuple[FloatArray, FloatArray]:
+    """Lower-left and upper-right corners [m] covering every valid endpoint."""
+    scans = recording.scans
+    lo, hi = poses[:, :2].min(axis=0), poses[:, :2].max(axis=0)
+    angles = scans.angles
+    for k in range(0, len(scans), max(1, len(scans) // 200)):
+        z = np.asarray(scans.ranges[k], dtype=np.float64)
+        ok = valid_beams(z, scans.range_min, scans.range_max) & (z <= max_range)
+        if ok.any():
+            ends = beam_endpoints(poses[k][None], z[ok], angles[ok], recording.laser_pose)[0]
+            lo, hi = np.minimum(lo, ends.min(axis=0)), np.maximum(hi, ends.max(axis=0))
+    return lo - margin, hi + margin
+
+
+def build_map(
+    recording: Recording,
+    *,
+    resolution: float = 0.05,
+    pose_source: str = "auto",
+    max_range: float | None = None,
+    progress: bool = False,
+) -> tuple[Any, dict[str, Any]]:
+    """Integrate every scan of a recording at known poses into a log-odds map.
+
+    Parameters
+    ----------
+    recording : Recording
+    resolution : float [m / cell]
+    pose_source : {"auto", "ground_truth", "odometry"}
+        ``auto`` takes ground truth when the recording has it.
+    max_range : float, optional [m]
+        Longest range used (default: the scanner's, capped at 20 m).
+    progress : bool
+
+    Returns
+    -------
+    mapper : OccupancyMapper
+    metrics : dict
+        ``scans``, ``pose_source``, ``ms_per_scan``, ``shape``.
+    """
+    from labkit.mapping import OccupancyMapper
+
+    scans = recording.scans
+    poses, source = _mapping_poses(recording, pose_source)
+    z_max = min(scans.range_max, 20.0) if max_range is None else float(max_range)
+    lo, hi = _map_bounds(recording, poses, z_max)
+    shape = tuple(int(v) for v in np.ceil((hi - lo) / resolution)[::-1])
+    if shape[0] * shape[1] > 25_000_000:
+        msg = f"{recording.source}: the map would be {shape} cells; raise --resolution"
+        raise InputError(msg)
+    mapper = OccupancyMapper((shape[0], shape[1]), resolution, (lo[0], lo[1], 0.0), z_max)
+    angles = scans.angles
+    t0 = time.perf_counter()
+    for k in _progress(range(len(scans)), progress, "mapping"):
+        z = np.asarray(scans.ranges[k], dtype=np.float64)
+        z = np.where(z > z_max, np.inf, z)
+        mapper.integrate(poses[k], z, angles, recording.laser_pose, scans.range_min)
+    elapsed = time.perf_counter() - t0
+    return mapper, {
+        "scans": len(scans), "pose_source": source, "shape": list(shape),
+        "ms_per_scan": 1e3 * elapsed / max(1, len(scans)), "resolution": resolution,
+    }
+
+
+def run_map_demo(
+    bag: str | Path | None = None,
+    out_dir: Path = Path("out/map"),
+    *,
+    resolution: float = 0.05,
+    topics: Mapping[str, str | None] | None = None,
+    progress: bool = True,
+    pose_source: str = "auto",
+) -> dict[str, Any]:
+    """``labkit demo map``: build a map, write ``map.pgm`` + ``map.yaml`` + ``map.png`` + metrics."""
+    from labkit import plotting
+    from labkit.io.maps import save_map
+
+    recording = load_recording(bag or "arena_mapping", topics)
+    mapper, metrics = build_map(recording, resolution=resolution, pose_source=pose_source,
+                                progress=progress)
+    grid = mapper.to_grid()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_map(grid, out_dir / "map.yaml")
+    poses, _ = _mapping_poses(recording, pose_source)
+    fig, (ax,) = plotting.new_figure(figsize=(7.0, 7.0))
+    plotting.plot_trajectories(ax, {metrics["pose_source"]: poses}, grid,
+                               title=f"log-odds map of {Path(str(bag or 'arena_mapping')).name}",
+                               arrows=False)
+    plotting.save_figure(fig, out_dir / "map.png")
+    known = grid.data >= 0
+    metrics.update(bag=str(bag or "arena_mapping"), known_cells=int(known.sum()),
+                   occupied_cells=int((grid.data == 100).sum()))
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics
+
+
+# -- many seeds -------------------------------------------------------------------------------
+def run_trials(
+    dataset: str = DEFAULT_BAG,
+    n_seeds: int = 20,
+    *,
+    map_name: str | None = None,
+    n_particles: int | None = None,
+    measurement: str = "field",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Relocalize one recording with ``n_seeds`` seeds and count successes.
+
+    For a kidnapped-robot recording a success is a recovery after the
+    kidnapping; otherwise it is convergence (errors under 0.2 m and 10
+    degrees from some time to the end).
+    """
+    from labkit import datasets
+
+    recording = load_recording(dataset)
+    grid = load_grid(map_name or datasets.map_for(dataset))
+    config = _filter_config(recording, n_particles, measurement, "auto", True)
+    rows = []
+    for seed in _progress(range(n_seeds), progress, f"seeds of {dataset}"):
+        run = localize(recording, grid, config, np.random.default_rng(seed))
+        m = localization_metrics(run, grid.resolution)
+        ok = m.get("recovered", m.get("converged", m["success"]))
+        rows.append({"seed": seed, "success": bool(ok),
+                     "convergence_time_s": m.get("convergence_time_s"),
+                     "final_position_error_m": m.get("final_position_error_m")})
+    wins = sum(r["success"] for r in rows)
+    return {"dataset": dataset, "seeds": n_seeds, "successes": wins,
+            "summary": f"{wins}/{n_seeds} seeds succeeded on {dataset}", "runs": rows,
+            "particles": config.n_particles, "measurement": measurement}
+
+
+__all__ += ["kidnap_index", "write_localization_outputs"]
