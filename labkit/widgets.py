@@ -1,0 +1,329 @@
+"""Interactive explorers for the notebooks (the only labkit module importing ipywidgets).
+
+Each explorer takes the functions to explore as arguments, so a notebook
+passes the student's own implementations. Sliders use
+``continuous_update=False``: a figure is redrawn when a slider is released,
+not while it moves. Figures come from :mod:`labkit.plotting`; this module
+does not import matplotlib.
+
+Every explorer returns an ``ipywidgets.VBox`` (controls above, figure below);
+it is shown when it is the value of a notebook cell. The figure is drawn
+once when the explorer is built, so an executed notebook shows a first
+state even without a live kernel.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
+from typing import Any
+
+import ipywidgets as widgets
+import numpy as np
+from IPython.display import display
+
+from labkit import plotting
+from labkit._checks import as_batch
+from labkit.errors import InputError
+from labkit.grid import OccupancyGrid
+
+__all__ = [
+    "beam_mixture_explorer",
+    "explorer",
+    "likelihood_explorer",
+    "mapping_explorer",
+    "mcl_explorer",
+    "motion_explorer",
+    "resampler_explorer",
+    "slider",
+]
+
+#: ``(min, max, step, value)`` of a float slider, or ``(min, max, step, value, "int")``.
+SliderSpec = tuple[Any, ...]
+
+
+def slider(name: str, spec: SliderSpec) -> widgets.Widget:
+    """Build a float (or int) slider from ``(min, max, step, value[, "int"])``."""
+    if len(spec) not in (4, 5):
+        msg = f"slider {name!r} needs (min, max, step, value[, 'int']), got {spec!r}"
+        raise InputError(msg)
+    lo, hi, step, value = spec[:4]
+    if not lo <= value <= hi:
+        msg = f"slider {name!r}: value {value} outside [{lo}, {hi}]"
+        raise InputError(msg)
+    common = {
+        "description": name,
+        "continuous_update": False,
+        "style": {"description_width": "initial"},
+    }
+    if len(spec) == 5 and spec[4] == "int":
+        return widgets.IntSlider(
+            min=int(lo), max=int(hi), step=int(step), value=int(value), **common
+        )
+    return widgets.FloatSlider(
+        min=lo, max=hi, step=step, value=value, readout_format=".3g", **common
+    )
+
+
+def explorer(
+    figure_fn: Callable[..., Any], sliders: Mapping[str, SliderSpec], *, columns: int = 3
+) -> widgets.VBox:
+    """Build a generic explorer: sliders named like ``figure_fn``'s keyword arguments.
+
+    ``figure_fn(**values)`` must return a matplotlib Figure (or anything
+    IPython can display); it is redrawn when a slider is released.
+    """
+    controls = {name: slider(name, spec) for name, spec in sliders.items()}
+
+    def show(**values: Any) -> None:
+        display(figure_fn(**values))  # type: ignore[no-untyped-call]
+
+    out = widgets.interactive_output(show, controls)
+    boxes = list(controls.values())
+    rows = [widgets.HBox(boxes[i : i + columns]) for i in range(0, len(boxes), columns)]
+    return widgets.VBox([*rows, out])
+
+
+def motion_explorer(
+    sample_fn: Callable[..., Any],
+    propagate_fn: Callable[..., Any],
+    rng: np.random.Generator,
+    *,
+    n: int = 1500,
+) -> widgets.VBox:
+    """Explore the "banana" of ``sample_fn(poses, twist, dt, cov, rng)`` (twist, noise, dt).
+
+    Also draws the noise-free path ``propagate_fn(x0, twist, t)`` for ``t``
+    in ``[0, dt]``. Noise standard deviations are in m/s and rad/s.
+    """
+    start = np.zeros(3)
+
+    def figure(
+        v: float, omega: float, dt: float, sigma_v: float, sigma_vy: float, sigma_omega: float
+    ) -> Any:
+        twist = np.array([v, 0.0, omega])
+        cov = np.diag([sigma_v, sigma_vy, sigma_omega]) ** 2
+        samples = sample_fn(np.tile(start, (n, 1)), twist, dt, cov, rng)
+        path = np.array([propagate_fn(start, twist, t) for t in np.linspace(0.0, dt, 40)])
+        return plotting.fig_samples(
+            {f"{n} samples": samples},
+            start,
+            mean_paths={"noise-free path": path},
+            title=f"v = {v} m/s, omega = {omega} rad/s, dt = {dt} s",
+        )
+
+    return explorer(
+        figure,
+        {
+            "v": (0.0, 1.0, 0.05, 0.5),
+            "omega": (-2.0, 2.0, 0.1, 0.8),
+            "dt": (0.1, 4.0, 0.1, 2.0),
+            "sigma_v": (0.0, 0.3, 0.01, 0.05),
+            "sigma_vy": (0.0, 0.1, 0.005, 0.0),
+            "sigma_omega": (0.0, 1.0, 0.02, 0.2),
+        },
+    )
+
+
+def beam_mixture_explorer(
+    components: Mapping[str, Callable[..., Any]], mixture_fn: Callable[..., Any], params: Any
+) -> widgets.VBox:
+    """Explore the beam mixture density and its weighted components as parameters change.
+
+    Parameters
+    ----------
+    components : mapping of name to callable
+        ``{"hit": f(z, z_star, params), ...}`` giving each component's
+        *unweighted* density; the explorer multiplies by the weight
+        ``params.w_<name>``.
+    mixture_fn : callable
+        ``mixture_fn(z, z_star, params)``, the student's ``beam_mixture``.
+    params : BeamModelParams
+        Starting parameters (a frozen dataclass; changed with ``replace``).
+    """
+    z = np.linspace(0.0, params.z_max * 1.02, 800)
+
+    def figure(
+        z_star: float,
+        w_hit: float,
+        w_short: float,
+        w_max: float,
+        w_rand: float,
+        sigma_hit: float,
+        lambda_short: float,
+    ) -> Any:
+        total = w_hit + w_short + w_max + w_rand
+        if total <= 0:
+            total = 1.0
+        p = replace(
+            params,
+            w_hit=w_hit / total,
+            w_short=w_short / total,
+            w_max=w_max / total,
+            w_rand=w_rand / total,
+            sigma_hit=sigma_hit,
+            lambda_short=lambda_short,
+        )
+        zs = np.full_like(z, z_star)
+        parts = {
+            f"{getattr(p, 'w_' + k):.2f} p_{k}": getattr(p, "w_" + k) * f(z, zs, p)
+            for k, f in components.items()
+        }
+        return plotting.fig_beam_components(
+            z,
+            parts,
+            mixture_fn(z, zs, p),
+            z_star=z_star,
+            z_max=p.z_max,
+            title="weights are renormalised to sum to one",
+        )
+
+    return explorer(
+        figure,
+        {
+            "z_star": (0.2, float(params.z_max) - 0.1, 0.05, 2.0),
+            "w_hit": (0.0, 1.0, 0.05, params.w_hit),
+            "w_short": (0.0, 1.0, 0.05, params.w_short),
+            "w_max": (0.0, 1.0, 0.01, params.w_max),
+            "w_rand": (0.0, 1.0, 0.01, params.w_rand),
+            "sigma_hit": (0.01, 0.5, 0.01, params.sigma_hit),
+            "lambda_short": (0.1, 5.0, 0.1, params.lambda_short),
+        },
+        columns=4,
+    )
+
+
+def likelihood_explorer(
+    log_lik_fn: Callable[..., Any],
+    grid: OccupancyGrid,
+    true_pose: Any,
+    *,
+    half_width: float = 0.6,
+    n: int = 31,
+) -> widgets.VBox:
+    """Scan log-likelihood over positions around ``true_pose`` as heading error and sigma change.
+
+    ``log_lik_fn(poses (M, 3), sigma_hit) -> (M,)`` computes the
+    log-likelihood of the scan at each pose (for instance with the
+    student's ``scan_log_likelihood``).
+    """
+    truth = np.asarray(true_pose, dtype=np.float64).reshape(3)
+    xs = truth[0] + np.linspace(-half_width, half_width, n)
+    ys = truth[1] + np.linspace(-half_width, half_width, n)
+
+    def figure(heading_error_deg: float, sigma_hit: float) -> Any:
+        gx, gy = np.meshgrid(xs, ys)
+        poses = np.column_stack(
+            [gx.ravel(), gy.ravel(), np.full(gx.size, truth[2] + np.radians(heading_error_deg))]
+        )
+        ll = np.asarray(log_lik_fn(poses, sigma_hit), dtype=np.float64).reshape(gx.shape)
+        return plotting.fig_likelihood_grid(
+            grid,
+            xs,
+            ys,
+            ll,
+            truth,
+            title=f"heading error {heading_error_deg:.0f} deg, sigma_hit = {sigma_hit} m",
+        )
+
+    return explorer(
+        figure, {"heading_error_deg": (-30.0, 30.0, 2.5, 0.0), "sigma_hit": (0.02, 0.5, 0.01, 0.05)}
+    )
+
+
+def mapping_explorer(
+    build_fn: Callable[..., Any], resolution: float, origin: Any, *, poses: Any = None
+) -> widgets.VBox:
+    """Explore a map rebuilt as the inverse-sensor-model parameters change.
+
+    ``build_fn(p_occ, p_free, alpha) -> (H, W)`` log-odds.
+    """
+
+    def figure(p_occ: float, p_free: float, alpha: float) -> Any:
+        lo = build_fn(p_occ=p_occ, p_free=p_free, alpha=alpha)
+        return plotting.fig_log_odds(
+            lo,
+            resolution,
+            origin,
+            poses=poses,
+            title=f"p_occ = {p_occ}, p_free = {p_free}, alpha = {alpha} m",
+        )
+
+    return explorer(
+        figure,
+        {
+            "p_occ": (0.51, 0.99, 0.01, 0.7),
+            "p_free": (0.01, 0.49, 0.01, 0.4),
+            "alpha": (0.01, 0.3, 0.01, 0.05),
+        },
+    )
+
+
+def resampler_explorer(
+    resamplers: Mapping[str, Callable[..., Any]], rng: np.random.Generator, *, repeats: int = 300
+) -> widgets.VBox:
+    """Variance of the number of copies of each particle, per resampler.
+
+    ``resamplers`` maps a name to ``f(w (N,), rng) -> (N,) int`` indices.
+    Weights are ``w ~ exp(-k^2 / (2 s^2))`` over particle index ``k``, with
+    the spread ``s`` set by a slider (small ``s``: few heavy particles).
+    """
+
+    def figure(n_particles: int, spread: float) -> Any:
+        k = np.arange(n_particles) - n_particles / 3
+        w = np.exp(-0.5 * (k / (spread * n_particles)) ** 2)
+        w /= w.sum()
+        variances = {}
+        for name, fn in resamplers.items():
+            counts = np.array(
+                [
+                    np.bincount(np.asarray(fn(w, rng), dtype=np.intp), minlength=n_particles)
+                    for _ in range(repeats)
+                ]
+            )
+            variances[name] = counts.var(axis=0)
+        return plotting.fig_resampler_variance(
+            w, variances, title=f"variance over {repeats} resamplings, N = {n_particles}"
+        )
+
+    return explorer(
+        figure, {"n_particles": (10, 200, 10, 50, "int"), "spread": (0.02, 1.0, 0.02, 0.15)}
+    )
+
+
+def mcl_explorer(
+    grid: OccupancyGrid,
+    frames: Sequence[Any],
+    *,
+    true_poses: Any = None,
+    estimates: Any = None,
+    times: Any = None,
+) -> widgets.VBox:
+    """Step through a recorded MCL run scan by scan (a slider and a play button).
+
+    ``frames`` is the list of ``(N, 3)`` particle sets, one per scan.
+    """
+    if len(frames) == 0:
+        msg = "frames must contain at least one particle set"
+        raise InputError(msg)
+    truth = None if true_poses is None else as_batch(true_poses, "true_poses", 3)
+    est = None if estimates is None else as_batch(estimates, "estimates", 3)
+    stamps = None if times is None else np.asarray(times, dtype=np.float64)
+
+    def figure(step: int) -> Any:
+        label = f"scan {step + 1} of {len(frames)}"
+        if stamps is not None:
+            label += f", t = {stamps[step] - stamps[0]:.1f} s"
+        return plotting.fig_particles(
+            grid,
+            frames[step],
+            true_pose=None if truth is None else truth[step],
+            estimate=None if est is None else est[step],
+            title=label,
+        )
+
+    box = explorer(figure, {"step": (0, len(frames) - 1, 1, 0, "int")})
+    step_slider = box.children[0].children[0]
+    play = widgets.Play(min=0, max=len(frames) - 1, step=1, interval=400, value=0)
+    widgets.jslink((play, "value"), (step_slider, "value"))
+    return widgets.VBox([widgets.HBox([play, step_slider]), *box.children[1:]])
