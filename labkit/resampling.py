@@ -204,6 +204,40 @@ def _search(c: FloatArray, last: int, points: FloatArray, *, is_sorted: bool) ->
     return np.asarray(kernel(c, last, pts), dtype=np.intp)
 
 
+# the resamplers on checked weights (N,) and uniforms (public functions check, then call these)
+
+
+def _multinomial(w: FloatArray, u: FloatArray) -> IntArray:
+    c, last = _cumulative(w)
+    return _search(c, last, u, is_sorted=False)
+
+
+def _systematic(w: FloatArray, u0: float) -> IntArray:
+    n = w.shape[0]
+    c, last = _cumulative(w)
+    # = _search(c, last, u0 / n + np.arange(n) / n, is_sorted=True), without the points array
+    return np.asarray(_systematic_kernel(c, last, u0 / n), dtype=np.intp)
+
+
+def _stratified(w: FloatArray, u: FloatArray) -> IntArray:
+    n = w.shape[0]
+    c, last = _cumulative(w)
+    return _search(c, last, (np.arange(n) + u) / n, is_sorted=True)
+
+
+def _residual(w: FloatArray, u: FloatArray) -> IntArray:
+    n = w.shape[0]
+    scaled = n * w
+    copies = np.floor(scaled).astype(np.intp)
+    rest = n - int(copies.sum())
+    det = np.repeat(np.arange(n, dtype=np.intp), copies)
+    if rest == 0:
+        return det
+    resid = scaled - copies
+    c, last = _cumulative(resid / resid.sum())
+    return np.concatenate([det, _search(c, last, u[:rest], is_sorted=False)])
+
+
 # --------------------------------------------------------------------------- weights
 
 
@@ -344,8 +378,7 @@ def multinomial_resample(w: Any, u: Any) -> IntArray:
     >>> multinomial_resample([0.5, 0.0, 0.5], [0.1, 0.5, 0.99]).tolist()
     [0, 2, 2]
     """
-    c, last = _cumulative(_weights(w))
-    return _search(c, last, _uniforms(u, "u"), is_sorted=False)
+    return _multinomial(_weights(w), _uniforms(u, "u"))
 
 
 def systematic_resample(w: Any, u0: float) -> IntArray:
@@ -385,12 +418,7 @@ def systematic_resample(w: Any, u0: float) -> IntArray:
     >>> systematic_resample([0.1, 0.4, 0.5], 0.45).tolist()
     [1, 1, 2]
     """
-    arr = _weights(w)
-    n = arr.shape[0]
-    r = float(_uniforms([u0], "u0")[0]) / n
-    c, last = _cumulative(arr)
-    # = _search(c, last, r + np.arange(n) / n, is_sorted=True), without the points array
-    return np.asarray(_systematic_kernel(c, last, r), dtype=np.intp)
+    return _systematic(_weights(w), float(_uniforms([u0], "u0")[0]))
 
 
 low_variance_sampler = systematic_resample
@@ -422,10 +450,7 @@ def stratified_resample(w: Any, u: Any) -> IntArray:
     section 4.3.4 (stratified sampling).
     """
     arr = _weights(w)
-    n = arr.shape[0]
-    uu = _uniforms(u, "u", n)
-    c, last = _cumulative(arr)
-    return _search(c, last, (np.arange(n) + uu) / n, is_sorted=True)
+    return _stratified(arr, _uniforms(u, "u", arr.shape[0]))
 
 
 def residual_resample(w: Any, u: Any) -> IntArray:
@@ -456,17 +481,7 @@ def residual_resample(w: Any, u: Any) -> IntArray:
     Liu and Chen 1998; Douc, Cappe, Moulines 2005, section 2.
     """
     arr = _weights(w)
-    n = arr.shape[0]
-    uu = _uniforms(u, "u", n)
-    scaled = n * arr
-    copies = np.floor(scaled).astype(np.intp)
-    rest = n - int(copies.sum())
-    det = np.repeat(np.arange(n, dtype=np.intp), copies)
-    if rest == 0:
-        return det
-    resid = scaled - copies
-    c, last = _cumulative(resid / resid.sum())
-    return np.concatenate([det, _search(c, last, uu[:rest], is_sorted=False)])
+    return _residual(arr, _uniforms(u, "u", arr.shape[0]))
 
 
 def resample(w: Any, rng: np.random.Generator, method: Method = "systematic") -> IntArray:
@@ -506,12 +521,12 @@ def resample(w: Any, rng: np.random.Generator, method: Method = "systematic") ->
         raise InputError(msg)
     n = arr.shape[0]
     if method == "systematic":
-        return systematic_resample(arr, float(rng.random()))
+        return _systematic(arr, float(rng.random()))
     if method == "multinomial":
-        return multinomial_resample(arr, rng.random(n))
+        return _multinomial(arr, rng.random((n,)))
     if method == "stratified":
-        return stratified_resample(arr, rng.random(n))
+        return _stratified(arr, rng.random((n,)))
     if method == "residual":
-        return residual_resample(arr, rng.random(n))
+        return _residual(arr, rng.random((n,)))
     msg = f"method must be one of {RESAMPLING_METHODS}, got {method!r}"
     raise InputError(msg)
