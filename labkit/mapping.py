@@ -584,16 +584,16 @@ class OccupancyMapper:
         if not isinstance(ism, InverseSensorModel):
             msg = f"ism must be an InverseSensorModel, got {type(ism).__name__}"
             raise InputError(msg)
-        self.shape = (int(shape[0]), int(shape[1]))
-        self.resolution = positive(resolution, "resolution")
-        self.origin = _origin(origin).copy()
-        self.max_range = positive(max_range, "max_range")
-        self.ism = ism
+        self._shape = (int(shape[0]), int(shape[1]))
+        self._resolution = positive(resolution, "resolution")
+        self._origin = _origin(origin).copy()
+        self._max_range = positive(max_range, "max_range")
+        self._ism = ism
         self.l_min, self.l_max = float(l_min), float(l_max)
         if not self.l_min < ism.l0 < self.l_max:
             msg = f"need l_min < l0 < l_max, got {self.l_min}, {ism.l0}, {self.l_max}"
             raise InputError(msg)
-        o = self.origin
+        o = self._origin
         # constants of the kernel, computed once (np.cos as in cell_to_world, bit for bit)
         self._frame = np.array(
             [o[0], o[1], np.cos(o[2]), np.sin(o[2]), self.resolution, self.max_range]
@@ -605,6 +605,32 @@ class OccupancyMapper:
         self._marks = np.zeros(self.shape, dtype=np.int8)  # scratch, all _NONE between scans
         self._touched = np.empty(self.shape[0] * self.shape[1], dtype=np.int64)
         self.n_scans = 0
+
+    # The geometry is fixed at construction (the kernel's constants depend on it).
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` cells."""
+        return self._shape
+
+    @property
+    def resolution(self) -> float:
+        """Cell size [m]."""
+        return self._resolution
+
+    @property
+    def origin(self) -> FloatArray:
+        """``(3,)`` pose of the lower-left corner of cell ``[0, 0]`` [m, m, rad] (a copy)."""
+        return self._origin.copy()
+
+    @property
+    def max_range(self) -> float:
+        """``z_max`` of the inverse sensor model [m]."""
+        return self._max_range
+
+    @property
+    def ism(self) -> InverseSensorModel:
+        """The inverse sensor model parameters."""
+        return self._ism
 
     @property
     def log_odds(self) -> FloatArray:
@@ -620,7 +646,7 @@ class OccupancyMapper:
     def to_grid(self, occupied_thresh: float = 0.65, free_thresh: float = 0.196) -> OccupancyGrid:
         """Return the trinary map (:func:`to_trinary`) as an :class:`~labkit.grid.OccupancyGrid`."""
         data = to_trinary(self._log_odds, occupied_thresh, free_thresh)
-        return OccupancyGrid(data, self.resolution, self.origin.copy())
+        return OccupancyGrid(data, self.resolution, self.origin)
 
     def integrate(
         self,
@@ -694,7 +720,7 @@ class OccupancyMapper:
             cells = cells[inside]
             if len(cells) == 0:
                 continue
-            centres = cell_to_world(cells, self.origin, self.resolution)
+            centres = cell_to_world(cells, self._origin, self.resolution)
             dx, dy = centres[:, 0] - geo.sensor_xy[0], centres[:, 1] - geo.sensor_xy[1]
             l_beam = inverse_sensor_model(np.sqrt(dx * dx + dy * dy), geo.z[k], self.max_range, ism)
             beam = np.where(l_beam == ism.l_occ, _OCC, np.where(l_beam == ism.l_free, _FREE, _NONE))
