@@ -1,4 +1,4 @@
-"""Rigid motions of the plane: the Lie group SE(2) and its algebra se(2).
+r"""Rigid motions of the plane: the Lie group SE(2) and its algebra se(2).
 
 Conventions (the whole package follows them)
 --------------------------------------------
@@ -14,9 +14,9 @@ Conventions (the whole package follows them)
 The exponential map has the closed form
 
 .. math::
-    \\operatorname{Exp}(v_x, v_y, \\omega) =
-    \\bigl(A v_x - B v_y,\\; B v_x + A v_y,\\; \\omega\\bigr),\\quad
-    A = \\frac{\\sin\\omega}{\\omega},\\; B = \\frac{1 - \\cos\\omega}{\\omega},
+    \operatorname{Exp}(v_x, v_y, \omega) =
+    \bigl(A v_x - B v_y,\; B v_x + A v_y,\; \omega\bigr),\quad
+    A = \frac{\sin\omega}{\omega},\; B = \frac{1 - \cos\omega}{\omega},
 
 with Taylor series for ``A`` and ``B`` when ``|omega| < 1e-4`` so that the
 limit ``omega -> 0`` (straight-line motion) is exact to machine precision.
