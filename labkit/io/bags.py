@@ -166,8 +166,16 @@ class _AnySource:
         conns = [c for c in self.reader.connections if c.topic in topics]
         if not conns:  # an empty filter would mean "all topics" to rosbags
             return
+        # A ROS 2 bag may embed definitions for some types only; rosbags then
+        # ignores the default typestore, so standard types fall back to Humble's.
+        known = self.reader.typestore.fielddefs
+        humble = get_typestore(Stores.ROS2_HUMBLE)
         for conn, stamp, raw in self.reader.messages(connections=conns):
-            yield conn.topic, conn.msgtype, stamp, self.reader.deserialize(raw, conn.msgtype)
+            if self.reader.is2 and conn.msgtype not in known:
+                msg = humble.deserialize_cdr(raw, conn.msgtype)
+            else:
+                msg = self.reader.deserialize(raw, conn.msgtype)
+            yield conn.topic, conn.msgtype, stamp, msg
 
 
 def _u32(buf: bytes, pos: int) -> int:
