@@ -67,7 +67,7 @@ from __future__ import annotations
 import shutil
 import struct
 from collections.abc import Collection, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -333,10 +333,8 @@ def _open_source(path: Path) -> Iterator[_Source]:
         with _translated(path):
             yield _AnySource(reader)
     finally:
-        try:
+        with suppress(Exception):  # closing a half-broken reader must not mask the cause
             reader.close()
-        except Exception:  # noqa: S110  # closing a half-broken reader must not mask the cause
-            pass
 
 
 @contextmanager
