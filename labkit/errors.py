@@ -10,6 +10,7 @@ from __future__ import annotations
 
 __all__ = [
     "BagReadError",
+    "BagWriteError",
     "DatasetError",
     "InputError",
     "LabkitError",
@@ -38,6 +39,10 @@ class MapFormatError(LabkitError):
 
 class BagReadError(LabkitError):
     """A ROS bag cannot be read: missing, truncated, corrupt or unsupported."""
+
+
+class BagWriteError(LabkitError):
+    """A ROS bag cannot be written (the partial output is removed)."""
 
 
 class TopicNotFoundError(BagReadError):

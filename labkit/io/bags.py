@@ -92,6 +92,7 @@ from rosbags.typesys.msg import normalize_msgtype
 from labkit._checks import FloatArray
 from labkit.errors import (
     BagReadError,
+    BagWriteError,
     InputError,
     LabkitError,
     ScanFormatError,
@@ -997,7 +998,7 @@ def write_bag(
     InputError
         If ``fmt`` is unknown, ``path`` exists, its folder is missing, its
         suffix does not fit ``fmt``, or stamps do not fit ROS time.
-    LabkitError
+    BagWriteError
         If rosbags fails while writing (the partial output is removed).
     """
     p = Path(path)
@@ -1017,7 +1018,7 @@ def write_bag(
     except Exception as err:
         _remove(p)
         msg = f"cannot write bag {p}: {_describe(err)}"
-        raise LabkitError(msg) from err
+        raise BagWriteError(msg) from err
     return p
 
 
