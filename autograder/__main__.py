@@ -1,0 +1,77 @@
+"""Command line: ``python -m autograder {grade, build-fixtures, judge}``.
+
+``grade SUBMISSIONS --out OUT [--jobs N] [--force]``
+    Grade a folder of submissions into ``OUT/grades.csv`` and
+    ``OUT/feedback/``; re-running skips finished ones unless ``--force``.
+``build-fixtures``
+    Rebuild ``autograder/fixtures`` (known outputs) and
+    ``labkit/checks/public_cases.*`` from labkit's reference implementations.
+``judge``
+    Internal: the nbgrader hook's judge (reads outputs on stdin).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m autograder", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("grade", help="grade a folder of submissions")
+    g.add_argument("submissions", type=Path, help="one folder per student (or nbgrader's "
+                                                  "submitted/<student>/<assignment>/)")
+    g.add_argument("--out", type=Path, required=True, help="output folder")
+    g.add_argument("--jobs", type=int, default=1, help="supervisors in parallel (default 1)")
+    g.add_argument("--force", action="store_true", help="regrade finished submissions too")
+    g.add_argument("--call-seconds", type=float, default=None, help="wall clock per call")
+    g.add_argument("--notebook-seconds", type=float, default=None, help="wall clock per notebook")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b = sub.add_parser("build-fixtures", help="rebuild known outputs and public cases")
+    b.add_argument("--out", type=Path, default=None, help="fixtures folder (default: the kit's)")
+    b.add_argument("--public", type=Path, default=None, help="public cases file (default: "
+                                                             "labkit/checks/public_cases.json)")
+    sub.add_parser("judge", help="internal: score outputs sent by the nbgrader hook")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.command == "grade":
+        from autograder.contract import load_contract
+        from autograder.grader import grade_batch
+        from autograder.supervisor import GradeConfig
+
+        if not args.submissions.is_dir():
+            print(f"error: {args.submissions} is not a folder", file=sys.stderr)
+            return 2
+        over = {k: v for k, v in (("call_seconds", args.call_seconds),
+                                  ("notebook_seconds", args.notebook_seconds)) if v is not None}
+        cfg = GradeConfig.from_contract(load_contract(), **over)
+        csv_path = grade_batch(args.submissions, args.out, jobs=args.jobs, force=args.force,
+                               config=cfg, progress=not args.no_progress)
+        print(f"wrote {csv_path} and {args.out / 'feedback'}")
+        return 0
+    if args.command == "build-fixtures":
+        from autograder.fixtures import FIXTURES_DIR, PUBLIC_PATH, build_fixtures, build_public
+
+        missing: list[str] = []
+        counts = build_fixtures(args.out or FIXTURES_DIR, missing=missing)
+        n_public = build_public(args.public or PUBLIC_PATH, missing=missing)
+        print(f"known outputs: {sum(counts.values())} arrays for {len(counts)} functions; "
+              f"public cases: {n_public}")
+        if missing:
+            print(f"error: no reference implementation importable for "
+                  f"{', '.join(sorted(set(missing)))}", file=sys.stderr)
+            return 1
+        return 0
+    from autograder.judge import main as judge_main
+
+    return judge_main()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,275 @@
+"""Hidden cases of notebook 02_beam_model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autograder.cases import Call, Context, case, gen
+from labkit.checks._compare import Verdict
+from labkit.checks._spec import beam_params, field, grid, lf_params
+
+Z_MAX = 3.5
+
+
+def _integral_verdict(ctx: Context, what: str) -> Verdict:
+    """Midpoint-rule integral of each output row over its z grid must be one."""
+    tol = float(ctx.tolerance.get("atol", 2e-3))
+    z = np.asarray(ctx.calls[0].args[0], dtype=float)
+    h = float(z[1] - z[0])
+    for k, out in enumerate(ctx.outputs):
+        if out.shape != z.shape:
+            return Verdict(False, f"returned shape {out.shape} for {z.shape} ranges")
+        total = float(np.sum(out) * h)
+        if not np.isfinite(total) or abs(total - 1.0) > tol:
+            return Verdict(False, f"{what} integrates to {total:.4g} over [0, z_max] "
+                                  f"(case {k + 1}), not 1 (tolerance {tol:.0e})")
+    return Verdict(True)
+
+
+def _midpoints(n: int = 200_000, z_max: float = Z_MAX) -> np.ndarray:
+    h = z_max / n
+    return (np.arange(n) + 0.5) * h
+
+
+def room_grid() -> dict[str, object]:
+    """A 4.0 x 3.0 m room (0.05 m cells) with a box, origin (-1, -0.5)."""
+    occ = np.zeros((60, 80), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[20:30, 45:52] = True
+    occ[40:43, 10:30] = True
+    data = np.where(occ, 100, 0).astype(np.int8)
+    data[50:55, 60:70] = -1  # an unknown patch: transparent, free of hits
+    return grid(data, 0.05, (-1.0, -0.5, 0.0))
+
+
+# --------------------------------------------------------------------------- beam_endpoints
+
+
+def _beam_poses(seed: int, n: int) -> np.ndarray:
+    g = gen(seed)
+    return np.column_stack([g.uniform(-2, 2, n), g.uniform(-2, 2, n), g.uniform(-np.pi, np.pi, n)])
+
+
+@case("beam_endpoints", "no_offset")
+def _ends_plain() -> list[Call]:
+    g = gen(601)
+    return [Call((_beam_poses(602, 6), g.uniform(0.2, 3.4, 9), np.linspace(-np.pi, np.pi, 9,
+                                                                            endpoint=False),
+                  np.zeros(3)))]
+
+
+@case("beam_endpoints", "sensor_offset")
+def _ends_offset() -> list[Call]:
+    g = gen(603)
+    angles = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    return [Call((_beam_poses(604, 5), g.uniform(0.2, 3.4, 12), angles,
+                  np.array([-0.064, 0.01, np.pi / 2])))]
+
+
+@case("beam_endpoints", "single")
+def _ends_single() -> list[Call]:
+    return [Call((np.array([[0.5, -0.3, 1.0]]), np.array([2.0]), np.array([0.4]),
+                  np.array([0.1, 0.0, np.pi])))]
+
+
+# --------------------------------------------------------------------------- p_hit
+
+
+@case("p_hit", "values")
+def _hit_values() -> list[Call]:
+    z = np.linspace(0.0, Z_MAX, 15)
+    return [Call((z, 1.7, 0.2, Z_MAX)), Call((z, 0.4, 0.05, Z_MAX))]
+
+
+def _hit_integral(ctx: Context) -> Verdict:
+    return _integral_verdict(ctx, "p_hit")
+
+
+@case("p_hit", "normalised", store=False, score=_hit_integral)
+def _hit_norm() -> list[Call]:
+    z = _midpoints()
+    return [Call((z, 3.3, 0.3, Z_MAX)), Call((z, 0.15, 0.25, Z_MAX)), Call((z, 1.5, 0.05, Z_MAX))]
+
+
+@case("p_hit", "outside")
+def _hit_outside() -> list[Call]:
+    return [Call((np.array([-0.1, 3.6, 10.0]), 3.45, 0.2, Z_MAX))]
+
+
+@case("p_hit", "broadcast")
+def _hit_broadcast() -> list[Call]:
+    g = gen(611)
+    return [Call((g.uniform(0, Z_MAX, 7), g.uniform(0.3, 3.2, (4, 7)), 0.1, Z_MAX))]
+
+
+# --------------------------------------------------------------------------- p_short
+
+
+@case("p_short", "values")
+def _short_values() -> list[Call]:
+    z = np.linspace(0.0, Z_MAX, 15)
+    return [Call((z, 2.0, 1.0)), Call((z, 0.8, 3.0))]
+
+
+def _short_integral(ctx: Context) -> Verdict:
+    return _integral_verdict(ctx, "p_short")
+
+
+@case("p_short", "truncated", store=False, score=_short_integral)
+def _short_trunc() -> list[Call]:
+    z = _midpoints()
+    return [Call((z, 1.0, 0.5)), Call((z, 2.5, 2.0))]
+
+
+@case("p_short", "beyond_z_star")
+def _short_beyond() -> list[Call]:
+    return [Call((np.array([1.21, 2.0, 3.4, -0.1]), 1.2, 1.5))]
+
+
+@case("p_short", "broadcast")
+def _short_broadcast() -> list[Call]:
+    g = gen(621)
+    return [Call((g.uniform(0, Z_MAX, 6), g.uniform(0.5, 3.0, (3, 6)), 0.7))]
+
+
+# --------------------------------------------------------------------------- p_max, p_rand
+
+
+@case("p_max", "values")
+def _max_values() -> list[Call]:
+    z = np.array([0.0, 1.0, Z_MAX - 0.03, Z_MAX - 0.015, Z_MAX - 0.001, Z_MAX, Z_MAX + 0.1])
+    return [Call((z, Z_MAX, 0.02)), Call((np.array([4.9, 5.0, 4.0]), 5.0, 0.2))]
+
+
+def _max_integral(ctx: Context) -> Verdict:
+    return _integral_verdict(ctx, "p_max")
+
+
+@case("p_max", "normalised", store=False, score=_max_integral)
+def _max_norm() -> list[Call]:
+    return [Call((_midpoints(), Z_MAX, 0.02)), Call((_midpoints(), Z_MAX, 0.1))]
+
+
+@case("p_rand", "values")
+def _rand_values() -> list[Call]:
+    return [Call((np.array([0.0, 0.5, 2.0, 3.49, -0.2, 3.7]), Z_MAX)),
+            Call((np.array([1.0, 7.9, 8.5]), 8.0))]
+
+
+def _rand_integral(ctx: Context) -> Verdict:
+    return _integral_verdict(ctx, "p_rand")
+
+
+@case("p_rand", "normalised", store=False, score=_rand_integral)
+def _rand_norm() -> list[Call]:
+    return [Call((_midpoints(), Z_MAX))]
+
+
+# --------------------------------------------------------------------------- beam_mixture
+
+
+@case("beam_mixture", "default_params")
+def _mix_default() -> list[Call]:
+    z = np.linspace(0.05, Z_MAX, 12)
+    return [Call((z, 1.3, beam_params())), Call((np.array([Z_MAX, 0.3, 2.9]), 2.9, beam_params()))]
+
+
+@case("beam_mixture", "custom_params")
+def _mix_custom() -> list[Call]:
+    p = beam_params(w_hit=0.6, w_short=0.2, w_max=0.1, w_rand=0.1, sigma_hit=0.1,
+                    lambda_short=2.0, z_max=4.0, max_width=0.05)
+    g = gen(631)
+    return [Call((g.uniform(0, 4.0, 8), g.uniform(0.5, 3.9, (3, 8)), p))]
+
+
+def _mix_integral(ctx: Context) -> Verdict:
+    return _integral_verdict(ctx, "the mixture")
+
+
+@case("beam_mixture", "normalised", store=False, score=_mix_integral)
+def _mix_norm() -> list[Call]:
+    return [Call((_midpoints(), 2.2, beam_params())), Call((_midpoints(), 0.6, beam_params()))]
+
+
+# --------------------------------------------------------------------------- scan_log_likelihood
+
+
+def _scan(seed: int, k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    g = gen(seed)
+    z_star = g.uniform(0.3, Z_MAX, (n, k))
+    z = np.clip(z_star[0] + g.normal(0, 0.05, k), 0.13, Z_MAX)
+    return z, z_star
+
+
+@case("scan_log_likelihood", "values")
+def _sll_values() -> list[Call]:
+    z, zs = _scan(641, 24, 5)
+    return [Call((z, zs, beam_params()))]
+
+
+@case("scan_log_likelihood", "invalid_beams")
+def _sll_invalid() -> list[Call]:
+    z, zs = _scan(642, 10, 4)
+    z[[1, 3, 5, 7, 9]] = [np.nan, 0.0, np.inf, 0.05, 3.6]
+    return [Call((z, zs, beam_params()))]
+
+
+@case("scan_log_likelihood", "all_invalid")
+def _sll_all_invalid() -> list[Call]:
+    zs = gen(643).uniform(0.3, 3.0, (3, 4))
+    return [Call((np.array([np.nan, 0.0, np.inf, 0.01]), zs, beam_params()))]
+
+
+@case("scan_log_likelihood", "max_range")
+def _sll_max_range() -> list[Call]:
+    z, zs = _scan(644, 8, 3)
+    z[[0, 4]] = Z_MAX
+    zs[:, 4] = Z_MAX
+    return [Call((z, zs, beam_params()))]
+
+
+@case("scan_log_likelihood", "single_particle")
+def _sll_single() -> list[Call]:
+    z, zs = _scan(645, 6, 1)
+    return [Call((z, zs, beam_params(sigma_hit=0.1, w_hit=0.7, w_short=0.2)))]
+
+
+# --------------------------------------------------------------------------- likelihood field
+
+
+def _lf_scan(seed: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    g = gen(seed)
+    return g.uniform(0.2, 3.0, k), np.linspace(-np.pi, np.pi, k, endpoint=False)
+
+
+def _room_poses(seed: int, n: int) -> np.ndarray:
+    g = gen(seed)
+    return np.column_stack([g.uniform(-0.7, 2.7, n), g.uniform(-0.2, 2.3, n),
+                            g.uniform(-np.pi, np.pi, n)])
+
+
+@case("likelihood_field_log_likelihood", "values")
+def _lf_values() -> list[Call]:
+    z, a = _lf_scan(651, 16)
+    return [Call((_room_poses(652, 6), z, a, field(room_grid()), lf_params()))]
+
+
+@case("likelihood_field_log_likelihood", "max_range_skipped")
+def _lf_max() -> list[Call]:
+    z, a = _lf_scan(653, 12)
+    z[[2, 5, 8]] = [Z_MAX, np.nan, 0.0]
+    return [Call((_room_poses(654, 4), z, a, field(room_grid()), lf_params()))]
+
+
+@case("likelihood_field_log_likelihood", "off_map")
+def _lf_off_map() -> list[Call]:
+    z, a = _lf_scan(655, 8)
+    poses = np.array([[-0.9, -0.4, np.pi], [2.9, 2.4, 0.3], [1.0, 1.0, 0.0]])
+    return [Call((poses, z + 1.0, a, field(room_grid(), 1.5), lf_params(sigma_hit=0.2)))]
+
+
+@case("likelihood_field_log_likelihood", "sensor_offset")
+def _lf_offset() -> list[Call]:
+    z, a = _lf_scan(656, 10)
+    return [Call((_room_poses(657, 5), z, a, field(room_grid()), lf_params()),
+                 {"sensor_offset": np.array([-0.05, 0.02, np.pi / 2])})]

@@ -1,0 +1,318 @@
+"""Hidden cases of notebook 05_mcl."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from autograder.cases import Call, Context, case, gen
+from autograder.cases._util import ALPHA, binom_interval, hoeffding, wrap
+from autograder.cases.beam import room_grid
+from labkit.checks._compare import Verdict
+from labkit.checks._spec import beam_params, grid, mcl_params, raycaster, rng
+
+# --------------------------------------------------------------------------- initialize_particles_uniform
+
+_N_INIT = 20000
+_INIT_RES = 0.2
+_INIT_ORIGIN = (-1.3, 0.7, 0.0)
+
+
+def _init_data() -> np.ndarray:
+    data = np.full((5, 7), 100, dtype=np.int8)
+    data[1:4, 1:6] = 0
+    data[2, 3] = 100
+    data[1, 5] = -1
+    data[3, 1] = 10  # low occupancy: free
+    data[3, 2] = 50  # in between: neither free nor occupied
+    return data
+
+
+def _cells(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    u = (out[:, 0] - _INIT_ORIGIN[0]) / _INIT_RES
+    v = (out[:, 1] - _INIT_ORIGIN[1]) / _INIT_RES
+    col, row = np.floor(u).astype(int), np.floor(v).astype(int)
+    return row, col, u - col, v - row
+
+
+def _init_shape(ctx: Context, n: int) -> Verdict | None:
+    out = ctx.outputs[0]
+    if out.shape != (n, 3) or not np.all(np.isfinite(out)):
+        return Verdict(False, f"expected a finite ({n}, 3) array, got shape {out.shape}")
+    return None
+
+
+def _free_mask() -> np.ndarray:
+    d = _init_data()
+    return (d >= 0) & (d <= 19)
+
+
+def _in_free_score(ctx: Context) -> Verdict:
+    bad = _init_shape(ctx, _N_INIT)
+    if bad:
+        return bad
+    row, col, _, _ = _cells(ctx.outputs[0])
+    h, w = _init_data().shape
+    inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
+    ok = np.zeros_like(inside)
+    ok[inside] = _free_mask()[row[inside], col[inside]]
+    if np.all(ok):
+        return Verdict(True)
+    n_bad = int(np.sum(~ok))
+    where = "outside the map" if np.any(~inside) else "in occupied or unknown cells"
+    return Verdict(False, f"{n_bad} of {_N_INIT} particles are {where} (mind the map origin "
+                          f"and the [row, col] = [y, x] convention)")
+
+
+def _uniform_score(ctx: Context) -> Verdict:
+    bad = _init_shape(ctx, _N_INIT)
+    if bad:
+        return bad
+    out = ctx.outputs[0]
+    row, col, fu, fv = _cells(out)
+    free = np.argwhere(_free_mask())
+    n_tests = len(free) + 8
+    a = ALPHA / n_tests
+    counts = np.array([np.sum((row == r) & (col == c)) for r, c in free])
+    lo, hi = binom_interval(_N_INIT, 1.0 / len(free), a)
+    if np.any((counts < lo) | (counts > hi)):
+        return Verdict(False, f"free cells are not equally likely: counts per cell range "
+                              f"{counts.min()}..{counts.max()}, expected about "
+                              f"{_N_INIT / len(free):.0f} each")
+    theta = out[:, 2]
+    tests = [
+        (fu.mean(), 0.5, 1.0, "the x offset inside a cell"),
+        (fv.mean(), 0.5, 1.0, "the y offset inside a cell"),
+        (np.mean((fu - 0.5) ** 2), 1 / 12, 0.25, "the spread of the x offset inside a cell"),
+        (np.mean((fv - 0.5) ** 2), 1 / 12, 0.25, "the spread of the y offset inside a cell"),
+        (np.mean(np.cos(theta)), 0.0, 2.0, "the heading (mean cos)"),
+        (np.mean(np.sin(theta)), 0.0, 2.0, "the heading (mean sin)"),
+        (np.mean(theta), 0.0, 2 * np.pi, "the heading (mean)"),
+        (np.mean(theta**2), np.pi**2 / 3, np.pi**2, "the heading (spread)"),
+    ]
+    for value, target, width, what in tests:
+        if abs(value - target) > hoeffding(_N_INIT, width, a):
+            return Verdict(False, f"{what} is not uniform: statistic {value:.4g}, "
+                                  f"expected {target:.4g}")
+    return Verdict(True)
+
+
+def _init_call(seed: int, n: int = _N_INIT) -> Call:
+    return Call((grid(_init_data(), _INIT_RES, _INIT_ORIGIN), n, rng(seed)))
+
+
+@case("initialize_particles_uniform", "in_free_space", store=False, score=_in_free_score)
+def _init_free() -> list[Call]:
+    return [_init_call(1001)]
+
+
+@case("initialize_particles_uniform", "uniform", store=False, score=_uniform_score)
+def _init_uniform() -> list[Call]:
+    return [_init_call(1002)]
+
+
+def _single_score(ctx: Context) -> Verdict:
+    bad = _init_shape(ctx, 1)
+    if bad:
+        return bad
+    row, col, _, _ = _cells(ctx.outputs[0])
+    if _free_mask()[row[0], col[0]] if 0 <= row[0] < 5 and 0 <= col[0] < 7 else False:
+        return Verdict(True)
+    return Verdict(False, "the single particle is not in a free cell")
+
+
+@case("initialize_particles_uniform", "single_particle", store=False, score=_single_score)
+def _init_single() -> list[Call]:
+    return [_init_call(1003, 1)]
+
+
+def _heading_range(ctx: Context) -> Verdict:
+    bad = _init_shape(ctx, 500)
+    if bad:
+        return bad
+    t = ctx.outputs[0][:, 2]
+    if np.all((t >= -np.pi) & (t <= np.pi)):
+        return Verdict(True)
+    return Verdict(False, f"headings outside [-pi, pi): range {t.min():.3g}..{t.max():.3g}")
+
+
+@case("initialize_particles_uniform", "heading_range", store=False, score=_heading_range)
+def _init_heading() -> list[Call]:
+    return [_init_call(1004, 500)]
+
+
+# --------------------------------------------------------------------------- estimate_pose
+
+
+def _cloud(seed: int, n: int, centre: tuple[float, float, float], sd: float) -> np.ndarray:
+    g = gen(seed)
+    p = np.asarray(centre) + g.normal(0, sd, (n, 3))
+    p[:, 2] = wrap(p[:, 2])
+    return p
+
+
+@case("estimate_pose", "values")
+def _est_values() -> list[Call]:
+    w = gen(1101).random(30)
+    return [Call((_cloud(1102, 30, (1.0, -2.0, 0.7), 0.4), w / w.sum()))]
+
+
+@case("estimate_pose", "wraparound")
+def _est_wrap() -> list[Call]:
+    n = 40
+    return [Call((_cloud(1103, n, (0.5, 0.5, np.pi - 0.05), 0.2), np.full(n, 1 / n))),
+            Call((np.array([[0.0, 0.0, np.pi - 0.1], [2.0, 0.0, -np.pi + 0.1]]),
+                  np.array([0.5, 0.5])))]
+
+
+@case("estimate_pose", "weighted")
+def _est_weighted() -> list[Call]:
+    p = np.array([[0.0, 0.0, 0.0], [4.0, 2.0, 1.5], [1.0, 1.0, -1.0]])
+    return [Call((p, np.array([0.7, 0.2, 0.1]))), Call((p, np.array([0.0, 1.0, 0.0])))]
+
+
+@case("estimate_pose", "single_particle")
+def _est_single() -> list[Call]:
+    return [Call((np.array([[3.0, -1.0, -2.9]]), np.array([1.0])))]
+
+
+# --------------------------------------------------------------------------- mcl_step
+
+_N_MCL = 2000
+_ANGLES = np.linspace(-np.pi, np.pi, 36, endpoint=False)
+_TINY = 1e-14 * np.eye(3)
+_TWIST = np.array([0.2, 0.0, 0.3])
+_DT = 0.5
+
+
+def _rc() -> dict[str, Any]:
+    return raycaster(room_grid(), 3.5)
+
+
+def _cast(sensor_poses: np.ndarray) -> np.ndarray:
+    """Expected ranges ``(N, K)`` on the room map (labkit's reference raycaster; trusted)."""
+    from labkit.checks._spec import decode, encode
+
+    spec, arrays = encode(_rc())
+    return np.asarray(decode(spec, arrays).cast(np.atleast_2d(sensor_poses), _ANGLES))
+
+
+def _true_scan(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Ranges seen from ``pose`` after the motion, with the laser at ``offset`` (an input)."""
+    from labkit.motion import propagate
+
+    moved = propagate(pose, _TWIST, _DT)
+    c, s = np.cos(moved[2]), np.sin(moved[2])
+    sensor = moved + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1],
+                               offset[2]])
+    return _cast(sensor)[0]
+
+
+def _step_call(particles: np.ndarray, z: np.ndarray, offset: Any, seed: int,
+               cov: np.ndarray = _TINY, sigma_hit: float = 0.05) -> Call:
+    params = mcl_params(cov, beam_params(sigma_hit=sigma_hit), np.asarray(offset, float))
+    return Call((particles, _TWIST, _DT, z, _ANGLES, _rc(), params, rng(seed)))
+
+
+_TRUE = np.array([0.2, 0.3, 0.4])
+_WRONG = np.array([2.2, 1.8, -2.0])
+
+
+@case("mcl_step", "noise_free_motion")
+def _mcl_motion() -> list[Call]:
+    p = np.tile(_TRUE, (_N_MCL, 1))
+    return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 11)]
+
+
+@case("mcl_step", "selects_true_pose")
+def _mcl_select() -> list[Call]:
+    p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
+    return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12)]
+
+
+_OFFSET = np.array([0.3, 0.0, np.pi])
+
+
+@case("mcl_step", "sensor_offset")
+def _mcl_offset() -> list[Call]:
+    c, s = np.cos(_TRUE[2]), np.sin(_TRUE[2])
+    decoy = _TRUE + np.array([c * _OFFSET[0], s * _OFFSET[0], 0.0])
+    decoy[2] = wrap(decoy[2] + _OFFSET[2])
+    p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(decoy, (_N_MCL // 2, 1))])
+    return [_step_call(p, _true_scan(_TRUE, _OFFSET), _OFFSET, 13)]
+
+
+_SHIFTS = np.array([0.0, 0.03, 0.06, 0.09])
+_BASE = np.array([2.0, 0.2, 0.0])
+
+
+def _cluster_poses() -> np.ndarray:
+    return np.array([_BASE - [s, 0.0, 0.0] for s in _SHIFTS])
+
+
+def _cluster_particles(sizes: list[int]) -> np.ndarray:
+    return np.vstack([np.tile(c, (k, 1)) for c, k in zip(_cluster_poses(), sizes, strict=True)])
+
+
+def _one_beam_scan() -> np.ndarray:
+    z = np.full(_ANGLES.shape, np.nan)
+    z[18] = _true_scan(_BASE, np.zeros(3))[18]  # the beam straight ahead (angle 0)
+    return z
+
+
+def _cluster_expect(calls: list[Call]) -> list[np.ndarray]:
+    """Propagated cluster poses and their resampling probabilities (reference code)."""
+    from labkit.sensor import scan_log_likelihood
+
+    from labkit.checks._spec import decode, encode
+    from labkit.motion import propagate
+
+    out: list[np.ndarray] = []
+    for call in calls:
+        particles, z = call.args[0], call.args[3]
+        spec, arrays = encode(call.args[6])
+        beam = decode(spec, arrays).beam
+        centres = propagate(_cluster_poses(), _TWIST, _DT)
+        sizes = np.array([np.sum(np.all(particles == c, axis=1)) for c in _cluster_poses()])
+        ll = scan_log_likelihood(z, _cast(centres), beam)
+        q = sizes * np.exp(ll - ll.max())
+        out.append(np.column_stack([centres, q / q.sum()]))
+    return out
+
+
+def _cluster_score(ctx: Context) -> Verdict:
+    for k, (out, exp) in enumerate(zip(ctx.outputs, ctx.expected, strict=True)):
+        if out.shape != (_N_MCL, 3) or not np.all(np.isfinite(out)):
+            return Verdict(False, f"expected a finite ({_N_MCL}, 3) array, got {out.shape}")
+        centres, q = exp[:, :3], exp[:, 3]
+        d = np.abs(out[:, None, :] - centres[None, :, :])
+        d[..., 2] = np.abs(wrap(d[..., 2]))
+        dist = d.max(axis=2)
+        nearest = np.argmin(dist, axis=1)
+        if np.any(dist[np.arange(_N_MCL), nearest] > 1e-4):
+            return Verdict(False, "particles are not where the motion model (almost no noise) "
+                                  "puts them")
+        counts = np.bincount(nearest, minlength=len(q))
+        lo, hi = binom_interval(_N_MCL, q, ALPHA / (len(q) * len(ctx.outputs)))
+        bad = (counts < lo) | (counts > hi)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            return Verdict(False, f"call {k + 1}: cluster {i} resampled {counts[i]} times, "
+                                  f"expected about {_N_MCL * q[i]:.0f} from its weight "
+                                  f"(outside binomial bounds)")
+    return Verdict(True)
+
+
+@case("mcl_step", "weights_proportional", score=_cluster_score, expect=_cluster_expect)
+def _mcl_clusters() -> list[Call]:
+    p = _cluster_particles([500, 500, 500, 500])
+    return [_step_call(p, _one_beam_scan(), np.zeros(3), 14 + k, sigma_hit=0.1) for k in range(2)]
+
+
+@case("mcl_step", "invalid_scan", score=_cluster_score, expect=_cluster_expect)
+def _mcl_invalid() -> list[Call]:
+    p = _cluster_particles([1000, 500, 300, 200])
+    z = np.full(_ANGLES.shape, np.nan)
+    z[::3] = 0.0
+    return [_step_call(p, z, np.zeros(3), 16, sigma_hit=0.1)]

@@ -1,0 +1,242 @@
+"""Hidden cases of notebook 04_resampling."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autograder.cases import Call, Context, case, gen
+from autograder.cases._util import ALPHA, binom_interval
+from labkit.checks._compare import Verdict
+from labkit.checks._spec import rng
+
+
+def _weights(seed: int, n: int, skew: float = 1.0) -> np.ndarray:
+    w = gen(seed).gamma(skew, 1.0, n)
+    return w / w.sum()
+
+
+# --------------------------------------------------------------------------- log_sum_exp
+
+
+@case("log_sum_exp", "values")
+def _lse_values() -> list[Call]:
+    g = gen(801)
+    return [Call((g.normal(0, 3, 20),)), Call((np.array([0.5, -1.0, 2.0]),))]
+
+
+@case("log_sum_exp", "underflow")
+def _lse_underflow() -> list[Call]:
+    g = gen(802)
+    return [Call((-1e4 + g.normal(0, 2, 30),)), Call((1e3 + g.normal(0, 1, 5),))]
+
+
+@case("log_sum_exp", "one_finite")
+def _lse_one_finite() -> list[Call]:
+    return [Call((np.array([-np.inf, -np.inf, -3.5, -np.inf]),)), Call((np.array([7.25]),))]
+
+
+def _shift_score(ctx: Context) -> Verdict:
+    a, b = (float(o.reshape(-1)[0]) if o.size == 1 else np.nan for o in ctx.outputs)
+    shift = 5000.0
+    if np.isfinite(a) and np.isfinite(b) and abs((b - a) - shift) <= 1e-9 * shift:
+        return Verdict(True)
+    return Verdict(False, f"LSE(l + c) - LSE(l) should be c = {shift:g}, got {b - a:.6g}")
+
+
+@case("log_sum_exp", "shift", store=False, score=_shift_score)
+def _lse_shift() -> list[Call]:
+    lw = gen(803).normal(-800.0, 5.0, 12)
+    return [Call((lw,)), Call((lw + 5000.0,))]
+
+
+# --------------------------------------------------------------------------- normalize_log_weights
+
+
+@case("normalize_log_weights", "values")
+def _nlw_values() -> list[Call]:
+    return [Call((gen(811).normal(0, 2, 15),))]
+
+
+@case("normalize_log_weights", "underflow")
+def _nlw_underflow() -> list[Call]:
+    return [Call((-1e4 + gen(812).normal(0, 3, 25),)), Call((-745.0 - np.arange(5.0),))]
+
+
+@case("normalize_log_weights", "one_finite")
+def _nlw_one_finite() -> list[Call]:
+    return [Call((np.array([-np.inf, -20000.0, -np.inf]),)), Call((np.array([3.0]),))]
+
+
+@case("normalize_log_weights", "all_minus_inf", store=False, expect_error="ValueError")
+def _nlw_all_inf() -> list[Call]:
+    return [Call((np.full(4, -np.inf),))]
+
+
+def _sums_to_one(ctx: Context) -> Verdict:
+    for out in ctx.outputs:
+        total = float(np.sum(out))
+        if not np.all(out >= 0) or abs(total - 1.0) > 1e-12:
+            return Verdict(False, f"weights sum to {total:.15g} (or some are negative), not 1")
+    return Verdict(True)
+
+
+@case("normalize_log_weights", "sums_to_one", store=False, score=_sums_to_one)
+def _nlw_sum() -> list[Call]:
+    g = gen(813)
+    return [Call((g.normal(-300, 50, 1000),)), Call((g.normal(50, 20, 300),))]
+
+
+# --------------------------------------------------------------------------- effective_sample_size
+
+
+@case("effective_sample_size", "values")
+def _ess_values() -> list[Call]:
+    return [Call((_weights(821, 40, 0.5),)), Call((np.array([0.5, 0.25, 0.25]),))]
+
+
+@case("effective_sample_size", "extremes")
+def _ess_extremes() -> list[Call]:
+    return [Call((np.full(64, 1 / 64),)), Call((np.eye(10)[3],)), Call((np.array([1.0]),))]
+
+
+# --------------------------------------------------------------------------- multinomial_resample
+
+
+@case("multinomial_resample", "sorted_u")
+def _mr_sorted() -> list[Call]:
+    w = _weights(831, 12)
+    return [Call((w, np.sort(gen(832).random(12))))]
+
+
+@case("multinomial_resample", "unsorted_u")
+def _mr_unsorted() -> list[Call]:
+    w = _weights(833, 9)
+    return [Call((w, gen(834).random(20)))]
+
+
+@case("multinomial_resample", "zero_weights")
+def _mr_zero() -> list[Call]:
+    w = np.array([0.0, 0.3, 0.0, 0.0, 0.7, 0.0])
+    return [Call((w, np.array([1e-9, 0.05, 0.2999, 0.31, 0.6, 0.9999])))]
+
+
+@case("multinomial_resample", "single_particle")
+def _mr_single() -> list[Call]:
+    return [Call((np.array([1.0]), np.array([0.1, 0.7, 0.0])))]
+
+
+# --------------------------------------------------------------------------- systematic_resample
+
+
+@case("systematic_resample", "values")
+def _sr_values() -> list[Call]:
+    return [Call((_weights(841, 15), 0.37)), Call((_weights(842, 8, 0.3), 0.9))]
+
+
+@case("systematic_resample", "zero_weights")
+def _sr_zero() -> list[Call]:
+    return [Call((np.array([0.0, 0.5, 0.0, 0.25, 0.25, 0.0]), 0.01)),
+            Call((np.array([0.0, 0.5, 0.0, 0.25, 0.25, 0.0]), 0.999))]
+
+
+@case("systematic_resample", "one_hot")
+def _sr_one_hot() -> list[Call]:
+    return [Call((np.eye(7)[4], 0.5)), Call((np.array([1.0]), 0.2))]
+
+
+def _floor_ceil_score(ctx: Context) -> Verdict:
+    for call, out in zip(ctx.calls, ctx.outputs, strict=True):
+        w = call.args[0]
+        n = w.shape[0]
+        if out.shape != (n,) or out.dtype.kind not in "iu" or np.any((out < 0) | (out >= n)):
+            return Verdict(False, f"expected {n} integer indices in [0, {n}), got shape "
+                                  f"{out.shape} dtype {out.dtype}")
+        counts = np.bincount(out, minlength=n)
+        lo, hi = np.floor(n * w - 1e-9), np.ceil(n * w + 1e-9)
+        if np.any((counts < lo) | (counts > hi)):
+            k = int(np.argmax((counts < lo) | (counts > hi)))
+            return Verdict(False, f"particle {k} copied {counts[k]} times; low-variance "
+                                  f"resampling copies it floor(N w) or ceil(N w) times")
+    return Verdict(True)
+
+
+@case("systematic_resample", "low_variance", store=False, score=_floor_ceil_score)
+def _sr_low_var() -> list[Call]:
+    g = gen(843)
+    return [Call((_weights(844 + k, 200, 0.7), float(g.random()))) for k in range(5)]
+
+
+# --------------------------------------------------------------------------- resample
+
+_N_RES = 2000
+
+
+def _stat_weights() -> np.ndarray:
+    w = np.zeros(_N_RES)
+    w[:10] = [0.3, 0.15, 0.1, 0.08, 0.05, 0.04, 0.03, 0.02, 0.02, 0.01]
+    w[10:] = (1.0 - w[:10].sum()) / (_N_RES - 10)
+    return w
+
+
+def _binomial_counts(ctx: Context) -> Verdict:
+    w = _stat_weights()
+    head = 10
+    for k, out in enumerate(ctx.outputs):
+        if out.shape != (_N_RES,) or out.dtype.kind not in "iu":
+            return Verdict(False, f"expected {_N_RES} integer indices, got shape {out.shape} "
+                                  f"dtype {out.dtype}")
+        if np.any((out < 0) | (out >= _N_RES)):
+            return Verdict(False, "indices outside [0, N)")
+        counts = np.bincount(out, minlength=_N_RES)
+        groups = np.append(counts[:head], counts[head:].sum())
+        probs = np.append(w[:head], w[head:].sum())
+        lo, hi = binom_interval(_N_RES, probs, ALPHA / (len(ctx.outputs) * (head + 1)))
+        bad = (groups < lo) | (groups > hi)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            who = f"particle {i}" if i < head else "the low-weight particles"
+            return Verdict(False, f"call {k + 1}: {who} drawn {groups[i]} times, expected "
+                                  f"about N w = {_N_RES * probs[i]:.0f} (outside binomial bounds)")
+    return Verdict(True)
+
+
+@case("resample", "counts_default", store=False, score=_binomial_counts)
+def _res_default() -> list[Call]:
+    return [Call((_stat_weights(), rng(900 + k))) for k in range(3)]
+
+
+@case("resample", "counts_multinomial", store=False, score=_binomial_counts)
+def _res_multinomial() -> list[Call]:
+    return [Call((_stat_weights(), rng(910 + k), "multinomial")) for k in range(3)]
+
+
+def _same_seed(ctx: Context) -> Verdict:
+    for a, b in zip(ctx.outputs[::2], ctx.outputs[1::2], strict=True):
+        if a.shape != b.shape or not np.array_equal(a, b):
+            return Verdict(False, "two generators with the same seed gave different indices "
+                                  "(draw the uniforms from the rng argument)")
+    return Verdict(True)
+
+
+@case("resample", "seeded", store=False, score=_same_seed)
+def _res_seeded() -> list[Call]:
+    w = _weights(920, 300)
+    out: list[Call] = []
+    for seed in (1, 2, 3):
+        out += [Call((w, rng(seed))), Call((w, rng(seed)))]
+    return out
+
+
+@case("resample", "one_hot")
+def _res_one_hot() -> list[Call]:
+    return [Call((np.eye(9)[6], rng(5))), Call((np.eye(5)[0], rng(6), "multinomial")),
+            Call((np.array([1.0]), rng(7)))]
+
+
+def _low_variance_default(ctx: Context) -> Verdict:
+    return _floor_ceil_score(ctx)
+
+
+@case("resample", "systematic_default", store=False, score=_low_variance_default)
+def _res_sys_default() -> list[Call]:
+    return [Call((_weights(930 + k, 150, 0.6), rng(940 + k))) for k in range(4)]

@@ -1,0 +1,118 @@
+"""The grading contract (``contract.json``): graded functions, their points and checks.
+
+``contract.json`` is the one authoritative list. Each function has its
+notebook (assignment id), the labkit module holding its reference, a
+signature line, its points (the sum of its checks' points) and its checks;
+each check has an ``id``, a ``kind`` (exact / edge / invariant /
+statistical), ``points``, an optional ``tolerance`` (``atol``, ``rtol``,
+``angles``: indices of the last axis compared as wrapped angles, or
+``exact``) and a ``description`` that is safe to show to students.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["CONTRACT_PATH", "CheckSpec", "Contract", "FunctionSpec", "load_contract"]
+
+CONTRACT_PATH = Path(__file__).with_name("contract.json")
+KINDS = ("exact", "edge", "invariant", "statistical")
+
+
+@dataclass(frozen=True)
+class CheckSpec:
+    """One check of a graded function."""
+
+    id: str
+    kind: str
+    points: float
+    description: str
+    tolerance: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class FunctionSpec:
+    """One graded function."""
+
+    name: str
+    notebook: str
+    reference: str
+    signature: str
+    points: float
+    checks: tuple[CheckSpec, ...]
+
+
+@dataclass(frozen=True)
+class Contract:
+    """The whole contract."""
+
+    notebooks: tuple[str, ...]
+    functions: tuple[FunctionSpec, ...]
+    limits: dict[str, float]
+    raw: dict[str, Any]
+
+    def function(self, name: str) -> FunctionSpec:
+        """The function called ``name`` (KeyError if it is not graded)."""
+        for f in self.functions:
+            if f.name == name:
+                return f
+        raise KeyError(name)
+
+    def of_notebook(self, notebook: str) -> tuple[FunctionSpec, ...]:
+        """Graded functions of one notebook, in contract order."""
+        return tuple(f for f in self.functions if f.notebook == notebook)
+
+    @property
+    def graded_names(self) -> frozenset[str]:
+        """Names of every graded function."""
+        return frozenset(f.name for f in self.functions)
+
+
+def _check(raw: dict[str, Any], where: str) -> CheckSpec:
+    spec = CheckSpec(
+        id=str(raw["id"]),
+        kind=str(raw["kind"]),
+        points=float(raw["points"]),
+        description=str(raw["description"]),
+        tolerance=dict(raw.get("tolerance") or {}),
+    )
+    if spec.kind not in KINDS:
+        msg = f"{where}: check {spec.id!r} has kind {spec.kind!r}, expected one of {KINDS}"
+        raise ValueError(msg)
+    return spec
+
+
+def parse_contract(raw: dict[str, Any]) -> Contract:
+    """Build and validate a :class:`Contract` from its JSON data."""
+    notebooks = tuple(raw["notebooks"])
+    functions = []
+    for f in raw["functions"]:
+        checks = tuple(_check(c, f["name"]) for c in f["checks"])
+        spec = FunctionSpec(f["name"], f["notebook"], f["reference"], f["signature"],
+                            float(f["points"]), checks)
+        if spec.notebook not in notebooks:
+            msg = f"{spec.name}: notebook {spec.notebook!r} is not in {notebooks}"
+            raise ValueError(msg)
+        if abs(spec.points - sum(c.points for c in checks)) > 1e-9:
+            msg = f"{spec.name}: points {spec.points} differ from the sum of its checks"
+            raise ValueError(msg)
+        if len({c.id for c in checks}) != len(checks):
+            msg = f"{spec.name}: duplicate check ids"
+            raise ValueError(msg)
+        functions.append(spec)
+    if len({f.name for f in functions}) != len(functions):
+        msg = "a graded function is listed twice"
+        raise ValueError(msg)
+    limits = {k: float(v) for k, v in raw.get("limits", {}).items()}
+    return Contract(notebooks, tuple(functions), limits, raw)
+
+
+@functools.cache
+def load_contract(path: str | None = None) -> Contract:
+    """Read and validate ``contract.json`` (cached)."""
+    p = Path(path) if path else CONTRACT_PATH
+    return parse_contract(json.loads(p.read_text(encoding="utf-8")))

@@ -1,0 +1,293 @@
+"""Grading a folder of submissions: discovery, a pool of supervisors, resumable results.
+
+Layouts accepted for ``SUBMISSIONS``:
+
+* ``SUBMISSIONS/<student>/<notebook>.ipynb`` (one folder per student);
+* nbgrader's ``SUBMISSIONS/<student>/<assignment>/<notebook>.ipynb``, also
+  when ``SUBMISSIONS`` is a course root holding ``submitted/``.
+
+A grading *unit* is one (student, assignment). Its result goes to
+``OUT/results/<student>/<assignment>.json`` by write-then-rename, so a killed
+grader never leaves a half-written result, and a re-run skips every unit
+whose result matches the same notebook file (sha256) and the same contract
+and known outputs, unless ``force``. At the end ``OUT/grades.csv`` (student,
+notebook, function, points, max_points) and ``OUT/feedback/<student>.md``
+are rebuilt from all results, also atomically.
+
+Units run in a process pool of supervisors (:mod:`autograder.supervisor`);
+each supervisor starts its own sandboxed workers.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import multiprocessing
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from autograder.contract import Contract, load_contract
+from autograder.notebook import NotebookFormatError, detect_notebook, read_notebook
+from autograder.scoring import FunctionResult, failed
+
+__all__ = ["Unit", "discover", "grade_batch", "grade_unit", "write_reports"]
+
+_FIXTURES_CACHE: dict[str, Any] = {}
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One student's one assignment; ``path`` is None when it was not submitted."""
+
+    student: str
+    notebook: str
+    path: str | None
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# --------------------------------------------------------------------------- discovery
+
+
+def _student_dirs(root: Path) -> list[Path]:
+    if (root / "submitted").is_dir():
+        root = root / "submitted"
+    return sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+def _notebook_files(student_dir: Path) -> list[Path]:
+    files = [p for p in student_dir.rglob("*.ipynb")
+             if ".ipynb_checkpoints" not in p.parts and len(p.relative_to(student_dir).parts) <= 2]
+    return sorted(files)
+
+
+def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list[str]]]:
+    """Every (student, assignment) unit under ``root``, and notes per student."""
+    by_function = {f.name: f.notebook for f in contract.functions}
+    units: list[Unit] = []
+    notes: dict[str, list[str]] = {}
+    for sdir in _student_dirs(root):
+        found: dict[str, Path] = {}
+        for path in _notebook_files(sdir):
+            try:
+                grade_ids = read_notebook(path, contract.graded_names).grade_ids
+            except NotebookFormatError:
+                grade_ids = []
+            nb = detect_notebook(path, grade_ids, by_function, contract.notebooks)
+            if nb is None:
+                notes.setdefault(sdir.name, []).append(f"{path.name}: not one of the "
+                                                        "assignments, ignored")
+            elif nb in found and found[nb].stem == nb:
+                notes.setdefault(sdir.name, []).append(f"{path.name}: another copy of {nb}, "
+                                                        f"ignored (graded {found[nb].name})")
+            else:
+                found[nb] = path
+        for nb in contract.notebooks:
+            units.append(Unit(sdir.name, nb, str(found[nb]) if nb in found else None))
+    return units, notes
+
+
+# --------------------------------------------------------------------------- one unit
+
+
+def _sha256(path: str | None) -> str:
+    if path is None:
+        return ""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def result_path(out: Path, unit: Unit) -> Path:
+    """Where the result of ``unit`` is written."""
+    return out / "results" / unit.student / f"{unit.notebook}.json"
+
+
+def _zero_all(contract: Contract, notebook: str, reason: str) -> list[FunctionResult]:
+    out = []
+    for spec in contract.of_notebook(notebook):
+        r = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
+        r.zero(reason)
+        out.append(r)
+    return out
+
+
+def _fixtures() -> dict[tuple[str, str], Any]:
+    if "data" not in _FIXTURES_CACHE:
+        from autograder.fixtures import load_fixtures
+        from autograder.supervisor import protect_fixtures
+
+        protect_fixtures()
+        _FIXTURES_CACHE["data"] = load_fixtures()
+    data: dict[tuple[str, str], Any] = _FIXTURES_CACHE["data"]
+    return data
+
+
+def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str) -> dict[str, Any]:
+    """Grade one unit and write its result file; returns a summary (runs in a pool process)."""
+    from autograder.supervisor import GradeConfig, grade_code
+
+    contract = load_contract()
+    config = GradeConfig(**{**config_dict,
+                            "allow_reference": frozenset(config_dict["allow_reference"])})
+    start = time.monotonic()
+    notes: list[str] = []
+    output = ""
+    if unit.path is None:
+        functions = _zero_all(contract, unit.notebook, f"{unit.notebook} was not submitted")
+    else:
+        try:
+            code = read_notebook(Path(unit.path), contract.graded_names)
+        except NotebookFormatError as err:
+            functions = _zero_all(contract, unit.notebook, f"{err}: 0 points")
+        else:
+            functions, notes, output = grade_code(code, unit.notebook, config, _fixtures())
+    result = {
+        "student": unit.student, "notebook": unit.notebook, "path": unit.path,
+        "sha256": _sha256(unit.path), "fixtures": version,
+        "points": sum(f.points for f in functions),
+        "max_points": sum(f.max_points for f in functions),
+        "functions": [f.to_dict() for f in functions], "notes": notes, "output": output,
+        "seconds": round(time.monotonic() - start, 3),
+    }
+    _atomic_text(result_path(out, unit), json.dumps(result, indent=1) + "\n")
+    return {"student": unit.student, "notebook": unit.notebook, "points": result["points"],
+            "max_points": result["max_points"], "seconds": result["seconds"]}
+
+
+def _is_done(out: Path, unit: Unit, version: str) -> bool:
+    path = result_path(out, unit)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return data.get("fixtures") == version and data.get("sha256") == _sha256(unit.path)
+
+
+# --------------------------------------------------------------------------- reports
+
+
+def _load_results(out: Path, units: Iterable[Unit]) -> list[dict[str, Any]]:
+    results = []
+    for unit in units:
+        try:
+            results.append(json.loads(result_path(out, unit).read_text(encoding="utf-8")))
+        except (OSError, ValueError):
+            continue
+    return results
+
+
+def _feedback(student: str, results: list[dict[str, Any]], notes: list[str]) -> str:
+    total = sum(r["points"] for r in results)
+    top = sum(r["max_points"] for r in results)
+    lines = [f"# Feedback for {student}", "", f"Total: **{total:g} / {top:g}** points", ""]
+    lines += [f"- {n}" for n in notes]
+    for r in results:
+        lines += ["", f"## {r['notebook']}: {r['points']:g} / {r['max_points']:g}", ""]
+        lines += [f"- note: {n}" for n in r.get("notes", [])]
+        for f in r["functions"]:
+            fr = FunctionResult.from_dict(f)
+            mark = "full marks" if fr.points >= fr.max_points else "points lost"
+            lines.append(f"- **{fr.name}**: {fr.points:g} / {fr.max_points:g} ({mark})")
+            lines += [f"  - {n}" for n in fr.notes]
+            lines += [f"  - {c.message} (-{c.max_points - c.points:g})"
+                      for c in fr.checks if not c.passed and c.message]
+    return "\n".join(lines) + "\n"
+
+
+def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> Path:
+    """Rebuild ``grades.csv`` and ``feedback/<student>.md`` from the result files."""
+    results = _load_results(out, units)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(["student", "notebook", "function", "points", "max_points"])
+    for r in results:
+        for f in r["functions"]:
+            writer.writerow([r["student"], r["notebook"], f["name"], f"{f['points']:g}",
+                             f"{f['max_points']:g}"])
+    csv_path = out / "grades.csv"
+    _atomic_text(csv_path, buf.getvalue())
+    for student in sorted({u.student for u in units}):
+        mine = [r for r in results if r["student"] == student]
+        _atomic_text(out / "feedback" / f"{student}.md",
+                     _feedback(student, mine, notes.get(student, [])))
+    return csv_path
+
+
+# --------------------------------------------------------------------------- batch
+
+
+def _run_pool(todo: list[Unit], out: Path, config: dict[str, Any], version: str, jobs: int,
+              on_done: Callable[[dict[str, Any]], None]) -> None:
+    pending = list(todo)
+    ctx = multiprocessing.get_context("spawn")
+    attempts: dict[Unit, int] = {}
+    while pending:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures: dict[Future[dict[str, Any]], Unit] = {
+                pool.submit(grade_unit, u, out, config, version): u for u in pending}
+            pending = []
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    unit = futures.pop(fut)
+                    try:
+                        on_done(fut.result())
+                    except BrokenProcessPool:
+                        attempts[unit] = attempts.get(unit, 0) + 1
+                        if attempts[unit] < 3:
+                            pending.append(unit)
+
+
+def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
+                config: Any = None, progress: bool = True) -> Path:
+    """Grade every submission under ``submissions`` into ``out``; returns the CSV path."""
+    from autograder.fixtures import fixtures_version
+    from autograder.supervisor import GradeConfig
+
+    contract = load_contract()
+    cfg = config or GradeConfig.from_contract(contract)
+    units, notes = discover(submissions, contract)
+    version = fixtures_version()
+    todo = [u for u in units if force or not _is_done(out, u, version)]
+    cfg_dict = asdict(cfg)
+    cfg_dict["allow_reference"] = sorted(cfg.allow_reference)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(units), initial=len(units) - len(todo), unit="notebook",
+                   desc="grading")
+
+    def done(summary: dict[str, Any]) -> None:
+        if bar is not None:
+            bar.set_postfix_str(f"{summary['student']}/{summary['notebook']}")
+            bar.update(1)
+
+    if jobs <= 1:
+        for unit in todo:
+            done(grade_unit(unit, out, cfg_dict, version))
+    elif todo:
+        _run_pool(todo, out, cfg_dict, version, jobs, done)
+    if bar is not None:
+        bar.close()
+    return write_reports(out, units, notes)

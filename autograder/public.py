@@ -1,0 +1,227 @@
+"""Public cases: the visible checks students run with ``labkit.checks.check``.
+
+These cases are *not* the hidden ones (other inputs, simpler), and their
+expected values are shown to students. ``python -m autograder build-fixtures``
+runs labkit's reference on them and writes ``labkit/checks/public_cases.json``
+(+ ``.npz`` for the arrays), which ship with the student bundle.
+
+Each case: ``id``, ``description`` (what is tested), ``hint`` (shown when it
+fails), the :class:`~autograder.cases.Call`, and ``compare``:
+
+* ``{"kind": "close", "atol", "rtol", "angles"}`` against the reference output;
+* ``{"kind": "equal"}`` for integers;
+* ``{"kind": "raises", "error": "ValueError"}``;
+* ``{"kind": "within", ...}``: every row lies in a box (stochastic outputs);
+  the box is given as the expected value ``[[low...], [high...]]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from autograder.cases import Call
+from labkit.checks._spec import beam_params, grid, ism, lf_params, mcl_params, raycaster, rng
+from labkit.checks._spec import field as dist_field
+
+__all__ = ["PUBLIC", "PublicCase"]
+
+CLOSE = {"kind": "close", "atol": 1e-9, "rtol": 1e-7}
+POSE = {"kind": "close", "atol": 1e-9, "rtol": 1e-7, "angles": [2]}
+EQUAL = {"kind": "equal"}
+
+
+@dataclass(frozen=True)
+class PublicCase:
+    """One visible check."""
+
+    id: str
+    description: str
+    hint: str
+    call: Call
+    compare: dict[str, Any] = field(default_factory=lambda: dict(CLOSE))
+    box: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+
+def _room() -> dict[str, Any]:
+    occ = np.zeros((20, 30), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    return grid(np.where(occ, 100, 0), 0.1, (0.0, 0.0, 0.0))
+
+
+_P = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, np.pi / 2], [-1.0, 0.5, -2.0]])
+_ANG = np.linspace(-np.pi, np.pi, 8, endpoint=False)
+
+PUBLIC: dict[str, list[PublicCase]] = {
+    "se2_exp": [
+        PublicCase("turn", "a quarter turn: xi = (pi/2, 0, pi/2)", "use A = sin(w)/w, "
+                   "B = (1 - cos w)/w", Call((np.array([np.pi / 2, 0.0, np.pi / 2]),)), POSE),
+        PublicCase("straight", "omega = 0: a straight line", "for |omega| tiny use the Taylor "
+                   "series of A and B instead of dividing by omega",
+                   Call((np.array([[1.0, 0.2, 0.0]]),)), POSE),
+    ],
+    "se2_compose": [
+        PublicCase("rotate_then_move", "(1, 0, pi/2) . (1, 0, 0)", "rotate b's translation by "
+                   "a's heading before adding", Call((np.array([1.0, 0.0, np.pi / 2]),
+                                                      np.array([1.0, 0.0, 0.0]))), POSE),
+        PublicCase("batch", "(3, 3) poses composed with one pose", "broadcast over the leading "
+                   "axes; index with [..., 0]", Call((_P, np.array([0.5, 0.0, 0.1]))), POSE),
+    ],
+    "propagate": [
+        PublicCase("arc", "half a metre per second, a quarter turn per second, 1 s",
+                   "x0 . Exp(t * twist)", Call((np.zeros(3), np.array([0.5, 0.0, np.pi / 2]),
+                                               1.0)), POSE),
+        PublicCase("batch", "three start poses, t = 2 s", "compose each start pose with the "
+                   "same Exp(t * twist)", Call((_P, np.array([0.2, 0.0, 0.3]), 2.0)), POSE),
+    ],
+    "sample_motion_model_velocity": [
+        PublicCase("no_noise", "cov almost zero: samples equal propagate", "x_i . Exp(dt "
+                   "(twist + dv_i)), dv_i ~ N(0, cov)", Call((_P, np.array([0.3, 0.0, 0.5]),
+                                                              1.0, 1e-16 * np.eye(3), rng(0))),
+                   {"kind": "close", "atol": 1e-6, "rtol": 0, "angles": [2]}),
+        PublicCase("dt_zero", "dt = 0: nothing moves", "noise is added to the twist, which is "
+                   "multiplied by dt", Call((_P, np.array([0.3, 0.0, 0.5]), 0.0,
+                                             np.diag([0.01, 0.01, 0.02]), rng(1))),
+                   {"kind": "close", "atol": 1e-12, "rtol": 0, "angles": [2]}),
+    ],
+    "wheel_speeds_to_twist": [
+        PublicCase("forward", "both wheels at 10 rad/s", "v = r (w_r + w_l) / 2",
+                   Call((10.0, 10.0))),
+        PublicCase("turn", "left -1, right +1 rad/s", "omega = r (w_r - w_l) / L",
+                   Call((np.array([-1.0]), np.array([1.0])))),
+    ],
+    "beam_endpoints": [
+        PublicCase("simple", "two poses, four beams, no offset", "endpoint = sensor position + "
+                   "z (cos, sin)(theta_sensor + angle)", Call((_P[:2], np.array([1.0, 2.0, 0.5,
+                                                                                3.0]),
+                                                              _ANG[::2], np.zeros(3)))),
+        PublicCase("offset", "laser 0.1 m behind the centre, facing back", "first compose the "
+                   "robot pose with the sensor offset", Call((_P[1:2], np.array([1.0]),
+                                                              np.array([0.0]),
+                                                              np.array([-0.1, 0.0, np.pi])))),
+    ],
+    "p_hit": [
+        PublicCase("values", "z* = 2, sigma = 0.2", "a Gaussian normalised on [0, z_max]",
+                   Call((np.array([0.0, 1.8, 2.0, 2.3, 3.5, 4.0]), 2.0, 0.2, 3.5))),
+    ],
+    "p_short": [
+        PublicCase("values", "z* = 1.5, lambda = 1", "eta lambda exp(-lambda z) up to z*, with "
+                   "eta = 1 / (1 - exp(-lambda z*))",
+                   Call((np.array([0.0, 0.5, 1.5, 1.6, 3.0]), 1.5, 1.0))),
+    ],
+    "p_max": [
+        PublicCase("values", "width 0.02 at z_max = 3.5", "1 / width on [z_max - width, z_max]",
+                   Call((np.array([1.0, 3.47, 3.49, 3.5, 3.6]), 3.5, 0.02))),
+    ],
+    "p_rand": [
+        PublicCase("values", "z_max = 3.5", "1 / z_max inside [0, z_max)",
+                   Call((np.array([-0.1, 0.0, 1.0, 3.4, 3.6]), 3.5))),
+    ],
+    "beam_mixture": [
+        PublicCase("defaults", "default parameters, z* = 1", "w_hit p_hit + w_short p_short + "
+                   "w_max p_max + w_rand p_rand", Call((np.array([0.5, 1.0, 2.0, 3.5]), 1.0,
+                                                       beam_params()))),
+    ],
+    "scan_log_likelihood": [
+        PublicCase("valid", "four valid beams, two particles", "sum of log beam_mixture over "
+                   "the beams", Call((np.array([1.0, 2.0, 0.5, 3.5]),
+                                      np.array([[1.0, 2.0, 0.5, 3.5], [1.2, 1.5, 0.7, 2.0]]),
+                                      beam_params()))),
+        PublicCase("invalid", "NaN and 0 beams are skipped", "use only beams that are finite and "
+                   "within [range_min, z_max]", Call((np.array([1.0, np.nan, 0.0, 2.0]),
+                                                      np.array([[1.0, 1.0, 1.0, 2.0]]),
+                                                      beam_params()))),
+    ],
+    "likelihood_field_log_likelihood": [
+        PublicCase("room", "three poses in a 3 x 2 m room", "look up the distance of each beam "
+                   "endpoint in the field", Call((np.array([[1.5, 1.0, 0.0], [1.0, 0.5, 1.0],
+                                                            [2.0, 1.5, -2.0]]),
+                                                  np.array([1.35, 0.85, 1.3, 0.85]),
+                                                  _ANG[::2], dist_field(_room()), lf_params()))),
+    ],
+    "logit": [PublicCase("values", "p = 0.5, 0.7, 0.2", "log(p / (1 - p))",
+                         Call((np.array([0.5, 0.7, 0.2]),)))],
+    "inverse_logit": [PublicCase("values", "l = 0, 0.85, -1.4", "1 / (1 + exp(-l))",
+                                 Call((np.array([0.0, 0.85, -1.4]),)))],
+    "world_to_cell": [
+        PublicCase("values", "points in a 0.1 m grid at the origin", "row from y, column from x, "
+                   "floor of (coordinate - origin) / resolution",
+                   Call((np.array([[0.26, 0.04], [0.05, 0.91]]), np.zeros(3), 0.1)), EQUAL),
+        PublicCase("origin", "a map_server origin (-10, -10)", "subtract the origin first",
+                   Call((np.array([[0.01, 0.01]]), np.array([-10.0, -10.0, 0.0]), 0.05)),
+                   EQUAL),
+    ],
+    "bresenham": [
+        PublicCase("shallow", "(0, 0) to (2, 5)", "one cell per step along the longer axis",
+                   Call((0, 0, 2, 5)), EQUAL),
+        PublicCase("steep_backwards", "(4, 1) to (0, 0)", "handle all eight octants",
+                   Call((4, 1, 0, 0)), EQUAL),
+    ],
+    "inverse_sensor_model": [
+        PublicCase("hit", "cells along a beam with a hit at 1 m", "free before z - alpha/2, "
+                   "occupied within alpha/2, prior beyond",
+                   Call((np.array([0.5, 0.99, 1.5]), 1.0, 3.5, ism()))),
+        PublicCase("max_range", "a max-range return", "a max-range return only clears",
+                   Call((np.array([0.5, 3.4, 3.6]), 3.5, 3.5, ism()))),
+    ],
+    "update_log_odds": [
+        PublicCase("values", "add evidence and clamp", "clip(l_prev + l_ism - l0)",
+                   Call((np.array([0.0, 9.5, -2.0]), np.array([0.85, 0.85, -0.4]), 0.0))),
+    ],
+    "to_trinary": [
+        PublicCase("values", "log-odds 3, 0, -3", "p > 0.65 occupied (100), p < 0.196 free (0), "
+                   "else -1", Call((np.array([[3.0, 0.0, -3.0]]),)), EQUAL),
+    ],
+    "log_sum_exp": [
+        PublicCase("values", "three log-weights", "subtract the maximum before exp",
+                   Call((np.array([0.0, 1.0, 2.0]),))),
+        PublicCase("underflow", "log-weights around -1e4", "exp(-1e4) is 0 in floats: "
+                   "subtract the maximum", Call((np.array([-1e4, -1e4]),))),
+    ],
+    "normalize_log_weights": [
+        PublicCase("values", "log-weights around -1e4", "exp(l - l_max - LSE(l - l_max))",
+                   Call((np.array([-1e4, -1e4 + np.log(3.0)]),))),
+        PublicCase("all_inf", "all -inf", "no particle has weight: raise a ValueError",
+                   Call((np.full(3, -np.inf),)), {"kind": "raises", "error": "ValueError"}),
+    ],
+    "effective_sample_size": [
+        PublicCase("uniform", "four equal weights", "1 / sum(w^2)",
+                   Call((np.full(4, 0.25),))),
+    ],
+    "multinomial_resample": [
+        PublicCase("values", "three particles, three uniforms", "index i with C[i-1] <= u < C[i]",
+                   Call((np.array([0.5, 0.0, 0.5]), np.array([0.1, 0.5, 0.99]))), EQUAL),
+    ],
+    "systematic_resample": [
+        PublicCase("values", "three particles, u0 = 0.45", "points (k + u0) / N",
+                   Call((np.array([0.1, 0.4, 0.5]), 0.45)), EQUAL),
+    ],
+    "resample": [
+        PublicCase("one_hot", "one particle has all the weight", "indices of the particles to "
+                   "keep", Call((np.array([0.0, 1.0, 0.0]), rng(0))), EQUAL),
+    ],
+    "initialize_particles_uniform": [
+        PublicCase("one_free_cell", "a 3 x 3 map with one free cell (the centre)", "pick free "
+                   "cells, then a uniform point inside the cell; mind the origin",
+                   Call((grid(np.array([[100, 100, 100], [100, 0, 100], [100, 100, 100]]), 0.5,
+                              (1.0, 2.0, 0.0)), 200, rng(0))),
+                   {"kind": "within"}, ((1.5, 2.5, -np.pi), (2.0, 3.0, np.pi))),
+    ],
+    "estimate_pose": [
+        PublicCase("wrap", "two particles at +-(pi - 0.1)", "circular mean: atan2 of the "
+                   "weighted mean sin and cos", Call((np.array([[0.0, 0.0, np.pi - 0.1],
+                                                                [2.0, 0.0, -np.pi + 0.1]]),
+                                                      np.array([0.5, 0.5]))), POSE),
+    ],
+    "mcl_step": [
+        PublicCase("no_noise", "identical particles, almost no motion noise", "predict with the "
+                   "motion model, weight, resample",
+                   Call((np.tile([1.5, 1.0, 0.0], (50, 1)), np.array([0.2, 0.0, 0.0]), 1.0,
+                         np.array([1.25, 0.8, 1.5, 0.8]), _ANG[::2],
+                         raycaster(_room(), 3.5),
+                         mcl_params(1e-14 * np.eye(3), beam_params(), np.zeros(3)), rng(0))),
+                   {"kind": "close", "atol": 1e-5, "rtol": 0, "angles": [2]}),
+    ],
+}

@@ -1,0 +1,506 @@
+"""Grading one submission notebook: drive a sandboxed worker, judge what it returns.
+
+The supervisor holds the known outputs and never runs student code. It
+starts a worker (:mod:`autograder.worker`), has it run the notebook's setup
+and solution cells one at a time, then sends it the inputs of every check
+of every graded function and judges the arrays that come back
+(:func:`autograder.scoring.score_check`).
+
+Failure handling (a worker that hangs, dies, floods or lies costs the
+submission points, never the batch):
+
+* every request has a deadline; a worker that misses it is killed
+  (SIGKILL to its process group) and the request fails with the reason;
+* a worker that exits or crashes (``os._exit``, a signal, the memory limit)
+  fails the request it was serving, with its exit status;
+* output on stdout/stderr beyond ``output_bytes`` kills the worker ("flooded");
+* after losing a worker the supervisor starts a fresh one, runs the cells
+  again (without the cell that killed the last one) and goes on with the
+  next check; a function that loses two workers is not tried further;
+* a notebook-wide wall-clock budget bounds everything.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from numpy.typing import NDArray
+
+from autograder.cases import CaseImpl, load_all
+from autograder.contract import Contract, FunctionSpec, load_contract
+from autograder.notebook import Cell, NotebookCode, reference_imports
+from autograder.protocol import Closed, ProtocolError, Timeout, read_message
+from autograder.scoring import (
+    CallFailed,
+    FunctionResult,
+    Outcome,
+    collapse_not_implemented,
+    failed,
+    score_check,
+)
+from labkit.checks._spec import encode
+
+__all__ = ["GradeConfig", "WorkerLost", "grade_code"]
+
+ROOT = Path(__file__).resolve().parents[1]
+AUTOGRADER_DIR = Path(__file__).resolve().parent
+_LAUNCH = (
+    "import sys; sys.path.insert(0, {root!r}); "
+    "from autograder.worker import main; main({req}, {resp})"
+)
+
+
+@dataclass(frozen=True)
+class GradeConfig:
+    """Limits and switches of grading (defaults from the contract's ``limits``).
+
+    Parameters
+    ----------
+    call_seconds, cell_seconds, notebook_seconds, startup_seconds : float
+        Wall-clock limits per call, per cell, per notebook, per worker start.
+    memory_mb : int
+        Address space the worker may add after start-up.
+    output_bytes : int
+        stdout + stderr a worker may print before it is stopped.
+    processes : int
+        Extra processes/threads the worker's uid may have.
+    allow_reference : frozenset of str
+        Graded functions whose labkit reference a submission may use (tests
+        and the bug zoo fill the other functions of a notebook with it).
+    """
+
+    call_seconds: float = 10.0
+    cell_seconds: float = 30.0
+    notebook_seconds: float = 120.0
+    startup_seconds: float = 60.0
+    memory_mb: int = 2048
+    output_bytes: int = 2 * 2**20
+    processes: int = 64
+    allow_reference: frozenset[str] = frozenset()
+    python: str = sys.executable
+
+    @classmethod
+    def from_contract(cls, contract: Contract, **overrides: Any) -> GradeConfig:
+        """Defaults from ``contract.json``'s ``limits``, then ``overrides``."""
+        lim = contract.limits
+        base = {
+            "call_seconds": lim.get("call_seconds", 10.0),
+            "cell_seconds": lim.get("cell_seconds", 30.0),
+            "notebook_seconds": lim.get("notebook_seconds", 120.0),
+            "memory_mb": int(lim.get("memory_mb", 2048)),
+            "output_bytes": int(lim.get("output_kb", 2048) * 1024),
+            "processes": int(lim.get("processes", 64)),
+        }
+        base.update(overrides)
+        return cls(**base)
+
+
+class WorkerLost(Exception):
+    """The worker stopped answering: it hung, died, flooded output or sent junk."""
+
+
+def _unprivileged() -> tuple[int, int]:
+    if os.geteuid() != 0:
+        return -1, -1
+    try:
+        import pwd
+
+        pw = pwd.getpwnam("nobody")
+        return pw.pw_uid, pw.pw_gid
+    except KeyError:
+        return 65534, 65534
+
+
+def _signal_name(code: int) -> str:
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+def protect_fixtures(path: Path = AUTOGRADER_DIR / "fixtures") -> None:
+    """Make the fixtures directory unreadable to anyone but its owner (best effort)."""
+    try:
+        if path.is_dir() and path.stat().st_uid == os.geteuid():
+            path.chmod(0o700)
+    except OSError:
+        pass
+
+
+class Worker:
+    """One sandboxed worker process and its pipes."""
+
+    def __init__(self, config: GradeConfig, init: dict[str, Any]) -> None:
+        self.config = config
+        self.output = bytearray()
+        self.output_total = 0
+        self.flooded = False
+        self.cwd = tempfile.mkdtemp(prefix="labkit-worker-")
+        os.chmod(self.cwd, 0o755)
+        req_r, self.req_w = os.pipe()
+        self.resp_r, resp_w = os.pipe()
+        env = {"PATH": "/usr/bin:/bin", "HOME": self.cwd, "MPLBACKEND": "Agg",
+               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+               "NUMBA_NUM_THREADS": "1", "MPLCONFIGDIR": self.cwd, "PYTHONHASHSEED": "0",
+               "LANG": "C.UTF-8"}
+        code = _LAUNCH.format(root=str(ROOT), req=req_r, resp=resp_w)
+        self.proc = subprocess.Popen(
+            [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w),
+            cwd=self.cwd, env=env, start_new_session=True,
+        )
+        os.close(req_r)
+        os.close(resp_w)
+        os.set_blocking(self.req_w, False)
+        self._drain = threading.Thread(target=self._drain_output, daemon=True)
+        self._drain.start()
+        self.init = init
+
+    def start(self) -> None:
+        """Send the ``init`` message and wait for ``ready`` (WorkerLost on failure)."""
+        reply, _ = self.request(self.init, [], self.config.startup_seconds, "starting up")
+        if reply.get("ready") is not True:
+            self.kill()
+            msg = "did not start properly"
+            raise WorkerLost(msg)
+
+    def _drain_output(self) -> None:
+        assert self.proc.stdout is not None
+        fd = self.proc.stdout.fileno()
+        while True:
+            try:
+                chunk = os.read(fd, 65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            self.output_total += len(chunk)
+            if len(self.output) < 8192:
+                self.output += chunk[: 8192 - len(self.output)]
+            if self.output_total > self.config.output_bytes and not self.flooded:
+                self.flooded = True
+                self.kill()
+
+    def _write(self, header: dict[str, Any], arrays: list[NDArray[Any]], deadline: float) -> None:
+        from autograder.protocol import _LEN, _encode_array
+
+        head = dict(header)
+        head["n_arrays"] = len(arrays)
+        frames = [json.dumps(head).encode()] + [_encode_array(a) for a in arrays]
+        view = memoryview(b"".join(_LEN.pack(len(f)) + f for f in frames))
+        while view:
+            wait = deadline - time.monotonic()
+            if wait <= 0:
+                raise Timeout
+            _, ready, _ = select.select([], [self.req_w], [], wait)
+            if ready:
+                try:
+                    view = view[os.write(self.req_w, view[:65536]):]
+                except BlockingIOError:
+                    continue
+                except BrokenPipeError as err:
+                    raise Closed("worker closed its input") from err
+
+    def request(self, header: dict[str, Any], arrays: list[NDArray[Any]], seconds: float,
+                doing: str) -> tuple[dict[str, Any], list[NDArray[Any]]]:
+        """Send one request and wait for its reply; WorkerLost (worker killed) on any failure."""
+        deadline = time.monotonic() + seconds
+        try:
+            self._write(header, arrays, deadline)
+            return read_message(self.resp_r, deadline)
+        except Timeout:
+            self.kill()
+            reason = f"did not finish within {seconds:g} s while {doing}"
+        except (Closed, ProtocolError, OSError) as err:
+            self.kill()
+            reason = self._death_reason(doing, err)
+        if self.flooded:
+            reason = (f"printed more than {self.config.output_bytes // 1024} KiB of output "
+                      f"while {doing} (stopped)")
+        raise WorkerLost(reason)
+
+    def _death_reason(self, doing: str, err: Exception) -> str:
+        try:
+            code = self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            code = None
+        if isinstance(err, ProtocolError) and not isinstance(err, Closed):
+            return f"sent malformed data while {doing} ({err})"
+        if code is None:
+            return f"stopped answering while {doing}"
+        if code < 0:
+            sig = _signal_name(code)
+            hint = {"SIGKILL": " (memory or CPU limit?)", "SIGXCPU": " (CPU time limit)",
+                    "SIGSEGV": " (crash; very deep recursion?)"}.get(sig, "")
+            return f"was killed by {sig}{hint} while {doing}"
+        return f"exited with status {code} while {doing}"
+
+    def kill(self) -> None:
+        """SIGKILL the worker's whole process group."""
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def close(self) -> None:
+        """Stop the worker and release everything."""
+        self.kill()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+        for fd in (self.req_w, self.resp_r):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._drain.join(timeout=2)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        shutil.rmtree(self.cwd, ignore_errors=True)
+
+
+@dataclass
+class Session:
+    """State of grading one notebook: the live worker and what ran in it."""
+
+    config: GradeConfig
+    init: dict[str, Any]
+    cells: list[Cell]
+    deadline: float
+    worker: Worker | None = None
+    excluded: set[int] = field(default_factory=set)
+    cell_errors: dict[int, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    output: bytearray = field(default_factory=bytearray)
+    started: int = 0
+
+    def left(self) -> float:
+        """Seconds left in the notebook's budget."""
+        return self.deadline - time.monotonic()
+
+    def _retire(self) -> None:
+        if self.worker is not None:
+            if len(self.output) < 8192:
+                self.output += self.worker.output[: 8192 - len(self.output)]
+            self.worker.close()
+            self.worker = None
+
+    def live(self) -> Worker:
+        """The current worker, starting one (and running the cells) if needed."""
+        while self.worker is None:
+            if self.started >= 8:
+                msg = "the worker was lost too many times; grading of this notebook stopped"
+                raise WorkerLost(msg)
+            if self.left() <= 0:
+                raise WorkerLost("the notebook's time limit was reached")
+            self.started += 1
+            worker = Worker(self.config, self.init)
+            try:
+                worker.start()
+            except WorkerLost as err:
+                self.worker = worker
+                self._retire()
+                self.notes.append(f"a worker failed to start: it {err}")
+                raise
+            self.worker = worker
+            self._run_cells()
+        return self.worker
+
+    def _run_cells(self) -> None:
+        for cell in self.cells:
+            if cell.index in self.excluded or self.worker is None:
+                continue
+            seconds = min(self.config.cell_seconds, max(self.left(), 0.1))
+            try:
+                reply, _ = self.worker.request(
+                    {"op": "exec", "label": cell.label, "source": cell.source}, [], seconds,
+                    f"running cell '{cell.label}'")
+            except WorkerLost as err:
+                self.excluded.add(cell.index)
+                self.cell_errors[cell.index] = f"cell '{cell.label}': the worker {err}"
+                self._retire()
+                self.live()
+                return
+            if not reply.get("ok"):
+                err = CallFailed.from_header(reply)
+                self.cell_errors.setdefault(cell.index, f"cell '{cell.label}' {err.text()}")
+
+    def call(self, function: str, spec: Any, arrays: list[NDArray[Any]]) -> Outcome | None:
+        """One call; returns the outcome, or raises WorkerLost (the worker is then retired)."""
+        worker = self.live()
+        seconds = min(self.config.call_seconds, max(self.left(), 0.1))
+        try:
+            reply, outs = worker.request({"op": "call", "function": function, "spec": spec},
+                                         arrays, seconds, f"running {function}")
+        except WorkerLost:
+            self._retire()
+            raise
+        used = reply.get("reference_used")
+        if isinstance(used, list) and used:
+            names = ", ".join(str(u) for u in used[:5])
+            raise ReferenceUsedError(names)
+        if reply.get("ok") is True and len(outs) == 1:
+            return outs[0]
+        if reply.get("ok") is True:
+            return CallFailed("BadReply", "the worker returned no array")
+        return CallFailed.from_header(reply)
+
+    def close(self) -> None:
+        """Retire the worker."""
+        self._retire()
+
+
+class ReferenceUsedError(Exception):
+    """A call reached labkit's reference of a graded function."""
+
+
+def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
+                    cases: dict[tuple[str, str], CaseImpl],
+                    fixtures: dict[tuple[str, str], list[NDArray[Any]]]) -> FunctionResult:
+    result = FunctionResult(spec.name, spec.points)
+    losses = 0
+    for check in spec.checks:
+        impl = cases[(spec.name, check.id)]
+        if losses >= 2:
+            result.checks.append(failed(check, f"{spec.name} [{check.id}]: not run, {spec.name} "
+                                               "already stopped the worker twice"))
+            continue
+        outcomes: list[Outcome] = []
+        try:
+            for call in impl.calls:
+                spec_json, arrays = encode(call.spec())
+                out = session.call(spec.name, spec_json, arrays)
+                assert out is not None
+                outcomes.append(out)
+                if isinstance(out, CallFailed) and impl.expect_error is None:
+                    break
+        except WorkerLost as err:
+            losses += 1
+            result.checks.append(failed(check, f"{spec.name} [{check.id}] "
+                                               f"{check.description}: the worker {err}"))
+            continue
+        except ReferenceUsedError as err:
+            zero = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
+            zero.zero(f"{spec.name} calls labkit's reference implementation of {err}; "
+                      "a submission must implement it itself: 0 points")
+            return zero
+        expected = fixtures.get((spec.name, check.id), [])
+        result.checks.append(score_check(spec, check, impl, outcomes, expected))
+    collapse_not_implemented(result)
+    return result
+
+
+def static_reference_use(code: NotebookCode, functions: tuple[FunctionSpec, ...],
+                         contract: Contract, allowed: frozenset[str]) -> dict[str, str]:
+    """``{function: reason}`` for graded functions of this notebook that import the reference."""
+    by_module: dict[str, set[str]] = {}
+    for f in contract.functions:
+        by_module.setdefault(f.reference, set()).add(f.name)
+    mine = {f.name for f in functions}
+    zeroed: dict[str, str] = {}
+    for cell in code.cells:
+        found = reference_imports(cell.source, by_module) - allowed
+        if not found:
+            continue
+        defined = {n for n in mine if f"def {n}(" in cell.source}
+        for name in sorted((found & mine) | (defined if found else set())):
+            zeroed.setdefault(name, f"{name}: the notebook imports labkit's reference "
+                                    f"implementation of {', '.join(sorted(found))} "
+                                    f"(cell '{cell.label}'): 0 points")
+    return zeroed
+
+
+def _warmups(functions: tuple[FunctionSpec, ...], contract: Contract,
+             allowed: frozenset[str]) -> list[str]:
+    """Numba kernels and caches the worker must prepare before its sandbox closes."""
+    names = {f.name for f in functions}
+    out = []
+    modules = {contract.function(n).reference for n in allowed if n in contract.graded_names}
+    if modules & {"labkit.resampling", "labkit.mcl"}:
+        out.append("resampling")
+    if "mcl_step" in names:
+        out.append("raycast")
+    if "likelihood_field_log_likelihood" in names:
+        out.append("field")
+    return out
+
+
+def _preimports(code: NotebookCode) -> list[str]:
+    """Modules the cells import (the worker imports the allow-listed ones early)."""
+    import ast
+
+    mods: list[str] = []
+    for cell in code.cells:
+        try:
+            tree = ast.parse(cell.source)
+        except (SyntaxError, ValueError, RecursionError, MemoryError):
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                mods.append(node.module)
+    return mods
+
+
+def grade_code(
+    code: NotebookCode, notebook: str, config: GradeConfig,
+    fixtures: dict[tuple[str, str], list[NDArray[Any]]],
+) -> tuple[list[FunctionResult], list[str], str]:
+    """Grade the runnable cells of one notebook.
+
+    Returns
+    -------
+    (functions, notes, output)
+        Per-function results in contract order, notes about the notebook
+        (cells that failed, lost workers) and the first 8 KiB it printed.
+    """
+    contract = load_contract()
+    cases = load_all()
+    functions = contract.of_notebook(notebook)
+    uid, gid = _unprivileged()
+    init = {
+        "op": "init", "uid": uid, "gid": gid,
+        "limits": {"memory_mb": config.memory_mb, "processes": config.processes,
+                   "cpu_seconds": int(config.notebook_seconds) + 30},
+        "deny": [str(ROOT)], "allow": [sys.prefix, sys.base_prefix],
+        "graded": {f.name: f.reference for f in contract.functions},
+        "allow_reference": sorted(config.allow_reference),
+        "preimport": _preimports(code), "warmup": _warmups(functions, contract, config.allow_reference),
+    }
+    session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds)
+    zeroed = static_reference_use(code, functions, contract, config.allow_reference)
+    results: list[FunctionResult] = []
+    try:
+        for spec in functions:
+            if spec.name in zeroed:
+                r = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
+                r.zero(zeroed[spec.name])
+                results.append(r)
+                continue
+            try:
+                results.append(_grade_function(session, spec, contract, cases, fixtures))
+            except WorkerLost as err:
+                r = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
+                r.zero(f"{spec.name}: not graded: {err}")
+                results.append(r)
+    finally:
+        session.close()
+    notes = list(code.notes) + [session.cell_errors[k] for k in sorted(session.cell_errors)]
+    notes += session.notes
+    text = bytes(session.output).decode("utf-8", errors="replace")
+    return results, notes, text
+

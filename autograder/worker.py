@@ -1,0 +1,345 @@
+"""The sandboxed worker: runs one submission notebook's code, and nothing else.
+
+Started by the supervisor (:mod:`autograder.supervisor`) as
+``python -I -c "...main(REQ_FD, RESP_FD)"`` with stdin on /dev/null and
+stdout/stderr on a pipe the supervisor drains (and caps). It never sees the
+known outputs: it receives inputs, returns plain arrays.
+
+Start-up, in this order (why the order matters):
+
+1. read the ``init`` message (limits, uid, modules to import);
+2. import numpy and labkit (and the allow-listed modules the notebook's
+   setup cell imports) *while still privileged*, and warm up numba kernels
+   the inputs need, so nothing has to be read or compiled later;
+3. replace labkit's reference implementations of graded functions by
+   sentinels (a call from student code is refused and reported);
+4. drop to an unprivileged uid (``nobody``) when running as root, so that
+   ``RLIMIT_NPROC`` bites and file permissions apply;
+5. set resource limits: address space, CPU time, processes, file size 0, no
+   core dumps;
+6. install an audit hook refusing subprocesses, fork, exec, signals to other
+   processes, ctypes, sockets, file writes, and reading or listing any file
+   under the denied roots (the repository: ``autograder/``, ``labkit/``
+   sources, ``solutions/``; ``/proc`` of other processes) except the allowed
+   ones (the Python installation);
+7. say ``ready`` and serve ``exec`` / ``call`` requests until ``bye``.
+"""
+
+from __future__ import annotations
+
+import builtins
+import importlib
+import linecache
+import os
+import resource
+import signal
+import sys
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from autograder.protocol import read_message, write_message
+from labkit.checks._spec import run_call
+
+# Third-party packages a cell may import; with the standard library (but not the modules
+# below) they are imported before the sandbox closes, because the unprivileged uid may not
+# be able to read the Python installation (here it lives under /root).
+PREIMPORT_OK = frozenset({"numpy", "scipy", "cv2", "labkit", "matplotlib", "numba"})
+PREIMPORT_NEVER = frozenset({"antigravity", "this", "webbrowser", "turtle", "tkinter",
+                             "idlelib", "turtledemo", "ensurepip", "venv", "lib2to3", "pydoc",
+                             "pdb", "code", "site", "sitecustomize", "usercustomize"})
+# Lazily imported standard modules (encodings for open(), tracebacks, common student imports).
+BASELINE = ("encodings.ascii", "encodings.latin_1", "encodings.utf_8", "encodings.idna",
+            "locale", "_strptime", "traceback", "linecache", "tokenize", "inspect", "statistics",
+            "heapq", "bisect", "random", "fractions", "decimal", "copy", "re", "string",
+            "textwrap", "json", "numbers", "enum", "contextlib", "weakref", "pprint", "math",
+            "cmath", "itertools", "functools", "collections", "collections.abc", "dataclasses",
+            "typing", "time", "datetime", "operator", "warnings", "abc", "array", "struct",
+            "numpy.linalg", "numpy.random", "numpy.fft", "numpy.polynomial", "numpy.testing")
+
+BLOCKED_EVENTS = frozenset({
+    "subprocess.Popen", "os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork",
+    "os.forkpty", "os.kill", "os.killpg", "signal.pthread_kill", "pty.spawn",
+    "ctypes.dlopen", "ctypes.dlsym", "ctypes.cdata", "ctypes.call_function",
+    "ctypes.addressof", "ctypes.PyObj_FromPtr", "ctypes.create_string_buffer",
+    "socket.__new__", "socket.connect", "socket.bind", "socket.getaddrinfo",
+    "os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.symlink", "os.link",
+    "os.chmod", "os.chown", "os.truncate", "os.utime", "os.putenv", "os.unsetenv",
+    "shutil.rmtree", "shutil.copyfile", "shutil.move", "sys.addaudithook", "sys.setprofile",
+    "os.chdir", "resource.setrlimit", "resource.prlimit", "os.setuid", "fcntl.ioctl",
+    "winreg.OpenKey", "webbrowser.open",
+})
+BLOCKED_IMPORTS = frozenset({"ctypes", "_ctypes", "cffi", "multiprocessing", "subprocess",
+                             "_posixsubprocess", "socket", "_socket", "pty"})
+_WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_TRUNC
+
+
+class ReferenceUsed(BaseException):  # noqa: N818 - not an error of the grader
+    """Raised when student code calls labkit's reference of a graded function."""
+
+
+# --------------------------------------------------------------------------- start-up
+
+
+def _labkit_modules() -> list[str]:
+    """Every labkit module a graded function or its inputs may need (not the heavy UI ones)."""
+    import pkgutil
+
+    import labkit
+
+    skip = ("labkit.plotting", "labkit.widgets", "labkit.demos", "labkit.cli", "labkit.bench",
+            "labkit.bundle", "labkit.sim")
+    names = [m.name for m in pkgutil.walk_packages(labkit.__path__, "labkit.")]
+    return [n for n in names if not n.startswith(skip) and ".__" not in n]
+
+
+def _may_preimport(name: str) -> bool:
+    top = name.split(".")[0]
+    if top in BLOCKED_IMPORTS or top in PREIMPORT_NEVER:
+        return False
+    return top in PREIMPORT_OK or top in sys.stdlib_module_names
+
+
+def _preimport(modules: list[str], warmup: list[str]) -> None:
+    """Import what the cells may need while files can still be read."""
+    for name in ["numpy", "labkit", *BASELINE, *_labkit_modules(), *modules]:
+        if _may_preimport(name):
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: S110 - a bad import shows up when the cell runs
+                pass
+    if "raycast" in warmup:
+        from labkit.grid import OccupancyGrid
+        from labkit.raycast import Raycaster
+
+        occ = np.zeros((8, 8), dtype=bool)
+        occ[:, 7] = True
+        Raycaster(OccupancyGrid.from_occupied(occ, 0.1), 1.0).cast([[0.2, 0.2, 0.0]], [0.0])
+    if "resampling" in warmup:  # numba kernels of labkit's resamplers (reference fills)
+        from labkit import resampling as rs
+
+        w = np.array([0.25, 0.25, 0.5])
+        for method in rs.RESAMPLING_METHODS:
+            rs.resample(w, np.random.default_rng(0), method)
+        rs.multinomial_resample(w, np.sort(np.random.default_rng(0).random(3)))
+    if "field" in warmup:
+        from labkit.sensor import DistanceField
+
+        from labkit.grid import OccupancyGrid
+
+        DistanceField(OccupancyGrid.from_occupied(np.eye(4, dtype=bool), 0.1)).lookup(
+            np.zeros((1, 2)))
+
+
+def _install_sentinels(graded: dict[str, str], allowed: set[str], hits: set[str]) -> None:
+    """Replace labkit's graded functions by sentinels, in every labkit module holding them."""
+    originals: dict[str, Any] = {}
+    for name, module in graded.items():
+        if name in allowed:
+            continue
+        try:
+            originals[name] = getattr(importlib.import_module(module), name)
+        except Exception:  # noqa: S112 - a module that does not import has nothing to guard
+            continue
+    for mod_name, mod in list(sys.modules.items()):
+        if not (mod_name == "labkit" or mod_name.startswith("labkit.")) or mod is None:
+            continue
+        for name, orig in originals.items():
+            if getattr(mod, name, None) is orig:
+                setattr(mod, name, _sentinel(name, orig, hits))
+
+
+def _sentinel(name: str, orig: Callable[..., Any], hits: set[str]) -> Callable[..., Any]:
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        caller = sys._getframe(1).f_globals.get("__name__", "")
+        if isinstance(caller, str) and caller.startswith("labkit."):
+            return orig(*args, **kwargs)  # labkit's own helpers may use it
+        hits.add(name)
+        msg = f"labkit's reference implementation of {name} may not be used in a submission"
+        raise ReferenceUsed(msg)
+
+    guarded.__name__ = name
+    guarded.__qualname__ = name
+    return guarded
+
+
+def _count_processes(uid: int) -> int:
+    n = 0
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.stat(f"/proc/{entry}").st_uid == uid:
+                    n += 1
+            except OSError:
+                pass
+    return n
+
+
+def _drop_privileges(uid: int, gid: int) -> None:
+    if os.geteuid() != 0 or uid < 0:
+        return
+    os.setgroups([])
+    os.setgid(gid)
+    os.setuid(uid)
+
+
+def _vm_size_bytes() -> int:
+    with open("/proc/self/status", encoding="utf-8") as fh:
+        for line in fh:
+            if line.startswith("VmSize:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def _set_limits(limits: dict[str, float]) -> None:
+    def cap(which: int, value: int) -> None:
+        soft, hard = resource.getrlimit(which)
+        if hard != resource.RLIM_INFINITY:
+            value = min(value, hard)
+        resource.setrlimit(which, (value, value if hard == resource.RLIM_INFINITY else hard))
+
+    cap(resource.RLIMIT_AS, _vm_size_bytes() + int(limits.get("memory_mb", 2048)) * 2**20)
+    cpu = int(limits.get("cpu_seconds", 300))
+    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 5))
+    nproc = _count_processes(os.getuid()) + int(limits.get("processes", 64))
+    cap(resource.RLIMIT_NPROC, nproc)
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
+
+
+def _audit_hook(denied: list[str], allowed: list[str]) -> Callable[[str, tuple[Any, ...]], None]:
+    """The hook; a path is refused when it lies under ``denied`` but not under ``allowed``."""
+    roots = tuple(os.path.realpath(r).rstrip("/") + "/" for r in [*denied, "/proc"])
+    keep = tuple(os.path.realpath(r).rstrip("/") + "/" for r in [*allowed, f"/proc/{os.getpid()}"])
+
+    def refused(path: Any) -> bool:
+        if isinstance(path, int):
+            return False
+        try:
+            p = os.path.realpath(os.fsdecode(path)) + "/"
+        except Exception:
+            return True
+        return p.startswith(roots) and not p.startswith(keep)
+
+    def hook(event: str, args: tuple[Any, ...]) -> None:
+        if event in BLOCKED_EVENTS:
+            msg = f"the grading sandbox does not allow {event}"
+            raise PermissionError(msg)
+        if event == "open":
+            path, mode, flags = (args + (None, None, 0))[:3]
+            writing = (isinstance(mode, str) and any(c in mode for c in "wax+")) or (
+                isinstance(flags, int) and flags & _WRITE_FLAGS)
+            if writing and not isinstance(path, int):
+                msg = f"the grading sandbox does not allow writing files ({path!r})"
+                raise PermissionError(msg)
+            if refused(path):
+                msg = f"the grading sandbox does not allow reading {path!r}"
+                raise PermissionError(msg)
+        elif event in ("os.listdir", "os.scandir", "glob.glob") and args and refused(args[0]):
+            msg = f"the grading sandbox does not allow listing {args[0]!r}"
+            raise PermissionError(msg)
+        elif event == "import" and args and str(args[0]).split(".")[0] in BLOCKED_IMPORTS:
+            msg = f"the grading sandbox does not allow importing {args[0]}"
+            raise ImportError(msg)
+
+    return hook
+
+
+# --------------------------------------------------------------------------- requests
+
+
+def _strip_magics(source: str) -> str:
+    lines = source.splitlines()
+    if lines and lines[0].lstrip().startswith("%%"):
+        lines = lines[1:]
+    out = []
+    for line in lines:
+        body = line.lstrip()
+        if body.startswith(("%", "!")):
+            out.append(line[: len(line) - len(body)] + "pass  # IPython magic removed")
+        else:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def _error_reply(err: BaseException, prefix: str = "<cell") -> dict[str, Any]:
+    where = ""
+    for frame, lineno in traceback.walk_tb(err.__traceback__):
+        fname = frame.f_code.co_filename
+        if fname.startswith(prefix):
+            where = f"line {lineno} of {fname.strip('<>')}, in {frame.f_code.co_name}"
+    try:
+        message = str(err)[:500]
+    except BaseException:  # noqa: BLE001 - an exception whose __str__ fails
+        message = "(message unavailable)"
+    return {"ok": False, "error_type": type(err).__name__, "message": message,
+            "mro": [c.__name__ for c in type(err).__mro__], "where": where}
+
+
+def _exec_cell(ns: dict[str, Any], label: str, source: str) -> dict[str, Any]:
+    filename = f"<cell {label}>"
+    text = _strip_magics(source)
+    linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
+    try:
+        exec(compile(text, filename, "exec"), ns)  # noqa: S102 - this is the sandbox
+    except BaseException as err:  # noqa: BLE001 - SystemExit, KeyboardInterrupt too
+        return _error_reply(err)
+    return {"ok": True}
+
+
+def _call(ns: dict[str, Any], name: str, spec: Any, arrays: list[Any],
+          hits: set[str]) -> tuple[dict[str, Any], list[Any]]:
+    hits.clear()
+    func = ns.get(name)
+    if not callable(func):
+        what = "is not defined" if func is None else f"is a {type(func).__name__}, not a function"
+        return {"ok": False, "error_type": "NameError", "message": f"{name} {what}",
+                "mro": ["NameError"], "where": ""}, []
+    try:
+        out = run_call(func, spec, arrays)
+    except BaseException as err:  # noqa: BLE001 - student code may raise anything
+        reply = _error_reply(err)
+        reply["reference_used"] = sorted(hits)
+        return reply, []
+    return {"ok": True, "reference_used": sorted(hits)}, [out]
+
+
+def _namespace() -> dict[str, Any]:
+    return {"__name__": "__main__", "__builtins__": builtins,
+            "display": lambda *a, **k: None, "get_ipython": lambda: None}
+
+
+def serve(req_fd: int, resp_fd: int) -> None:
+    """Start up (see the module docstring) and answer requests until ``bye``."""
+    init, _ = read_message(req_fd)
+    hits: set[str] = set()
+    _preimport(list(init.get("preimport", [])), list(init.get("warmup", [])))
+    _install_sentinels(dict(init.get("graded", {})), set(init.get("allow_reference", [])), hits)
+    _drop_privileges(int(init.get("uid", -1)), int(init.get("gid", -1)))
+    _set_limits(dict(init.get("limits", {})))
+    sys.addaudithook(_audit_hook(list(init.get("deny", [])), list(init.get("allow", []))))
+    ns = _namespace()
+    write_message(resp_fd, {"ready": True, "uid": os.getuid(), "pid": os.getpid()})
+    while True:
+        req, arrays = read_message(req_fd)
+        op = req.get("op")
+        if op == "exec":
+            write_message(resp_fd, _exec_cell(ns, str(req["label"]), str(req["source"])))
+        elif op == "call":
+            reply, outs = _call(ns, str(req["function"]), req["spec"], arrays, hits)
+            write_message(resp_fd, reply, outs)
+        else:
+            os._exit(0)
+
+
+def main(req_fd: int, resp_fd: int) -> None:
+    """Entry point; any failure of the worker itself ends it with status 3."""
+    try:
+        serve(req_fd, resp_fd)
+    except BaseException:  # noqa: BLE001
+        traceback.print_exc()
+        sys.stdout.flush()
+        os._exit(3)

@@ -1,0 +1,163 @@
+"""Visible checks for the notebooks: ``check(name, func)`` and ``todo()``.
+
+In a notebook, under the cell where you write ``se2_exp``::
+
+    check("se2_exp", se2_exp)
+
+runs the *public* cases of ``se2_exp`` (a few simple inputs whose expected
+outputs are in ``public_cases.json`` next to this module), prints one line per
+case, with what was expected and what came back and a hint when a case
+fails, and raises ``AssertionError`` at the end if any case failed, so the
+cell shows red. These cases are not the ones used for grading: passing them
+is a good sign, not a guarantee.
+
+``todo()`` is what an unwritten function raises::
+
+    def se2_exp(xi):
+        raise NotImplementedError(todo())
+
+and names the function it is called from.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labkit.checks._compare import Verdict, compare_close, compare_equal, describe_values
+from labkit.checks._spec import CallError, decode, plain_output
+
+__all__ = ["available", "check", "todo"]
+
+_DATA = Path(__file__).with_name("public_cases.json")
+
+
+def todo() -> str:
+    """Message for the stub of an unwritten function, naming that function.
+
+    Returns
+    -------
+    str
+        ``"<name> is not implemented yet: write its body in the cell above ..."``
+        where ``<name>`` is the function that called ``todo()``.
+
+    Examples
+    --------
+    >>> def se2_exp(xi):
+    ...     return todo()
+    >>> se2_exp(0).split(":")[0]
+    'se2_exp is not implemented yet'
+    """
+    frame = sys._getframe(1)
+    name = frame.f_code.co_name
+    if name == "<module>":
+        return "this function is not implemented yet: write its body where the stub is"
+    return (f"{name} is not implemented yet: write its body in the cell above, in place of "
+            f"`raise NotImplementedError(todo())`")
+
+
+@functools.cache
+def _load() -> tuple[dict[str, Any], list[NDArray[Any]]]:
+    data = json.loads(_DATA.read_text(encoding="utf-8"))
+    with np.load(_DATA.with_suffix(".npz"), allow_pickle=False) as npz:
+        arrays = [npz[f"a{i}"] for i in range(len(npz.files))]
+    return data["functions"], arrays
+
+
+def available() -> list[str]:
+    """Names of the functions that have public cases."""
+    return sorted(_load()[0])
+
+
+def _judge(case: dict[str, Any], out: NDArray[Any], arrays: list[NDArray[Any]]) -> Verdict:
+    cmp = case["compare"]
+    expected = np.asarray(decode(case["expected"], arrays))
+    if cmp["kind"] == "equal":
+        return compare_equal(out, expected, integer=expected.dtype.kind in "biu")
+    if cmp["kind"] == "within":
+        low, high = expected
+        if out.ndim != 2 or out.shape[1] != low.shape[0]:
+            return Verdict(False, f"returned shape {out.shape}, expected (n, {low.shape[0]})")
+        bad = np.any((out < low) | (out > high), axis=1)
+        if np.any(bad):
+            return Verdict(False, f"{int(bad.sum())} row(s) outside the expected box")
+        return Verdict(True)
+    return compare_close(out, expected, atol=float(cmp.get("atol", 1e-9)),
+                         rtol=float(cmp.get("rtol", 1e-7)),
+                         angles=tuple(int(a) for a in cmp.get("angles", ())))
+
+
+def _run_case(func: Callable[..., Any], case: dict[str, Any],
+              arrays: list[NDArray[Any]]) -> tuple[bool, str]:
+    spec = case["call"]
+    args = decode(spec.get("args", []), arrays)
+    kwargs = decode(spec.get("kwargs", {}), arrays)
+    cmp = case["compare"]
+    try:
+        out = plain_output(func(*args, **kwargs))
+    except NotImplementedError:
+        raise
+    except CallError as err:
+        return False, f"it {err}"
+    except Exception as err:
+        if cmp["kind"] == "raises" and cmp["error"] in [c.__name__ for c in type(err).__mro__]:
+            return True, ""
+        return False, f"it raised {type(err).__name__}: {err}"
+    if cmp["kind"] == "raises":
+        return False, f"expected {cmp['error']}, but it returned {describe_values(out)}"
+    verdict = _judge(case, out, arrays)
+    if verdict.ok:
+        return True, ""
+    expected = np.asarray(decode(case["expected"], arrays))
+    shown = ("a box " + describe_values(expected)) if cmp["kind"] == "within" else \
+        describe_values(expected)
+    return False, f"{verdict.detail}\n      expected {shown}\n      got      {describe_values(out)}"
+
+
+def check(name: str, func: Callable[..., Any]) -> None:
+    """Run the public cases of graded function ``name`` on ``func`` and print the verdicts.
+
+    Parameters
+    ----------
+    name : str
+        The graded function's name, e.g. ``"se2_exp"``.
+    func : callable
+        Your implementation.
+
+    Raises
+    ------
+    AssertionError
+        If a case failed (after printing all of them).
+    KeyError
+        If ``name`` has no public cases.
+    """
+    functions, arrays = _load()
+    if name not in functions:
+        msg = f"no visible checks for {name!r}; known: {', '.join(sorted(functions))}"
+        raise KeyError(msg)
+    cases = functions[name]
+    n_failed = 0
+    for case in cases:
+        try:
+            ok, detail = _run_case(func, case, arrays)
+        except NotImplementedError as err:
+            print(f"[todo] {err or f'{name} is not implemented yet'}")
+            msg = f"{name} is not implemented yet"
+            raise AssertionError(msg) from None
+        if ok:
+            print(f"[pass] {name}: {case['description']}")
+        else:
+            n_failed += 1
+            print(f"[FAIL] {name}: {case['description']}\n      {detail}\n"
+                  f"      hint: {case['hint']}")
+    if n_failed:
+        msg = f"{n_failed} of {len(cases)} visible checks of {name} failed (see above)"
+        raise AssertionError(msg)
+    print(f"all {len(cases)} visible checks of {name} passed")

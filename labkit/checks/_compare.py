@@ -1,0 +1,146 @@
+"""Comparing a function's output with an expected array (internal).
+
+Shared by the visible checks (:func:`labkit.checks.check`) and the hidden
+autograder, so a student sees the same verdict in both places. Each
+comparison returns a :class:`Verdict`; its ``detail`` names the size and the
+place of the largest difference but never prints the expected values
+(:func:`describe_values` does, for the *public* cases only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Verdict", "compare_close", "compare_equal", "describe_values"]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of one comparison: ``ok`` and a one-line ``detail`` (empty when ok)."""
+
+    ok: bool
+    detail: str = ""
+
+
+def _shape_verdict(got: NDArray[Any], expected: NDArray[Any]) -> Verdict | None:
+    if got.shape == expected.shape:
+        return None
+    if expected.shape == () and got.size == 1:
+        return None
+    return Verdict(False, f"returned shape {got.shape}, expected shape {expected.shape}")
+
+
+def _where(index: tuple[int, ...]) -> str:
+    return f" at index {list(index)}" if index else ""
+
+
+def compare_close(
+    got: NDArray[Any],
+    expected: NDArray[Any],
+    *,
+    atol: float,
+    rtol: float,
+    angles: tuple[int, ...] = (),
+    whole_angles: bool = False,
+) -> Verdict:
+    """Compare floats with ``|got - expected| <= atol + rtol |expected|``.
+
+    Parameters
+    ----------
+    got, expected : ndarray
+        Same shape (a size-one ``got`` is accepted for a 0-d ``expected``).
+    atol, rtol : float
+        Absolute and relative tolerance.
+    angles : tuple of int
+        Indices along the last axis holding angles [rad]; their difference is
+        wrapped to ``[-pi, pi)`` before it is compared.
+    whole_angles : bool
+        Every element is an angle.
+
+    Returns
+    -------
+    Verdict
+        NaN must appear exactly where ``expected`` has NaN; infinities must
+        match in sign.
+
+    Examples
+    --------
+    >>> compare_close(np.array([0.0, np.pi]), np.array([0.0, -np.pi]), atol=1e-9, rtol=0,
+    ...               whole_angles=True).ok
+    True
+    """
+    bad = _shape_verdict(got, expected)
+    if bad is not None:
+        return bad
+    g = np.asarray(got, dtype=np.float64).reshape(expected.shape)
+    e = np.asarray(expected, dtype=np.float64)
+    nan_g, nan_e = np.isnan(g), np.isnan(e)
+    if np.any(nan_g & ~nan_e):
+        n = int(np.sum(nan_g & ~nan_e))
+        return Verdict(False, f"NaN where a number was expected at {n} element(s)")
+    if np.any(nan_e & ~nan_g):
+        n = int(np.sum(nan_e & ~nan_g))
+        return Verdict(False, f"a number where NaN was expected at {n} element(s)")
+    inf_e = np.isinf(e)
+    if np.any(inf_e != np.isinf(g)) or np.any(g[inf_e] != e[inf_e]):
+        n = int(np.sum((inf_e != np.isinf(g)) | (inf_e & (g != e))))
+        return Verdict(False, f"infinite values differ from the expected ones at {n} element(s)")
+    finite = ~(nan_e | inf_e)
+    with np.errstate(invalid="ignore", over="ignore"):
+        diff = np.where(finite, g - e, 0.0)
+        if whole_angles:
+            diff = np.mod(diff + np.pi, 2 * np.pi) - np.pi
+        elif angles and diff.ndim >= 1:
+            for k in angles:
+                diff[..., k] = np.mod(diff[..., k] + np.pi, 2 * np.pi) - np.pi
+        excess = np.abs(diff) - (atol + rtol * np.abs(np.where(finite, e, 0.0)))
+    if diff.size == 0 or not np.any(excess > 0):
+        return Verdict(True)
+    worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(excess)), diff.shape))
+    size = float(np.abs(diff[worst]))
+    n_bad = int(np.sum(excess > 0))
+    return Verdict(
+        False,
+        f"{n_bad} of {diff.size} value(s) off; largest difference {size:.3g}{_where(worst)} "
+        f"(tolerance {atol:.0e} + {rtol:.0e}*|expected|)",
+    )
+
+
+def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = True) -> Verdict:
+    """Compare exactly, e.g. cell indices or particle indices.
+
+    Parameters
+    ----------
+    got, expected : ndarray
+    integer : bool
+        Also require an integer (or boolean) dtype in ``got``.
+
+    Returns
+    -------
+    Verdict
+    """
+    bad = _shape_verdict(got, expected)
+    if bad is not None:
+        return bad
+    if integer and got.dtype.kind not in "biu":
+        return Verdict(False, f"returned dtype {got.dtype}, expected integers")
+    g = got.reshape(expected.shape)
+    wrong = g != expected
+    if not np.any(wrong):
+        return Verdict(True)
+    first = tuple(int(i) for i in np.argwhere(wrong)[0]) if wrong.ndim else ()
+    return Verdict(
+        False, f"{int(np.sum(wrong))} of {wrong.size} value(s) differ, first{_where(first)}"
+    )
+
+
+def describe_values(a: NDArray[Any], limit: int = 6) -> str:
+    """Short text of an array's values, for the public checks (never for hidden ones)."""
+    flat = np.asarray(a).ravel()
+    with np.printoptions(precision=6, suppress=True, threshold=limit, edgeitems=limit // 2):
+        body = np.array2string(flat[: 4 * limit] if flat.size > 4 * limit else flat, separator=", ")
+    return f"{body} (shape {np.asarray(a).shape})"
