@@ -82,9 +82,8 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
     from labkit import datasets
 
     if args.action == "list":
-        for name in datasets.list_datasets():
-            info = datasets.dataset_info(name)
-            print(f"{name:32s} {info.get('format', ''):8s} {info.get('description', '')}")
+        for info in datasets.list_datasets():
+            print(f"{info['name']:28s} {info.get('format', ''):10s} {info.get('description', '')}")
         return 0
     if args.action == "info":
         if not args.name:

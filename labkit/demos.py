@@ -77,7 +77,7 @@ def _resolve(path_or_name: str | Path) -> Path:
         return p
     from labkit import datasets
 
-    if str(path_or_name) in datasets.list_datasets():
+    if str(path_or_name) in {d["name"] for d in datasets.list_datasets()}:
         return datasets.dataset_path(str(path_or_name))
     msg = f"no such file, folder or shipped dataset: {str(path_or_name)!r}"
     raise InputError(msg)
@@ -609,6 +609,11 @@ def run_map_demo(
 
 
 # -- many seeds -------------------------------------------------------------------------------
+def _map_of(info: Mapping[str, Any]) -> str:
+    """The shipped map of a shipped recording's world."""
+    return f"{info['world']}_map"
+
+
 def run_trials(
     dataset: str = DEFAULT_BAG,
     n_seeds: int = 20,
@@ -627,7 +632,7 @@ def run_trials(
     from labkit import datasets
 
     recording = load_recording(dataset)
-    grid = load_grid(map_name or datasets.map_for(dataset))
+    grid = load_grid(map_name or _map_of(datasets.dataset_info(dataset)))
     config = _filter_config(recording, n_particles, measurement, "auto", True)
     rows = []
     for seed in _progress(range(n_seeds), progress, f"seeds of {dataset}"):

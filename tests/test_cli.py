@@ -1,0 +1,96 @@
+"""Tests of the labkit command: exit codes and one-line errors on bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labkit.cli import main
+from labkit.io.recording import PoseSeries, Recording, Scans
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "labkit.cli", *args], capture_output=True, text=True, timeout=600,
+        check=False,
+    )
+
+
+def _tiny_recording() -> Recording:
+    n, k = 6, 36
+    stamps = np.arange(n, dtype=np.int64) * 200_000_000
+    scans = Scans(stamps, np.full((n, k), 1.5, np.float32), 0.0, 2 * np.pi / k, 0.12, 3.5)
+    odom = PoseSeries(stamps, np.column_stack([np.linspace(0, 0.5, n), np.zeros(n), np.zeros(n)]))
+    return Recording(scans=scans, odom=odom, source="tiny")
+
+
+@pytest.fixture
+def good_bag(tmp_path: Path) -> Path:
+    from labkit.io.bags import write_bag
+
+    path = tmp_path / "good.bag"
+    write_bag(_tiny_recording(), path, fmt="ros1")
+    return path
+
+
+def _assert_one_line_error(proc: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0]
+
+
+def test_missing_bag_is_one_line(tmp_path: Path):
+    """Does a bag path that does not exist give one line naming it and exit 2?"""
+    missing = tmp_path / "nope.bag"
+    proc = _run("demo", "map", "--bag", str(missing), "--out", str(tmp_path / "o"))
+    _assert_one_line_error(proc, "nope.bag")
+
+
+def test_truncated_bag_is_one_line(tmp_path: Path, good_bag: Path):
+    """Does a truncated bag give one line naming the file and exit 2?"""
+    cut = tmp_path / "cut.bag"
+    data = good_bag.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    proc = _run("demo", "map", "--bag", str(cut), "--out", str(tmp_path / "o"))
+    _assert_one_line_error(proc, "cut.bag")
+
+
+def test_bag_without_scan_topic_lists_topics(tmp_path: Path, good_bag: Path):
+    """Does asking for a topic the bag lacks list the topics it has?"""
+    proc = _run("demo", "map", "--bag", str(good_bag), "--scan-topic", "/lidar",
+                "--out", str(tmp_path / "o"))
+    _assert_one_line_error(proc, "/lidar", "/scan")
+
+
+def test_malformed_map_is_one_line(tmp_path: Path, good_bag: Path):
+    """Does a map yaml without its image give one line naming the yaml and exit 2?"""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("resolution: 0.05\norigin: [0, 0, 0]\n")
+    proc = _run("demo", "localize", "--bag", str(good_bag), "--map", str(bad),
+                "--out", str(tmp_path / "o"), "--no-progress")
+    _assert_one_line_error(proc, "bad.yaml")
+
+
+def test_map_demo_writes_outputs(tmp_path: Path, good_bag: Path):
+    """Does `labkit demo map` on a small bag write pgm, yaml, png and metrics?"""
+    out = tmp_path / "map"
+    assert main(["demo", "map", "--bag", str(good_bag), "--out", str(out), "--no-progress"]) == 0
+    for name in ("map.pgm", "map.yaml", "map.png", "metrics.json"):
+        assert (out / name).stat().st_size > 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scans"] == 6
+    assert metrics["pose_source"] == "odometry"
+
+
+def test_datasets_info_unknown_name():
+    """Does `labkit datasets info` of an unknown name exit 2 with one line?"""
+    proc = _run("datasets", "info", "no_such_dataset")
+    _assert_one_line_error(proc, "no_such_dataset")

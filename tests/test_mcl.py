@@ -1,0 +1,198 @@
+"""Tests of labkit.mcl: graded MCL functions and the augmented particle filter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from labkit.errors import InputError
+from labkit.geometry import angle_diff, se2_compose
+from labkit.grid import OccupancyGrid
+from labkit.mcl import (
+    FilterConfig,
+    MCLFunctions,
+    MCLParams,
+    ParticleFilter,
+    estimate_pose,
+    initialize_particles_uniform,
+    mcl_step,
+    pose_spread,
+)
+from labkit.raycast import Raycaster, raycast_exact
+from labkit.sensor import BeamModelParams
+
+
+def _room(resolution: float = 0.05) -> OccupancyGrid:
+    """A 4 m x 3 m room with an off-centre box and a notch: no symmetry."""
+    occ = np.zeros((60, 80), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
+    occ[10:22, 50:58] = True  # box
+    occ[40:58, 20:23] = True  # partition stub
+    return OccupancyGrid.from_occupied(occ, resolution, (-1.0, -0.5, 0.0))
+
+
+def test_uniform_particles_lie_in_free_cells(rng):
+    """Do uniformly initialised particles all fall in free cells, with headings in [-pi, pi)?"""
+    grid = _room()
+    p = initialize_particles_uniform(grid, 5000, rng)
+    assert p.shape == (5000, 3)
+    cells = grid.to_cell(p[:, :2])
+    assert grid.contains(cells).all()
+    assert grid.free[cells[:, 0], cells[:, 1]].all()
+    assert (p[:, 2] >= -np.pi).all() and (p[:, 2] < np.pi).all()
+
+
+def test_uniform_particles_are_uniform_over_area(rng):
+    """Is the share of particles in each half of the room its share of free area (binomial)?"""
+    grid = _room()
+    n = 20000
+    p = initialize_particles_uniform(grid, n, rng)
+    cells = grid.to_cell(p[:, :2])
+    left = cells[:, 1] < 40
+    share = grid.free[:, :40].sum() / grid.free.sum()
+    sd = np.sqrt(n * share * (1 - share))
+    assert abs(left.sum() - n * share) < 5.5 * sd  # fails with probability < 1e-7
+
+
+def test_uniform_particles_bad_input(rng):
+    """Is an error raised for n < 1 and for a map without free cells?"""
+    with pytest.raises(InputError, match="n must"):
+        initialize_particles_uniform(_room(), 0, rng)
+    full = OccupancyGrid.from_occupied(np.ones((5, 5), bool), 0.1)
+    with pytest.raises(InputError, match="no free cell"):
+        initialize_particles_uniform(full, 10, rng)
+
+
+def test_estimate_pose_matches_loop(rng):
+    """Does estimate_pose equal a plain loop with the circular mean of theta?"""
+    p = np.column_stack([rng.normal(size=(50, 2)), rng.uniform(-np.pi, np.pi, 50)])
+    w = rng.random(50)
+    w /= w.sum()
+    sx = sy = sc = ss = 0.0
+    for (x, y, t), wi in zip(p, w, strict=True):
+        sx, sy = sx + wi * x, sy + wi * y
+        sc, ss = sc + wi * np.cos(t), ss + wi * np.sin(t)
+    assert_allclose(estimate_pose(p, w), [sx, sy, np.arctan2(ss, sc)], atol=1e-12)
+
+
+def test_estimate_pose_across_pi():
+    """Is the mean heading of headings near +pi and -pi near pi, not 0?"""
+    p = np.array([[0, 0, np.pi - 0.05], [0, 0, -np.pi + 0.05]])
+    est = estimate_pose(p, [0.5, 0.5])
+    assert abs(angle_diff(est[2], np.pi)) < 1e-9
+
+
+def test_estimate_pose_rejects_unnormalised():
+    """Is an error raised when the weights do not sum to one?"""
+    with pytest.raises(InputError, match="sum to one"):
+        estimate_pose(np.zeros((2, 3)), [1.0, 1.0])
+
+
+def test_pose_spread_of_gaussian(rng):
+    """Does pose_spread recover the position and heading spread of a Gaussian cloud?"""
+    n = 200_000
+    p = np.column_stack([rng.normal(0, 0.3, n), rng.normal(0, 0.4, n), rng.normal(0, 0.2, n)])
+    s = pose_spread(p, np.full(n, 1 / n))
+    assert_allclose(s[0], 0.5, rtol=0.01)  # sqrt(0.3^2 + 0.4^2)
+    assert_allclose(s[1], 0.2, rtol=0.02)
+
+
+def _scan(grid: OccupancyGrid, pose: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    return raycast_exact(grid, pose[None], angles, 3.5)[0]
+
+
+def test_mcl_step_concentrates_on_truth(rng):
+    """Do repeated mcl_steps from a broad cloud around the truth pull it onto the truth?"""
+    grid = _room()
+    caster = Raycaster(grid, 3.5)
+    angles = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    truth = np.array([1.0, 1.0, 0.3])
+    particles = truth + rng.normal(0, [0.3, 0.3, 0.3], size=(2000, 3))
+    params = MCLParams(motion_cov=np.diag([0.01, 0.01, 0.02]) ** 2,
+                       beam=BeamModelParams(z_max=3.5))
+    twist = np.zeros(3)
+    start = np.hypot(*(particles[:, :2] - truth[:2]).T).mean()
+    for _ in range(5):
+        particles = mcl_step(particles, twist, 0.2, _scan(grid, truth, angles), angles, caster,
+                             params, rng)
+    err = np.hypot(*(particles[:, :2] - truth[:2]).T).mean()
+    assert particles.shape == (2000, 3)
+    assert err < 0.1 < start
+
+
+def test_mcl_step_is_deterministic_for_a_seed():
+    """Do two mcl_steps with equal seeds give identical particles?"""
+    grid = _room()
+    caster = Raycaster(grid, 3.5)
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    z = _scan(grid, np.array([1.0, 1.0, 0.0]), angles)
+    p0 = initialize_particles_uniform(grid, 300, np.random.default_rng(3))
+    a = mcl_step(p0, [0.1, 0, 0], 0.2, z, angles, caster, MCLParams(), np.random.default_rng(7))
+    b = mcl_step(p0, [0.1, 0, 0], 0.2, z, angles, caster, MCLParams(), np.random.default_rng(7))
+    assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("measurement", ["field", "beam"])
+def test_particle_filter_global_localization(measurement):
+    """Does the filter, started uniform over the room, converge to a moving robot's pose?"""
+    grid = _room()
+    rng = np.random.default_rng(5)
+    angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    config = FilterConfig(n_particles=3000, motion="velocity", measurement=measurement,
+                          n_beams=45)
+    pf = ParticleFilter(grid, config, rng, max_range=3.5)
+    pf.initialize_global()
+    truth = np.array([0.5, 0.3, 0.0])
+    twist = np.array([0.15, 0.0, 0.3])
+    for _ in range(25):
+        truth = se2_compose(truth, [0.15 * 0.2, 0.0, 0.3 * 0.2])
+        pf.predict_velocity(twist, 0.2)
+        pf.update(_scan(grid, truth, angles), angles)
+    est = pf.estimate()
+    assert np.hypot(*(est[:2] - truth[:2])) < 0.15
+    assert abs(angle_diff(est[2], truth[2])) < np.radians(10)
+
+
+def test_particle_filter_recovers_from_kidnapping():
+    """Does random-particle injection bring the filter back after the robot is carried away?"""
+    grid = _room()
+    rng = np.random.default_rng(11)
+    angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    config = FilterConfig(n_particles=2000, motion="velocity", n_beams=45)
+    pf = ParticleFilter(grid, config, rng, max_range=3.5)
+    pf.initialize_at([0.5, 0.3, 0.0], std=(0.05, 0.05, 0.05))
+    kidnapped = np.array([2.2, 1.6, 2.0])
+    recovered_at = None
+    for k in range(80):
+        pf.predict_velocity(np.zeros(3), 0.2)
+        pf.update(_scan(grid, kidnapped, angles), angles)
+        est = pf.estimate()
+        if np.hypot(*(est[:2] - kidnapped[:2])) < 0.2 and recovered_at is None:
+            recovered_at = k
+    assert recovered_at is not None
+    assert np.hypot(*(pf.estimate()[:2] - kidnapped[:2])) < 0.2
+
+
+def test_functions_from_namespace_uses_student_code(rng):
+    """Does MCLFunctions.from_namespace make the filter call a student's function?"""
+    calls = []
+
+    def estimate_pose(particles, w):  # a student's version
+        calls.append(len(particles))
+        return np.average(particles, axis=0, weights=w)
+
+    fns = MCLFunctions.from_namespace({"estimate_pose": estimate_pose, "unrelated": 3})
+    pf = ParticleFilter(_room(), FilterConfig(n_particles=50), rng, functions=fns)
+    pf.initialize_global()
+    pf.estimate()
+    assert calls == [50]
+    assert fns.resample is MCLFunctions().resample
+
+
+def test_filter_config_rejects_bad_settings():
+    """Is an error raised for an unknown measurement model or inverted alphas?"""
+    with pytest.raises(InputError, match="measurement"):
+        FilterConfig(measurement="sonar")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="alpha"):
+        FilterConfig(alpha_slow=0.5, alpha_fast=0.1)
