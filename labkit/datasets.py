@@ -107,14 +107,17 @@ class DatasetSpec:
 class MapperSettings:
     """Settings of the log-odds mapper that builds the shipped maps.
 
-    Beams are used up to ``max_range`` (2.0 m, where the LDS-01's 5 % noise
-    is about two 0.05 m cells); longer ones only clear up to it. The
-    inverse sensor model is symmetric (``logit(0.6) = -logit(0.4)``), so
-    one hit and one pass through a cell cancel.
+    Only returns up to ``use_range`` (2.0 m, where the LDS-01's 5 % noise is
+    two 0.05 m cells) are integrated; longer ones are skipped, neither
+    marking nor clearing cells (clearing with them would wipe out walls that
+    a noisy return overshoots). The inverse sensor model is symmetric
+    (``logit(0.6) = -logit(0.4)``): one hit and one pass through a cell cancel.
+    ``max_range`` is the mapper's ``z_max`` (the LDS-01's ``range_max``).
     """
 
     resolution: float = 0.05
-    max_range: float = 2.0
+    use_range: float = 2.0
+    max_range: float = 3.5
     p_occ: float = 0.6
     p_free: float = 0.4
     alpha: float = 0.05
@@ -359,9 +362,9 @@ def build_map(recording: Recording, world: Any, settings: MapperSettings = MAPPE
     poses = interpolate_poses(recording.ground_truth, scans.stamps)
     angles = scans.angles
     for i in range(len(scans)):
-        mapper.integrate(
-            poses[i], scans.ranges[i], angles, recording.laser_pose, settings.range_min
-        )
+        ranges = scans.ranges[i].astype(np.float64)
+        ranges[ranges > settings.use_range] = np.nan  # skipped by the mapper (invalid beam)
+        mapper.integrate(poses[i], ranges, angles, recording.laser_pose, settings.range_min)
     return mapper.to_grid()
 
 

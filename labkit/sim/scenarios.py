@@ -151,8 +151,10 @@ def house_kidnapped(seed: int = 0) -> Scenario:
             goto(2.35, 3.55),
             goto(6.05, 3.55),
             goto(6.4, 5.0),
+            goto(5.9, 3.55),
+            goto(4.3, 4.5),
         ),
-        duration=120.0,
+        duration=110.0,
         movers=(
             Mover("person", ((1.2, 2.4), (3.6, 2.4)), 0.4),
             Mover("box", ((5.0, 0.45), (6.9, 0.45)), 0.08, size=0.15),

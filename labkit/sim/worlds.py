@@ -236,7 +236,7 @@ class World:
         Examples
         --------
         >>> g = arena().true_grid()
-        >>> bool(g.unknown[0, 0]), bool(g.free[60, 60])  # outside the hexagon, the centre
+        >>> bool(g.unknown[0, 0]), bool(g.free[71, 60])  # outside the hexagon; between pillars
         (True, True)
         """
         occ = self.occupancy(resolution, supersample, origin, shape)
