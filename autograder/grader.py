@@ -236,15 +236,15 @@ def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> 
 # --------------------------------------------------------------------------- batch
 
 
-def _run_pool(todo: list[Unit], out: Path, config: dict[str, Any], version: str, jobs: int,
-              on_done: Callable[[dict[str, Any]], None]) -> None:
+def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str, Any]],
+              version: str, jobs: int, on_done: Callable[[dict[str, Any]], None]) -> None:
     pending = list(todo)
     ctx = multiprocessing.get_context("spawn")
     attempts: dict[Unit, int] = {}
     while pending:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
             futures: dict[Future[dict[str, Any]], Unit] = {
-                pool.submit(grade_unit, u, out, config, version): u for u in pending}
+                pool.submit(grade_unit, u, out, config_of(u), version): u for u in pending}
             pending = []
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
@@ -256,11 +256,30 @@ def _run_pool(todo: list[Unit], out: Path, config: dict[str, Any], version: str,
                         attempts[unit] = attempts.get(unit, 0) + 1
                         if attempts[unit] < 3:
                             pending.append(unit)
+                        else:  # the pool itself keeps failing: grade it here instead
+                            on_done(grade_unit(unit, out, config_of(unit), version))
 
 
 def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
-                config: Any = None, progress: bool = True) -> Path:
-    """Grade every submission under ``submissions`` into ``out``; returns the CSV path."""
+                config: Any = None, progress: bool = True,
+                allow_by_student: dict[str, frozenset[str]] | None = None) -> Path:
+    """Grade every submission under ``submissions`` into ``out``; returns the CSV path.
+
+    Parameters
+    ----------
+    submissions, out : Path
+    jobs : int
+        Supervisor processes in parallel (1: grade in this process).
+    force : bool
+        Regrade units that already have a matching result.
+    config : GradeConfig, optional
+        Limits (default: the contract's).
+    progress : bool
+        Show a tqdm progress bar (on stderr).
+    allow_by_student : dict, optional
+        Per-student ``allow_reference`` (the zoo fills each entry's other
+        functions with the reference); overrides ``config.allow_reference``.
+    """
     from autograder.fixtures import fixtures_version
     from autograder.supervisor import GradeConfig
 
@@ -271,6 +290,12 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
     todo = [u for u in units if force or not _is_done(out, u, version)]
     cfg_dict = asdict(cfg)
     cfg_dict["allow_reference"] = sorted(cfg.allow_reference)
+    per_student = {k: {**cfg_dict, "allow_reference": sorted(v)}
+                   for k, v in (allow_by_student or {}).items()}
+
+    def config_of(unit: Unit) -> dict[str, Any]:
+        return per_student.get(unit.student, cfg_dict)
+
     bar = None
     if progress:
         from tqdm import tqdm
@@ -285,9 +310,9 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
 
     if jobs <= 1:
         for unit in todo:
-            done(grade_unit(unit, out, cfg_dict, version))
+            done(grade_unit(unit, out, config_of(unit), version))
     elif todo:
-        _run_pool(todo, out, cfg_dict, version, jobs, done)
+        _run_pool(todo, out, config_of, version, jobs, done)
     if bar is not None:
         bar.close()
     return write_reports(out, units, notes)

@@ -28,6 +28,13 @@ def _identity_verdict(ctx: Context, what: str) -> Verdict:
 
 
 def _wrapped_verdict(ctx: Context) -> Verdict:
+    """Headings in [-pi, pi), and (when known outputs exist) right modulo 2 pi."""
+    for out, exp in zip(ctx.outputs, ctx.expected, strict=False):
+        if out.shape != exp.shape:
+            return Verdict(False, f"returned shape {out.shape}, expected shape {exp.shape}")
+        err = pose_error(out, exp)
+        if err > 1e-6:
+            return Verdict(False, f"poses are off by {err:.3g} (headings compared modulo 2 pi)")
     theta = ctx.outputs[0][..., 2]
     bad = ~((theta >= -np.pi - 1e-12) & (theta <= np.pi + 1e-12))
     if not np.any(bad):
@@ -59,7 +66,7 @@ def _exp_large() -> list[Call]:
     return [Call((np.array([[1.0, 0.5, 4.0], [0.3, 0.0, -5.5], [0.2, 0.1, 2 * np.pi + 0.3]]),))]
 
 
-@case("se2_exp", "heading_wrapped", store=False, score=_wrapped_verdict)
+@case("se2_exp", "heading_wrapped", score=_wrapped_verdict)
 def _exp_wrapped() -> list[Call]:
     return [Call((np.array([[1.0, 0.0, 3.5], [0.0, 1.0, -4.0], [0.5, 0.5, 7.0]]),))]
 
@@ -71,6 +78,17 @@ def _exp_batch() -> list[Call]:
 
 
 def _exp_inverse_score(ctx: Context) -> Verdict:
+    """Exp(xi) Exp(-xi) = identity, and |translation of Exp(xi)| = |v| |sinc(omega / 2)|."""
+    xi = ctx.calls[0].args[0]
+    out = ctx.outputs[0]
+    if out.shape != xi.shape:
+        return Verdict(False, f"returned shape {out.shape} for twists of shape {xi.shape}")
+    half = xi[:, 2] / 2
+    length = np.hypot(xi[:, 0], xi[:, 1]) * np.abs(np.sinc(half / np.pi))
+    err = float(np.max(np.abs(np.hypot(out[:, 0], out[:, 1]) - length)))
+    if err > 1e-9:
+        return Verdict(False, f"the distance travelled, |v| |sin(omega/2) / (omega/2)|, is off "
+                              f"by up to {err:.3g}")
     return _identity_verdict(ctx, "Exp(xi) . Exp(-xi)")
 
 
@@ -94,7 +112,7 @@ def _compose_broadcast() -> list[Call]:
             Call((np.array([1.0, 2.0, -2.5]), _poses(204, 5)))]
 
 
-@case("se2_compose", "heading_wrapped", store=False, score=_wrapped_verdict)
+@case("se2_compose", "heading_wrapped", score=_wrapped_verdict)
 def _compose_wrapped() -> list[Call]:
     a = np.array([[0.0, 0.0, 3.0], [1.0, 1.0, -3.0], [0.0, 0.0, 2.0]])
     b = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -0.5], [0.0, 0.0, 2.0]])
@@ -102,17 +120,22 @@ def _compose_wrapped() -> list[Call]:
 
 
 def _compose_inverse_score(ctx: Context) -> Verdict:
-    err = pose_error(ctx.outputs[0], np.zeros_like(ctx.outputs[0]))
+    """``a . a^-1`` is the identity and the identity is neutral: ``0 . a = a``."""
+    a = ctx.calls[0].args[0]
     atol = float(ctx.tolerance.get("atol", 1e-9))
-    if err <= atol:
-        return Verdict(True)
-    return Verdict(False, f"a . a^-1 is off the identity by {err:.3g} (tolerance {atol:.0e})")
+    err = pose_error(ctx.outputs[0], np.zeros_like(a))
+    if err > atol:
+        return Verdict(False, f"a . a^-1 is off the identity by {err:.3g} (tolerance {atol:.0e})")
+    err = pose_error(ctx.outputs[1], a)
+    if err > atol:
+        return Verdict(False, f"identity . a differs from a by {err:.3g} (tolerance {atol:.0e})")
+    return Verdict(True)
 
 
 @case("se2_compose", "inverse", store=False, score=_compose_inverse_score)
 def _compose_inverse() -> list[Call]:
     a = _poses(205, 12)
-    return [Call((a, inverse(a)))]
+    return [Call((a, inverse(a))), Call((np.zeros_like(a), a))]
 
 
 @case("se2_compose", "order")
