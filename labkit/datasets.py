@@ -126,13 +126,13 @@ class MapperSettings:
 
 MAPPER = MapperSettings()
 
-_A = "TurtleBot3 Burger with LDS-01, simulated by labkit.sim in the labkit arena "
-_H = "TurtleBot3 Burger with LDS-01, simulated by labkit.sim in the labkit house "
+_A = "Simulated TurtleBot3 Burger with LDS-01 (labkit.sim) in the labkit arena: "
+_H = "Simulated TurtleBot3 Burger with LDS-01 (labkit.sim) in the labkit house: "
 DATASETS: dict[str, DatasetSpec] = {
     s.name: s
     for s in (
         DatasetSpec("arena_mapping", "bag", "arena_mapping.bag", "ros1", "arena_mapping", 11,
-                    _A + "(turtlebot3_world-like): mapping drive covering the whole arena."),
+                    _A + "mapping drive covering the whole arena (2 min)."),
         DatasetSpec("arena_relocalization", "bag", "arena_relocalization.bag", "ros1",
                     "arena_relocalization", 12,
                     _A + "a separate run from an unknown start, for global relocalization; "
@@ -141,9 +141,9 @@ DATASETS: dict[str, DatasetSpec] = {
                     "arena_relocalization", 12,
                     "The arena relocalization drive as a ROS 2 bag (mcap storage)."),
         DatasetSpec("house_mapping", "bag", "house_mapping.bag", "ros1", "house_mapping", 13,
-                    _H + "(six rooms): mapping drive through every room."),
+                    _H + "mapping drive through the six rooms (2 min)."),
         DatasetSpec("house_kidnapped", "bag", "house_kidnapped.bag", "ros1", "house_kidnapped",
-                    14, _H + ": kidnapped robot, carried from the kitchen to the bedroom "
+                    14, _H + "kidnapped robot, carried from the kitchen to the bedroom "
                     "mid-run (ground truth jumps, odometry does not)."),
         DatasetSpec("arena_map", "map", "arena_map.yaml", "map_server", "arena_mapping", 11,
                     "map_server map of the arena, built by labkit's log-odds mapper from "
