@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from labkit._checks import FloatArray
 from labkit.errors import InputError
-from labkit.sim.robot import BURGER, BurgerParams
+from labkit.sim.robot import BURGER
 from labkit.sim.worlds import World, rect
 
 __all__ = [
@@ -291,14 +291,12 @@ class Driver:
     actions : list of Action
     rng : numpy.random.Generator
     params : DriverParams
-    robot : BurgerParams
     """
 
     planner: Planner
     actions: list[Action]
     rng: np.random.Generator
     params: DriverParams = DriverParams()
-    robot: BurgerParams = BURGER
     index: int = 0
     path: FloatArray | None = None
     progress: int = 0
@@ -313,14 +311,12 @@ class Driver:
         return self.index >= len(self.actions)
 
     def command(
-        self, t: float, dt: float, pose: FloatArray, clutter: tuple[FloatArray, FloatArray]
+        self, dt: float, pose: FloatArray, clutter: tuple[FloatArray, FloatArray]
     ) -> tuple[float, float]:
         """Return the next ``(v [m/s], omega [rad/s])`` command, held for ``dt`` seconds.
 
         Parameters
         ----------
-        t : float [s]
-            Time since the start of the drive.
         dt : float [s]
             Command period (0.1 s).
         pose : (3,) ndarray [m, m, rad]

@@ -164,7 +164,8 @@ def simulate(scenario: Scenario, seed: int) -> SimResult:
     check_actions(list(scenario.actions))
     rng = np.random.default_rng(seed)
     robot = DiffDriveRobot(start, rng=rng, params=scenario.robot)
-    driver = Driver(Planner(world), list(scenario.actions), rng, scenario.driver, scenario.robot)
+    planner = Planner(world, inflation=scenario.robot.footprint_radius + 0.07)
+    driver = Driver(planner, list(scenario.actions), rng, scenario.driver)
     return _run(scenario, duration, robot, driver, rng)
 
 
@@ -202,7 +203,7 @@ def _run(
         if k == n_steps or (driver.done and k % CMD_EVERY == 0):
             break
         if k % CMD_EVERY == 0:
-            v_cmd, w_cmd = driver.command(t, CMD_EVERY * dt, robot.pose, movers)
+            v_cmd, w_cmd = driver.command(CMD_EVERY * dt, robot.pose, movers)
             log.cmd.append((stamp, v_cmd, w_cmd))
             if driver.pending_kidnap is not None:
                 robot.pose = np.array(driver.pending_kidnap, dtype=np.float64)
