@@ -639,19 +639,30 @@ def fig_inverse_sensor_model(
     z_max: float,
     title: str | None = None,
 ) -> Figure:
-    """Inverse sensor model log-odds against the range of a cell along the beam, per case."""
+    """Inverse sensor model log-odds against the range of a cell along the beam.
+
+    One panel per case (``log_odds`` maps a label to ``(M,)`` values over
+    ``cell_ranges`` ``(M,)`` [m]), stacked with a shared range axis; the hit
+    band ``z +- alpha / 2`` and ``z_max`` are marked in every panel.
+    """
     r = as_vector(cell_ranges, "cell_ranges")
-    fig, (ax,) = new_figure(figsize=(7.0, 4.0))
-    for name, lo in log_odds.items():
-        ax.step(r, as_vector(lo, f"log_odds[{name!r}]"), where="mid", label=name)
-    ax.axvspan(z - alpha / 2, z + alpha / 2, color="0.85", label=f"hit +- alpha/2 (z = {z} m)")
-    ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {z_max} m")
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("range of the cell along the beam r [m]")
-    ax.set_ylabel("inverse sensor model [log-odds]")
-    ax.legend(loc="best", fontsize=8)
+    n = max(len(log_odds), 1)
+    fig, axes = new_figure(n, 1, figsize=(7.0, 2.3 * n + 0.6))
+    for ax, (name, lo) in zip(axes, log_odds.items(), strict=False):
+        values = as_vector(lo, f"log_odds[{name!r}]")
+        ax.step(r, values, where="mid", color="tab:blue", lw=1.8)
+        ax.axvspan(z - alpha / 2, z + alpha / 2, color="0.85", label=f"z +- alpha/2 (z = {z} m)")
+        ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {z_max} m")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel("log-odds")
+        ax.set_title(name, loc="left", fontsize=10)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("range of the cell along the beam r [m]")
+    for ax in axes[:-1]:
+        ax.sharex(axes[-1])
+        ax.tick_params(labelbottom=False)
     if title is not None:
-        ax.set_title(title)
+        fig.suptitle(title)
     return fig
 
 
@@ -744,15 +755,20 @@ def fig_resample_counts(w: Any, counts: Mapping[str, Any], *, title: str | None 
 def fig_resampler_variance(
     w: Any, variances: Mapping[str, Any], *, title: str | None = None
 ) -> Figure:
-    """Variance of the number of copies of each particle, per resampler (log scale)."""
+    """Variance of the number of copies of each particle, per resampler.
+
+    Drawn with the binomial variance ``N w (1 - w)`` of multinomial
+    resampling and the bound 1/4 of systematic resampling.
+    """
     weights = as_vector(w, "w")
     idx = np.arange(len(weights))
     fig, (ax,) = new_figure(figsize=(8.0, 3.6))
     for name, v in variances.items():
-        ax.plot(idx, np.maximum(as_vector(v, f"variances[{name!r}]"), 1e-6), "o-", ms=3, label=name)
+        ax.plot(idx, as_vector(v, f"variances[{name!r}]"), "o-", ms=3, label=name)
     n = len(weights)
     ax.plot(idx, n * weights * (1 - weights), "k--", lw=1, label="binomial N w (1 - w)")
-    ax.set_yscale("log")
+    ax.axhline(0.25, color="tab:orange", ls=":", lw=1, label="1/4")
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("particle index i")
     ax.set_ylabel("variance of copies")
     ax.legend(loc="best", fontsize=8)
@@ -798,13 +814,22 @@ def fig_particle_snapshots(
     frames: Sequence[Any],
     *,
     titles: Sequence[str],
+    weights: Sequence[Any] | None = None,
     true_poses: Any = None,
     estimates: Any = None,
     ncols: int = 3,
+    zoom: float | None = None,
 ) -> Figure:
-    """Several particle clouds ``(N, 3)`` side by side (e.g. over time)."""
+    """Several particle clouds ``(N, 3)`` side by side (e.g. over time).
+
+    ``weights`` is one ``(N,)`` array or None per frame; ``zoom`` [m] crops
+    each panel to a square of that half-width around its true pose.
+    """
     if len(frames) != len(titles) or not frames:
         msg = f"need >= 1 frame and one title per frame, got {len(frames)} and {len(titles)}"
+        raise InputError(msg)
+    if weights is not None and len(weights) != len(frames):
+        msg = f"weights must have one entry per frame ({len(frames)}), got {len(weights)}"
         raise InputError(msg)
     nrows = -(-len(frames) // ncols)
     fig, axes = new_figure(nrows, ncols, figsize=(4.2 * ncols, 4.0 * nrows))
@@ -814,16 +839,12 @@ def fig_particle_snapshots(
         if k >= len(frames):
             ax.set_axis_off()
             continue
-        plot_particles(
-            ax,
-            grid,
-            frames[k],
-            None,
-            None if truth is None else truth[k],
-            None if est is None else est[k],
-            titles[k],
-            max_particles=1500,
-        )
+        w = None if weights is None else weights[k]
+        pose = None if truth is None else truth[k]
+        plot_particles(ax, grid, frames[k], w, pose, None if est is None else est[k], titles[k],
+                       max_particles=1500)  # fmt: skip
+        if pose is not None:
+            _zoom(ax, pose, zoom)
     return fig
 
 

@@ -236,26 +236,24 @@ def mapping_explorer(
 ) -> widgets.VBox:
     """Explore a map rebuilt as the inverse-sensor-model parameters change.
 
-    ``build_fn(p_occ, p_free, alpha) -> (H, W)`` log-odds.
+    ``build_fn(p_occ, p_free, alpha, use_range) -> (H, W)`` log-odds, where
+    ``use_range`` [m] is the longest return integrated.
     """
 
-    def figure(p_occ: float, p_free: float, alpha: float) -> Any:
-        lo = build_fn(p_occ=p_occ, p_free=p_free, alpha=alpha)
-        return plotting.fig_log_odds(
-            lo,
-            resolution,
-            origin,
-            poses=poses,
-            title=f"p_occ = {p_occ}, p_free = {p_free}, alpha = {alpha} m",
-        )
+    def figure(p_occ: float, p_free: float, alpha: float, use_range: float) -> Any:
+        lo = build_fn(p_occ=p_occ, p_free=p_free, alpha=alpha, use_range=use_range)
+        label = f"p_occ = {p_occ}, p_free = {p_free}, alpha = {alpha} m, ranges <= {use_range} m"
+        return plotting.fig_log_odds(lo, resolution, origin, poses=poses, title=label)
 
     return explorer(
         figure,
         {
-            "p_occ": (0.51, 0.99, 0.01, 0.7),
+            "p_occ": (0.51, 0.99, 0.01, 0.6),
             "p_free": (0.01, 0.49, 0.01, 0.4),
             "alpha": (0.01, 0.3, 0.01, 0.05),
+            "use_range": (0.5, 3.5, 0.1, 2.0),
         },
+        columns=4,
     )
 
 
