@@ -89,10 +89,10 @@ class FunctionResult:
         return float(sum(c.points for c in self.checks))
 
     def zero(self, reason: str) -> None:
-        """Take every point away, with one reason."""
+        """Take every point away, with one reason (a note, not repeated on every check)."""
         for c in self.checks:
             c.points = 0.0
-            c.message = c.message or reason
+            c.message = ""
         if reason not in self.notes:
             self.notes.append(reason)
 

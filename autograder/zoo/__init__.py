@@ -157,6 +157,8 @@ def grade_entries(entries: list[Entry], root: Path, *, jobs: int = 1, config: An
     results: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "results").glob("*/*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
+        if notebooks is not None and data["notebook"] not in notebooks:
+            continue
         for f in data["functions"]:
             lines = list(f.get("notes", [])) + [c["message"] for c in f["checks"] if c["message"]]
             results.setdefault(data["student"], {})[f["name"]] = {

@@ -1,0 +1,234 @@
+"""End-to-end tests of the batch grader: sandboxed workers, hostile code, CSV, resuming.
+
+One batch (graded once per module, two supervisors in parallel, short time
+limits) mixes an honest student, labkit's reference wrapped as a submission,
+untouched stubs, a broken notebook file and the hostile kinds of
+``autograder.zoo.HOSTILE``; the tests read its results.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autograder.contract import load_contract
+from autograder.grader import grade_batch
+from autograder.supervisor import GradeConfig
+from autograder.zoo import CORRECT_01, HOSTILE, Entry, grade_entries
+
+CONTRACT = load_contract()
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _importable(module: str) -> bool:
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
+
+
+# Assignments whose reference implementations exist (all five once labkit is complete).
+READY = tuple(nb for nb in CONTRACT.notebooks
+              if all(_importable(f.reference) for f in CONTRACT.of_notebook(nb)))
+FAST = replace(GradeConfig.from_contract(CONTRACT), call_seconds=1.5, cell_seconds=5.0,
+               notebook_seconds=40.0)
+W = "wheel_speeds_to_twist"
+
+
+def _results(out: Path) -> dict[str, dict[str, dict]]:
+    res: dict[str, dict[str, dict]] = {}
+    for path in (out / "results").glob("*/*.json"):
+        data = json.loads(path.read_text())
+        res.setdefault(data["student"], {})[data["notebook"]] = data
+    return res
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    """Grade the mixed batch once; return (folder, per-student per-function results)."""
+    root = tmp_path_factory.mktemp("batch")
+    entries = [Entry("honest", {}), Entry("wrapped_reference", {}), *HOSTILE]
+    honest = grade_entries(entries[:1], root / "alone", config=FAST, notebooks=("01_motion",),
+                           base=CORRECT_01)
+    from autograder.submission import write_submission
+
+    start = time.monotonic()
+    mixed = grade_entries([e for e in entries if e.name != "wrapped_reference"], root,
+                          jobs=2, config=FAST, notebooks=("01_motion",), base=CORRECT_01)
+    seconds = time.monotonic() - start
+    # labkit's reference as a submission (allowed explicitly), stubs, a broken file
+    subs = root / "others"
+    allowed = write_submission(subs, "wrapped_reference", notebooks=READY)
+    write_submission(subs, "stubs", fill="stub", notebooks=READY)
+    (subs / "broken").mkdir()
+    (subs / "broken" / "01_motion.ipynb").write_text("{ this is not json")
+    grade_batch(subs, root / "others_out", jobs=2, config=FAST, progress=False,
+                allow_by_student={"wrapped_reference": allowed})
+    return {"root": root, "alone": honest["honest"], "mixed": mixed, "seconds": seconds,
+            "others": _results(root / "others_out")}
+
+
+def test_reference_submission_scores_full_marks(batch):
+    """Does labkit's reference, submitted as notebooks, earn every point of every ready notebook?"""
+    got = batch["others"]["wrapped_reference"]
+    for nb in READY:
+        assert got[nb]["points"] == got[nb]["max_points"] > 0, (nb, got[nb]["notes"])
+
+
+def test_own_implementation_scores_full_marks(batch):
+    """Does an honest student's own notebook 01 (plain numpy) earn full marks?"""
+    for name, r in batch["alone"].items():
+        assert r["points"] == r["max_points"], (name, r["feedback"])
+
+
+def test_stubs_score_zero_without_crashing(batch):
+    """Do untouched stubs score 0 with a 'not implemented yet' note, every notebook graded?"""
+    got = batch["others"]["stubs"]
+    assert set(got) == set(CONTRACT.notebooks)
+    for nb in READY:
+        assert got[nb]["points"] == 0
+        for f in got[nb]["functions"]:
+            assert f["notes"] == [f"{f['name']} is not implemented yet (raises "
+                                  "NotImplementedError)"], f
+
+
+def test_broken_notebook_gets_zero_with_reason(batch):
+    """Is a notebook file that is not JSON graded 0 with the reason, and a missing one too?"""
+    got = batch["others"]["broken"]
+    assert got["01_motion"]["points"] == 0
+    assert any("not valid JSON" in n for f in got["01_motion"]["functions"] for n in f["notes"])
+    assert any("was not submitted" in n for f in got["03_mapping"]["functions"]
+               for n in f["notes"])
+
+
+@pytest.mark.parametrize("entry", HOSTILE, ids=[e.name for e in HOSTILE])
+def test_hostile_submission_graded_with_reason(batch, entry):
+    """Does each hostile kind lose its own function's points with a stated reason, and only those?"""
+    got = batch["mixed"][entry.name]
+    for name, r in got.items():
+        if name in entry.loses:
+            assert r["points"] == 0, (name, r)
+            assert any(entry.loses[name] in line for line in r["feedback"]), r["feedback"]
+        else:
+            assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
+
+
+def test_honest_score_unaffected_by_hostile_neighbours(batch):
+    """Is the honest student's grade in the hostile batch what it is when graded alone?"""
+    assert batch["mixed"]["honest"] == batch["alone"]
+
+
+def test_hostile_batch_finishes_in_bounded_time(batch):
+    """Does the hostile batch finish in well under its worst-case time budget?"""
+    budget = len(HOSTILE) * FAST.notebook_seconds / 2
+    assert batch["seconds"] < budget
+
+
+def test_grades_csv_format(batch):
+    """Has grades.csv one row per student, notebook and graded function, with sane points?"""
+    out = batch["root"] / "others_out"
+    rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
+    assert list(rows[0]) == ["student", "notebook", "function", "points", "max_points"]
+    expected = {(s, f.notebook, f.name) for s in ("broken", "stubs", "wrapped_reference")
+                for f in CONTRACT.functions}
+    assert {(r["student"], r["notebook"], r["function"]) for r in rows} == expected
+    for r in rows:
+        assert 0 <= float(r["points"]) <= float(r["max_points"]) == \
+            CONTRACT.function(r["function"]).points
+    feedback = (out / "feedback" / "stubs.md").read_text()
+    assert feedback.startswith("# Feedback for stubs")
+
+
+def test_feedback_names_the_difference_not_the_expected_values(tmp_path):
+    """Does a wrong function's feedback give the size of the error but no known output?"""
+    bug = Entry("bug", {"se2_exp": CORRECT_01["se2_exp"].replace("< 1e-6", "< 0.5")})
+    got = grade_entries([bug], tmp_path, config=FAST, notebooks=("01_motion",),
+                        base=CORRECT_01)["bug"]["se2_exp"]
+    assert 0 < got["points"] < got["max_points"]
+    text = "\n".join(got["feedback"])
+    assert "se2_exp [random_twists]" in text and "largest difference" in text
+    from autograder.fixtures import load_fixtures
+
+    known = np.concatenate([a.ravel() for (f, _), arrs in load_fixtures().items()
+                            if f == "se2_exp" for a in arrs])
+    shown = [f"{v:.4g}" for v in known]
+    assert not [v for v in shown if len(v.lstrip("-")) >= 5 and "e" not in v and v in text]
+
+
+def test_resume_skips_finished_and_regrades_changed(tmp_path):
+    """Does a re-run skip graded units, --force regrade, and an edited notebook get regraded?"""
+    from autograder.submission import write_submission
+
+    subs, out = tmp_path / "subs", tmp_path / "out"
+    write_submission(subs, "ann", dict(CORRECT_01), notebooks=("01_motion",))
+    write_submission(subs, "bob", fill="stub", notebooks=("01_motion",))
+    grade_batch(subs, out, config=FAST, progress=False)
+    files = sorted((out / "results").glob("*/*.json"))
+    stamp = {p: p.stat().st_mtime_ns for p in files}
+    grade_batch(subs, out, config=FAST, progress=False)
+    assert {p: p.stat().st_mtime_ns for p in files} == stamp
+    nb = subs / "bob" / "01_motion.ipynb"
+    nb.write_text(nb.read_text().replace("raise NotImplementedError(todo())",
+                                         "return None"))
+    grade_batch(subs, out, config=FAST, progress=False)
+    changed = {p for p in files if p.stat().st_mtime_ns != stamp[p]}
+    assert changed == {out / "results" / "bob" / "01_motion.json"}
+    grade_batch(subs, out, config=FAST, progress=False, force=True)
+    assert all(p.stat().st_mtime_ns != stamp[p] for p in files)
+
+
+def test_killed_grader_loses_nothing(tmp_path):
+    """Does killing `python -m autograder grade` keep finished results and a re-run finish?"""
+    from autograder.submission import write_submission
+
+    subs, out = tmp_path / "subs", tmp_path / "out"
+    for k in range(3):
+        write_submission(subs, f"s{k}", dict(CORRECT_01), notebooks=("01_motion",))
+    cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
+           "--no-progress", "--call-seconds", "5"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not list((out / "results").glob("*/01_motion.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    first = list((out / "results").glob("*/*.json"))
+    assert first, "nothing graded before the kill"
+    stamps = {p: p.stat().st_mtime_ns for p in first}
+    for p in first:
+        json.loads(p.read_text())  # complete, never half-written
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
+    assert "grades.csv" in done.stdout
+    assert {p: p.stat().st_mtime_ns for p in first} == stamps
+    rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
+    motion = [r for r in rows if r["notebook"] == "01_motion"]
+    assert len(motion) == 15 and all(r["points"] == r["max_points"] for r in motion)
+
+
+def test_nbgrader_submitted_layout(tmp_path):
+    """Are course/submitted/<student>/<assignment>/<nb>.ipynb submissions found and graded?"""
+    from autograder.submission import write_submission
+
+    flat = tmp_path / "flat"
+    write_submission(flat, "carol", {W: CORRECT_01[W]}, fill="stub", notebooks=("01_motion",))
+    dest = tmp_path / "course" / "submitted" / "carol" / "01_motion"
+    dest.mkdir(parents=True)
+    (flat / "carol" / "01_motion.ipynb").rename(dest / "01_motion.ipynb")
+    grade_batch(tmp_path / "course", tmp_path / "out", config=FAST, progress=False)
+    rows = {(r["student"], r["function"]): r for r in
+            csv.DictReader((tmp_path / "out" / "grades.csv").read_text().splitlines())}
+    assert rows[("carol", W)]["points"] == rows[("carol", W)]["max_points"]
+    assert rows[("carol", "se2_exp")]["points"] == "0"
