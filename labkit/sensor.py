@@ -1,0 +1,555 @@
+"""Range-finder measurement models: the beam mixture and the likelihood field.
+
+Beam mixture (Probabilistic Robotics Table 6.1)
+-----------------------------------------------
+A measured range ``z`` of a beam whose expected range is ``z*`` (from
+:class:`labkit.raycast.Raycaster`) has density
+
+.. math::
+    p(z \mid z^*) = w_\text{hit} p_\text{hit} + w_\text{short} p_\text{short}
+                  + w_\text{max} p_\text{max} + w_\text{rand} p_\text{rand},
+
+* ``p_hit``: Gaussian ``N(z; z*, sigma_hit^2)`` normalised on ``[0, z_max]``
+  (divided by ``Phi((z_max - z*)/sigma) - Phi(-z*/sigma)``);
+* ``p_short``: exponential ``lambda e^{-lambda z}`` truncated to ``[0, z*]``
+  (divided by ``1 - e^{-lambda z*}``; zero when ``z* = 0``);
+* ``p_max``: a narrow uniform ``1 / width`` on ``[z_max - width, z_max]``;
+* ``p_rand``: uniform ``1 / z_max`` on ``[0, z_max]``.
+
+Each component, and so the mixture, integrates to one on ``[0, z_max]``.
+
+Valid beams (LaserScan rules)
+-----------------------------
+A range is *invalid* when it is NaN or infinite, below ``range_min``, above
+``range_max``, or exactly 0.0 (the LDS-01 and Neato drivers' "no return").
+Invalid beams are skipped by every likelihood here: they add nothing,
+never ``-inf``.
+
+Likelihood field (Table 6.3)
+----------------------------
+:class:`DistanceField` holds, per cell, the Euclidean distance [m] from the
+cell centre to the nearest occupied cell centre (OpenCV ``distanceTransform``
+with the precise L2 mask), capped at ``max_distance``. An endpoint is looked
+up in the cell that contains it (nearest, not bilinear); endpoints off the
+map get ``max_distance``. A beam's likelihood is
+``w_hit N(d; 0, sigma_hit^2) + w_rand / z_max``; max-range beams are skipped.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any
+
+import cv2
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+from scipy.special import ndtr
+
+from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector, positive
+from labkit.errors import InputError, ScanFormatError
+from labkit.grid import OccupancyGrid
+
+__all__ = [
+    "BeamModelParams",
+    "DistanceField",
+    "LikelihoodFieldParams",
+    "beam_endpoints",
+    "beam_mixture",
+    "benchmark_likelihood_field",
+    "learn_beam_params",
+    "likelihood_field_log_likelihood",
+    "p_hit",
+    "p_max",
+    "p_rand",
+    "p_short",
+    "scan_log_likelihood",
+    "subsample_beams",
+    "valid_beams",
+]
+
+
+@dataclass(frozen=True)
+class BeamModelParams:
+    """Parameters of the beam mixture (Table 6.1).
+
+    Parameters
+    ----------
+    w_hit, w_short, w_max, w_rand : float
+        Mixture weights, non-negative, summing to one.
+    sigma_hit : float [m]
+    lambda_short : float [1/m]
+    z_max : float [m]
+        Maximum range of the sensor.
+    max_width : float [m]
+        Width of the ``p_max`` uniform below ``z_max``.
+    range_min : float [m]
+        Shorter ranges are invalid.
+    """
+
+    w_hit: float = 0.8
+    w_short: float = 0.1
+    w_max: float = 0.05
+    w_rand: float = 0.05
+    sigma_hit: float = 0.05
+    lambda_short: float = 1.0
+    z_max: float = 3.5
+    max_width: float = 0.02
+    range_min: float = 0.12
+
+    def __post_init__(self) -> None:
+        weights = (self.w_hit, self.w_short, self.w_max, self.w_rand)
+        if any(not np.isfinite(w) or w < 0 for w in weights):
+            msg = f"mixture weights must be non-negative, got {weights}"
+            raise InputError(msg)
+        if abs(sum(weights) - 1.0) > 1e-9:
+            msg = f"mixture weights must sum to 1, got {sum(weights):.12g}"
+            raise InputError(msg)
+        for name in ("sigma_hit", "lambda_short", "z_max", "max_width"):
+            positive(getattr(self, name), name)
+        if not 0 <= self.range_min < self.z_max:
+            msg = f"need 0 <= range_min < z_max, got {self.range_min}, {self.z_max}"
+            raise InputError(msg)
+
+
+@dataclass(frozen=True)
+class LikelihoodFieldParams:
+    """Parameters of the likelihood field (Table 6.3): ``w_hit + w_rand = 1``."""
+
+    w_hit: float = 0.9
+    w_rand: float = 0.1
+    sigma_hit: float = 0.1
+    z_max: float = 3.5
+    range_min: float = 0.12
+
+    def __post_init__(self) -> None:
+        if min(self.w_hit, self.w_rand) < 0 or abs(self.w_hit + self.w_rand - 1.0) > 1e-9:
+            msg = f"w_hit and w_rand must be >= 0 and sum to 1, got {self.w_hit}, {self.w_rand}"
+            raise InputError(msg)
+        positive(self.sigma_hit, "sigma_hit")
+        positive(self.z_max, "z_max")
+
+
+# -- the four components ----------------------------------------------------------------------
+def _zz(z: Any, z_star: Any) -> tuple[FloatArray, FloatArray]:
+    zz = as_float_array(z, "z", finite=False)
+    zs = as_float_array(z_star, "z_star")
+    try:
+        return np.broadcast_arrays(zz, zs)  # type: ignore[return-value]
+    except ValueError as err:
+        msg = f"z {zz.shape} and z_star {zs.shape} do not broadcast"
+        raise InputError(msg) from err
+
+
+def p_hit(z: Any, z_star: Any, sigma_hit: float, z_max: float) -> FloatArray:
+    """Gaussian around the expected range, normalised on ``[0, z_max]`` [1/m].
+
+    Parameters
+    ----------
+    z, z_star : array_like [m]
+        Measured and expected ranges; broadcast against each other.
+    sigma_hit : float [m]
+    z_max : float [m]
+
+    Returns
+    -------
+    ndarray [1/m]
+        Zero outside ``[0, z_max]``.
+
+    References
+    ----------
+    Probabilistic Robotics, eq. 6.4-6.6.
+    """
+    zz, zs = _zz(z, z_star)
+    s, zm = positive(sigma_hit, "sigma_hit"), positive(z_max, "z_max")
+    norm = ndtr((zm - zs) / s) - ndtr(-zs / s)
+    with np.errstate(invalid="ignore"):
+        g = np.exp(-0.5 * ((zz - zs) / s) ** 2) / (s * math.sqrt(2 * math.pi))
+        inside = (zz >= 0) & (zz <= zm)
+    return np.where(inside, g / np.maximum(norm, 1e-300), 0.0)
+
+
+def p_short(z: Any, z_star: Any, lambda_short: float) -> FloatArray:
+    """Exponential for unexpected obstacles, truncated to ``[0, z*]`` [1/m].
+
+    Returns ``lambda e^{-lambda z} / (1 - e^{-lambda z*})`` for ``0 <= z <= z*``,
+    else 0 (and 0 everywhere when ``z* = 0``).
+
+    References
+    ----------
+    Probabilistic Robotics, eq. 6.7-6.9.
+    """
+    zz, zs = _zz(z, z_star)
+    lam = positive(lambda_short, "lambda_short")
+    eta = -np.expm1(-lam * zs)
+    with np.errstate(invalid="ignore", over="ignore"):
+        inside = (zz >= 0) & (zz <= zs) & (zs > 0)
+        val = lam * np.exp(-lam * np.where(inside, zz, 0.0)) / np.where(eta > 0, eta, 1.0)
+    return np.where(inside, val, 0.0)
+
+
+def p_max(z: Any, z_max: float, width: float) -> FloatArray:
+    """Narrow uniform ``1 / width`` on ``[z_max - width, z_max]`` for max-range readings [1/m]."""
+    zz = as_float_array(z, "z", finite=False)
+    zm, wd = positive(z_max, "z_max"), positive(width, "width")
+    with np.errstate(invalid="ignore"):
+        return np.where((zz >= zm - wd) & (zz <= zm), 1.0 / wd, 0.0)
+
+
+def p_rand(z: Any, z_max: float) -> FloatArray:
+    """Uniform ``1 / z_max`` on ``[0, z_max]`` for unexplained readings [1/m]."""
+    zz = as_float_array(z, "z", finite=False)
+    zm = positive(z_max, "z_max")
+    with np.errstate(invalid="ignore"):
+        return np.where((zz >= 0) & (zz <= zm), 1.0 / zm, 0.0)
+
+
+def beam_mixture(z: Any, z_star: Any, params: BeamModelParams) -> FloatArray:
+    """The beam model density ``p(z | z*)`` [1/m] (Table 6.1, one beam).
+
+    Examples
+    --------
+    >>> float(beam_mixture(3.0, 5.0, BeamModelParams(z_max=8.0)).round(6))
+    0.011262
+    """
+    q = params
+    zz, zs = _zz(z, z_star)
+    return (
+        q.w_hit * p_hit(zz, zs, q.sigma_hit, q.z_max)
+        + q.w_short * p_short(zz, zs, q.lambda_short)
+        + q.w_max * p_max(zz, q.z_max, q.max_width)
+        + q.w_rand * p_rand(zz, q.z_max)
+    )
+
+
+# -- scans ------------------------------------------------------------------------------------
+def valid_beams(z: Any, range_min: float, range_max: float) -> NDArray[np.bool_]:
+    """Which ranges are valid by the LaserScan rules (see the module docstring).
+
+    Parameters
+    ----------
+    z : (..., K) array_like [m]
+    range_min, range_max : float [m]
+
+    Returns
+    -------
+    (..., K) ndarray of bool
+    """
+    zz = as_float_array(z, "z", finite=False)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(zz) & (zz != 0.0) & (zz >= range_min) & (zz <= range_max)
+
+
+def beam_endpoints(poses: Any, ranges: Any, angles: Any, sensor_offset: Any = (0, 0, 0)) -> FloatArray:
+    """World coordinates of the beam endpoints for every pose.
+
+    Parameters
+    ----------
+    poses : (N, 3) array_like [m, m, rad]
+        Robot (base) poses in the world.
+    ranges : (K,) array_like [m]
+    angles : (K,) array_like [rad]
+        Beam angles in the sensor frame.
+    sensor_offset : (3,) array_like [m, m, rad]
+        Pose of the sensor in the base frame.
+
+    Returns
+    -------
+    (N, K, 2) ndarray [m]
+        ``x_s + z R(theta_s + angle) e_x`` with ``x_s = pose . sensor_offset``.
+
+    References
+    ----------
+    Probabilistic Robotics, Table 6.3 (the endpoint computation).
+    """
+    p = as_batch(poses, "poses", 3)
+    z = as_vector(ranges, "ranges")
+    a = as_vector(angles, "angles")
+    if z.shape != a.shape:
+        msg = f"ranges {z.shape} and angles {a.shape} must have the same shape (K,)"
+        raise ScanFormatError(msg)
+    off = as_poses(sensor_offset, "sensor_offset").reshape(3)
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    sx = p[:, 0] + c * off[0] - s * off[1]
+    sy = p[:, 1] + s * off[0] + c * off[1]
+    phi = (p[:, 2] + off[2])[:, None] + a[None, :]
+    return np.stack([sx[:, None] + z * np.cos(phi), sy[:, None] + z * np.sin(phi)], axis=-1)
+
+
+@njit(cache=True)
+def _beam_loglik_nb(z: FloatArray, ok: NDArray[np.bool_], z_star: FloatArray,
+                    prm: FloatArray) -> FloatArray:  # pragma: no cover - numba
+    """Sum over valid beams of log p(z_k | z*_ik): the loop of Table 6.1."""
+    w_hit, w_short, w_max, w_rand, s, lam, z_max, width = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7])
+    n, k_beams = z_star.shape
+    out = np.zeros(n)
+    c_gauss = 1.0 / (s * math.sqrt(2.0 * math.pi))
+    r2 = math.sqrt(2.0)
+    q_max = w_max / width
+    q_rand = w_rand / z_max
+    for i in range(n):
+        acc = 0.0
+        for k in range(k_beams):
+            if not ok[k]:
+                continue
+            zk, zs = z[k], z_star[i, k]
+            norm = 0.5 * math.erfc(-(z_max - zs) / (s * r2)) - 0.5 * math.erfc(zs / (s * r2))
+            d = (zk - zs) / s
+            p = w_hit * c_gauss * math.exp(-0.5 * d * d) / max(norm, 1e-300)
+            if zs > 0.0 and zk <= zs:
+                p += w_short * lam * math.exp(-lam * zk) / (-math.expm1(-lam * zs))
+            if zk >= z_max - width:
+                p += q_max
+            p += q_rand
+            acc += math.log(p)
+        out[i] = acc
+    return out
+
+
+def scan_log_likelihood(z: Any, z_star: Any, params: BeamModelParams) -> FloatArray:
+    """Log-likelihood of a scan for every particle: sum of log mixture over valid beams.
+
+    Parameters
+    ----------
+    z : (K,) array_like [m]
+        Measured ranges, raw (NaN, inf, 0.0 allowed: those beams are skipped).
+    z_star : (N, K) array_like [m]
+        Expected ranges for each particle.
+    params : BeamModelParams
+        ``range_min`` and ``z_max`` decide validity.
+
+    Returns
+    -------
+    (N,) ndarray
+        ``sum_k log p(z_k | z*_ik)`` over valid beams; zeros if none is valid.
+
+    References
+    ----------
+    Probabilistic Robotics, Table 6.1.
+    """
+    zz = as_vector(z, "z", finite=False)
+    zs = as_batch(z_star, "z_star", len(zz)) if np.ndim(z_star) == 2 else None
+    if zs is None:
+        msg = f"z_star must have shape (N, {len(zz)}), got {np.shape(z_star)}"
+        raise InputError(msg)
+    ok = valid_beams(zz, params.range_min, params.z_max)
+    q = params
+    prm = np.array([q.w_hit, q.w_short, q.w_max, q.w_rand, q.sigma_hit, q.lambda_short,
+                    q.z_max, q.max_width])
+    return _beam_loglik_nb(np.where(ok, zz, 0.0), ok, np.ascontiguousarray(zs), prm)
+
+
+# -- likelihood field -------------------------------------------------------------------------
+class DistanceField:
+    """Distance [m] from every cell to the nearest occupied cell (cv2.distanceTransform).
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    max_distance : float [m]
+        Cap on distances, also the distance of points off the map.
+    """
+
+    def __init__(self, grid: OccupancyGrid, max_distance: float = 2.0) -> None:
+        self.grid = grid
+        self.max_distance = positive(max_distance, "max_distance")
+        free = np.where(grid.occupied, 0, 255).astype(np.uint8)
+        if grid.occupied.any():
+            d = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dist = np.minimum(d.astype(np.float64) * grid.resolution, self.max_distance)
+        else:
+            dist = np.full(grid.shape, self.max_distance)
+        self.distances: FloatArray = dist
+        o = grid.origin
+        self._frame = np.array([o[0], o[1], math.cos(o[2]), math.sin(o[2]), grid.resolution])
+        self._tables: dict[tuple[float, ...], FloatArray] = {}
+
+    def lookup(self, points: Any) -> FloatArray:
+        """``(...)`` distances [m] at world points ``(..., 2)``: nearest cell, off-map = cap."""
+        cells = self.grid.to_cell(points)
+        inside = self.grid.contains(cells)
+        r = np.where(inside, cells[..., 0], 0)
+        c = np.where(inside, cells[..., 1], 0)
+        return np.where(inside, self.distances[r, c], self.max_distance)
+
+    def log_table(self, params: LikelihoodFieldParams) -> FloatArray:
+        """``(H, W)`` per-cell ``log(w_hit N(d; 0, sigma^2) + w_rand / z_max)``, cached."""
+        key = tuple(getattr(params, f.name) for f in fields(params))
+        if key not in self._tables:
+            self._tables[key] = _field_log_p(self.distances, params)
+        return self._tables[key]
+
+
+def _field_log_p(d: Any, q: LikelihoodFieldParams) -> FloatArray:
+    gauss = np.exp(-0.5 * (np.asarray(d) / q.sigma_hit) ** 2) / (q.sigma_hit * math.sqrt(2 * math.pi))
+    return np.log(q.w_hit * gauss + q.w_rand / q.z_max)
+
+
+@njit(cache=True)
+def _field_loglik_nb(p: FloatArray, z: FloatArray, ca: FloatArray, sa: FloatArray,
+                     off: FloatArray, frame: FloatArray, table: FloatArray,
+                     log_off: float) -> FloatArray:  # pragma: no cover - numba
+    """For each pose, sum the per-cell log-likelihood at each endpoint (Table 6.3)."""
+    ox, oy, cy, sy, res = frame[0], frame[1], frame[2], frame[3], frame[4]
+    h, w = table.shape
+    out = np.zeros(p.shape[0])
+    for i in range(p.shape[0]):
+        c, s = math.cos(p[i, 2] + off[2]), math.sin(p[i, 2] + off[2])
+        c0, s0 = math.cos(p[i, 2]), math.sin(p[i, 2])
+        sxw = p[i, 0] + c0 * off[0] - s0 * off[1] - ox
+        syw = p[i, 1] + s0 * off[0] + c0 * off[1] - oy
+        acc = 0.0
+        for k in range(z.shape[0]):
+            ex = sxw + z[k] * (c * ca[k] - s * sa[k])
+            ey = syw + z[k] * (s * ca[k] + c * sa[k])
+            col = math.floor((cy * ex + sy * ey) / res)
+            row = math.floor((-sy * ex + cy * ey) / res)
+            if 0 <= row < h and 0 <= col < w:
+                acc += table[int(row), int(col)]
+            else:
+                acc += log_off
+        out[i] = acc
+    return out
+
+
+def likelihood_field_log_likelihood(
+    poses: Any,
+    z: Any,
+    angles: Any,
+    field: DistanceField,
+    params: LikelihoodFieldParams,
+    sensor_offset: Any = (0.0, 0.0, 0.0),
+) -> FloatArray:
+    """Likelihood-field log-likelihood of a scan for every pose.
+
+    Parameters
+    ----------
+    poses : (N, 3) array_like [m, m, rad]
+    z : (K,) array_like [m]
+        Raw ranges; invalid and max-range beams are skipped.
+    angles : (K,) array_like [rad]
+    field : DistanceField
+    params : LikelihoodFieldParams
+    sensor_offset : (3,) array_like
+        Laser pose in the base frame.
+
+    Returns
+    -------
+    (N,) ndarray
+        ``sum_k log(w_hit N(d_k; 0, sigma^2) + w_rand / z_max)`` with ``d_k``
+        the field distance at endpoint ``k``.
+
+    Notes
+    -----
+    The loop it runs (Table 6.3)::
+
+        for each pose, for each valid beam k with z_k < z_max:
+            (x, y) = endpoint;  d = field.lookup((x, y))
+            q += log(w_hit * prob(d, sigma_hit) + w_rand / z_max)
+
+    References
+    ----------
+    Probabilistic Robotics, Table 6.3.
+    """
+    p = as_batch(poses, "poses", 3)
+    zz = as_vector(z, "z", finite=False)
+    a = as_vector(angles, "angles")
+    if zz.shape != a.shape:
+        msg = f"z {zz.shape} and angles {a.shape} must have the same shape (K,)"
+        raise ScanFormatError(msg)
+    ok = valid_beams(zz, params.range_min, params.z_max) & (zz < params.z_max)
+    off = as_poses(sensor_offset, "sensor_offset").reshape(3)
+    log_off = float(_field_log_p(field.max_distance, params))
+    return _field_loglik_nb(
+        p, zz[ok], np.cos(a[ok]), np.sin(a[ok]), off, field._frame, field.log_table(params),
+        log_off,
+    )
+
+
+def subsample_beams(n_beams: int, k: int) -> NDArray[np.intp]:
+    """``(min(k, n_beams),)`` indices spread evenly over ``n_beams`` beams."""
+    if n_beams < 1 or k < 1:
+        msg = f"n_beams and k must be positive, got {n_beams}, {k}"
+        raise InputError(msg)
+    if k >= n_beams:
+        return np.arange(n_beams, dtype=np.intp)
+    return np.floor(np.arange(k) * (n_beams / k)).astype(np.intp)
+
+
+# -- learning the mixture (Table 6.2) ---------------------------------------------------------
+def learn_beam_params(
+    z: Any, z_star: Any, init: BeamModelParams, iterations: int = 50
+) -> BeamModelParams:
+    """Fit the mixture weights, ``sigma_hit`` and ``lambda_short`` by EM.
+
+    Parameters
+    ----------
+    z, z_star : (M,) array_like [m]
+        Measured and expected ranges of valid beams (invalid ones are dropped).
+    init : BeamModelParams
+        Starting point; ``z_max``, ``max_width`` and ``range_min`` are kept.
+    iterations : int
+
+    Returns
+    -------
+    BeamModelParams
+
+    References
+    ----------
+    Probabilistic Robotics, Table 6.2.
+    """
+    zz = as_vector(z, "z", finite=False)
+    zs = as_vector(z_star, "z_star")
+    if zz.shape != zs.shape:
+        msg = f"z {zz.shape} and z_star {zs.shape} must have the same shape (M,)"
+        raise InputError(msg)
+    ok = valid_beams(zz, init.range_min, init.z_max)
+    zz, zs = zz[ok], zs[ok]
+    if zz.size < 10:
+        msg = f"need at least 10 valid beams to fit the beam model, got {zz.size}"
+        raise InputError(msg)
+    q = init
+    for _ in range(int(iterations)):
+        comps = np.stack([
+            q.w_hit * p_hit(zz, zs, q.sigma_hit, q.z_max),
+            q.w_short * p_short(zz, zs, q.lambda_short),
+            q.w_max * p_max(zz, q.z_max, q.max_width),
+            q.w_rand * p_rand(zz, q.z_max),
+        ])
+        e = comps / np.maximum(comps.sum(axis=0), 1e-300)
+        share = e.sum(axis=1)
+        w = share / zz.size
+        sigma = math.sqrt(max(float(e[0] @ (zz - zs) ** 2) / max(share[0], 1e-12), 1e-8))
+        lam = float(share[1] / max(float(e[1] @ zz), 1e-12)) if share[1] > 1e-9 else q.lambda_short
+        q = BeamModelParams(
+            w_hit=w[0], w_short=w[1], w_max=w[2], w_rand=1.0 - w[0] - w[1] - w[2],
+            sigma_hit=sigma, lambda_short=lam, z_max=q.z_max, max_width=q.max_width,
+            range_min=q.range_min,
+        )
+    return q
+
+
+def benchmark_likelihood_field(n: int = 10_000, repeats: int = 5, seed: int = 0) -> dict[str, float]:
+    """Time :func:`likelihood_field_log_likelihood` for ``n`` particles x 360 beams.
+
+    On :func:`labkit.raycast.make_benchmark_map` (384 x 384 at 0.05 m).
+    """
+    from labkit.raycast import Raycaster, make_benchmark_map, random_free_poses
+
+    grid = make_benchmark_map(seed)
+    rng = np.random.default_rng(seed)
+    poses = random_free_poses(grid, n, rng)
+    angles = np.arange(360) * (2 * np.pi / 360)
+    z = Raycaster(grid, 3.5).cast(random_free_poses(grid, 1, rng), angles)[0]
+    field = DistanceField(grid)
+    params = LikelihoodFieldParams()
+    likelihood_field_log_likelihood(poses, z, angles, field, params)  # warm-up
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        likelihood_field_log_likelihood(poses, z, angles, field, params)
+        best = min(best, time.perf_counter() - t0)
+    return {"likelihood_field_ms_10k": 1e3 * best * 10_000 / n}
