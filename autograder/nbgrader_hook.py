@@ -151,6 +151,8 @@ def _run_checks(spec: FunctionSpec, func: Callable[..., Any], contract: Contract
     hits: set[str] = set()
     printed = io.StringIO()
     timeouts = 0
+    for check in spec.checks:  # build the inputs first: building may use labkit's reference
+        _ = cases[(spec.name, check.id)].calls
     with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed), \
             warnings.catch_warnings(), np.errstate(all="ignore"), _sentinels(contract, hits):
         warnings.simplefilter("ignore")

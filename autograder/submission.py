@@ -44,7 +44,8 @@ def stub_cell(name: str) -> str:
 
 def _cell(source: str, grade_id: str, *, solution: bool) -> dict[str, Any]:
     return {
-        "cell_type": "code", "execution_count": None, "outputs": [], "source": source,
+        "id": grade_id.replace("_", "-")[:64], "cell_type": "code", "execution_count": None,
+        "outputs": [], "source": source,
         "metadata": {"nbgrader": {"grade": False, "grade_id": grade_id, "locked": not solution,
                                   "schema_version": 3, "solution": solution}},
     }

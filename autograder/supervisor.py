@@ -453,6 +453,7 @@ def _preimports(code: NotebookCode) -> list[str]:
                 mods += [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                 mods.append(node.module)
+                mods += [f"{node.module}.{a.name}" for a in node.names if a.name != "*"]
     return mods
 
 

@@ -20,8 +20,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
-
 from labkit.checks._compare import Verdict
 
 ALPHA = 1e-7
@@ -75,11 +73,15 @@ def pose_error(got: Any, expected: Any) -> float:
 
 def chi2_interval(df: int, alpha: float) -> tuple[float, float]:
     """Two-sided interval holding a chi-square(df) variable with probability ``1 - alpha``."""
+    from scipy import stats  # slow to import: only statistical checks need it
+
     return float(stats.chi2.ppf(alpha / 2, df)), float(stats.chi2.isf(alpha / 2, df))
 
 
 def binom_interval(n: int, p: Any, alpha: float) -> tuple[FloatArray, FloatArray]:
     """Two-sided binomial(n, p) count interval, probability >= ``1 - alpha`` per entry."""
+    from scipy import stats
+
     lo = stats.binom.ppf(alpha / 2, n, p)
     hi = stats.binom.isf(alpha / 2, n, p)
     return np.asarray(lo - 1, float), np.asarray(hi + 1, float)
@@ -99,6 +101,8 @@ def gaussian_noise_verdict(dv: FloatArray, cov: FloatArray, alpha: float) -> Ver
     and the independence of consecutive rows (``(y_2i + y_2i+1) / sqrt 2``
     per axis, ``chi2(n / 2)``) are tested, ``alpha`` split evenly.
     """
+    from scipy import stats
+
     n = dv.shape[0]
     y = np.linalg.solve(np.linalg.cholesky(cov), dv.T).T
     n_tests = 1 + 9 + 3
