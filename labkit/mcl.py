@@ -257,7 +257,12 @@ class FilterConfig:
     Parameters
     ----------
     n_particles : int
-        Particles kept after initialisation.
+        Particles kept once the cloud has converged.
+    n_global : int
+        Particles spread over the map by :meth:`ParticleFilter.initialize_global`;
+        the cloud shrinks to ``n_particles`` at the first resampling after its
+        spread falls below ``shrink_spread`` (a two-level KLD-sampling).
+    shrink_spread : float [m]
     motion : {"odometry", "velocity"}
         Predict from wheel odometry (Table 5.6) or from commanded twists.
     motion_cov : (3, 3) ndarray
@@ -279,13 +284,15 @@ class FilterConfig:
         disables random-particle injection.
     """
 
-    n_particles: int = 3000
+    n_particles: int = 2000
+    n_global: int = 20000
+    shrink_spread: float = 0.5
     motion: Literal["odometry", "velocity"] = "odometry"
     motion_cov: FloatArray = field(default_factory=lambda: np.diag([0.03, 0.01, 0.1]) ** 2)
     odom_alphas: FloatArray = field(default_factory=lambda: np.array([0.1, 0.02, 0.1, 0.05]))
     measurement: Literal["field", "beam"] = "field"
     n_beams: int = 60
-    likelihood_scale: float = 0.3
+    likelihood_scale: float = 0.1
     beam: BeamModelParams = field(default_factory=BeamModelParams)
     field_params: LikelihoodFieldParams = field(default_factory=LikelihoodFieldParams)
     resample_ess: float = 0.5
@@ -294,6 +301,9 @@ class FilterConfig:
 
     def __post_init__(self) -> None:
         positive(self.n_particles, "n_particles")
+        if self.n_global < self.n_particles:
+            msg = f"n_global ({self.n_global}) must be >= n_particles ({self.n_particles})"
+            raise InputError(msg)
         positive(self.n_beams, "n_beams")
         positive(self.likelihood_scale, "likelihood_scale")
         if self.motion not in ("odometry", "velocity"):
@@ -360,8 +370,8 @@ class ParticleFilter:
 
     # -- set-up -------------------------------------------------------------
     def initialize_global(self) -> None:
-        """Spread the particles uniformly over free space (the wake-up robot problem)."""
-        n = self.config.n_particles
+        """Spread ``n_global`` particles uniformly over free space (the wake-up robot problem)."""
+        n = self.config.n_global
         self.particles = as_batch(
             self.fn.initialize_particles_uniform(self.grid, n, self.rng), "particles", 3
         )
@@ -471,8 +481,11 @@ class ParticleFilter:
         return float(max(0.0, 1.0 - np.exp(self.log_w_fast - self.log_w_slow)))
 
     def _resample(self, w: FloatArray) -> None:
-        n = len(self.particles)
         idx = np.asarray(self.fn.resample(w, self.rng), dtype=np.intp)
+        n = len(self.particles)
+        if n > self.config.n_particles and self.spread()[0] < self.config.shrink_spread:
+            n = self.config.n_particles
+            idx = idx[self.rng.choice(len(idx), size=n, replace=False)]
         new = self.particles[idx]
         n_inject = int(self.rng.binomial(n, self._injection_probability()))
         if n_inject:

@@ -28,7 +28,7 @@ def _room(resolution: float = 0.05) -> OccupancyGrid:
     occ = np.zeros((60, 80), dtype=bool)
     occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
     occ[10:22, 50:58] = True  # box
-    occ[40:58, 20:23] = True  # partition stub
+    occ[40:58, 60:63] = True  # partition stub (its point reflection is empty floor)
     return OccupancyGrid.from_occupied(occ, resolution, (-1.0, -0.5, 0.0))
 
 
@@ -133,25 +133,31 @@ def test_mcl_step_is_deterministic_for_a_seed():
     assert np.array_equal(a, b)
 
 
-@pytest.mark.parametrize("measurement", ["field", "beam"])
-def test_particle_filter_global_localization(measurement):
-    """Does the filter, started uniform over the room, converge to a moving robot's pose?"""
+def _global_run(measurement: str, seed: int) -> float:
+    """Position error after a 5 s drive, starting from particles uniform over the room."""
     grid = _room()
-    rng = np.random.default_rng(5)
     angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
-    config = FilterConfig(n_particles=3000, motion="velocity", measurement=measurement,
-                          n_beams=45)
-    pf = ParticleFilter(grid, config, rng, max_range=3.5)
+    config = FilterConfig(n_particles=1000, n_global=10000, motion="velocity",
+                          measurement=measurement, n_beams=45)
+    pf = ParticleFilter(grid, config, np.random.default_rng(seed), max_range=3.5)
     pf.initialize_global()
     truth = np.array([0.5, 0.3, 0.0])
-    twist = np.array([0.15, 0.0, 0.3])
     for _ in range(25):
         truth = se2_compose(truth, [0.15 * 0.2, 0.0, 0.3 * 0.2])
-        pf.predict_velocity(twist, 0.2)
+        pf.predict_velocity([0.15, 0.0, 0.3], 0.2)
         pf.update(_scan(grid, truth, angles), angles)
     est = pf.estimate()
-    assert np.hypot(*(est[:2] - truth[:2])) < 0.15
-    assert abs(angle_diff(est[2], truth[2])) < np.radians(10)
+    assert len(pf.particles) == 1000  # shrunk from n_global once converged
+    return float(np.hypot(*(est[:2] - truth[:2]))) + 10 * (
+        abs(angle_diff(est[2], truth[2])) > np.radians(10)
+    )
+
+
+@pytest.mark.parametrize("measurement", ["field", "beam"])
+def test_particle_filter_global_localization(measurement):
+    """Does the filter, started uniform over the room, find a moving robot in most seeds?"""
+    errors = [_global_run(measurement, seed) for seed in range(5)]
+    assert sum(e < 0.15 for e in errors) >= 4, errors
 
 
 def test_particle_filter_recovers_from_kidnapping():
@@ -161,7 +167,11 @@ def test_particle_filter_recovers_from_kidnapping():
     angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     config = FilterConfig(n_particles=2000, motion="velocity", n_beams=45)
     pf = ParticleFilter(grid, config, rng, max_range=3.5)
-    pf.initialize_at([0.5, 0.3, 0.0], std=(0.05, 0.05, 0.05))
+    start = np.array([0.5, 0.3, 0.0])
+    pf.initialize_at(start, std=(0.05, 0.05, 0.05))
+    for _ in range(30):  # well localized: w_slow learns what a good fit looks like
+        pf.predict_velocity(np.zeros(3), 0.2)
+        pf.update(_scan(grid, start, angles), angles)
     kidnapped = np.array([2.2, 1.6, 2.0])
     recovered_at = None
     for k in range(80):
@@ -183,7 +193,7 @@ def test_functions_from_namespace_uses_student_code(rng):
         return np.average(particles, axis=0, weights=w)
 
     fns = MCLFunctions.from_namespace({"estimate_pose": estimate_pose, "unrelated": 3})
-    pf = ParticleFilter(_room(), FilterConfig(n_particles=50), rng, functions=fns)
+    pf = ParticleFilter(_room(), FilterConfig(n_particles=50, n_global=50), rng, functions=fns)
     pf.initialize_global()
     pf.estimate()
     assert calls == [50]
