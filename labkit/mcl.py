@@ -282,6 +282,17 @@ class FilterConfig:
     alpha_slow, alpha_fast : float
         Augmented MCL averaging rates (Table 8.3); ``alpha_fast = 0``
         disables random-particle injection.
+    injection_threshold : float
+        Random particles are injected only when ``w_fast / w_slow`` falls
+        below this ratio, then a fraction ``1 - ratio / threshold`` of them
+        (the book's ``max(0, 1 - w_fast / w_slow)`` with a dead band, so that a
+        few cluttered scans do not scatter a good cloud). While injecting, the
+        cloud grows towards ``n_global`` in proportion, so a kidnapped robot is
+        searched for with as many particles as a robot waking up.
+    cluster_radius : float [m]
+        :meth:`ParticleFilter.estimate` averages the particles within this
+        distance of the heaviest part of the cloud, so injected particles do
+        not pull the estimate towards the map's centre.
     """
 
     n_particles: int = 2000
@@ -298,6 +309,8 @@ class FilterConfig:
     resample_ess: float = 0.5
     alpha_slow: float = 0.001
     alpha_fast: float = 0.1
+    injection_threshold: float = 0.5
+    cluster_radius: float = 0.75
 
     def __post_init__(self) -> None:
         positive(self.n_particles, "n_particles")
@@ -478,16 +491,22 @@ class ParticleFilter:
     def _injection_probability(self) -> float:
         if self.config.alpha_fast == 0 or not np.isfinite(self.log_w_slow):
             return 0.0
-        return float(max(0.0, 1.0 - np.exp(self.log_w_fast - self.log_w_slow)))
+        ratio = float(np.exp(self.log_w_fast - self.log_w_slow))
+        return max(0.0, 1.0 - ratio / self.config.injection_threshold)
 
     def _resample(self, w: FloatArray) -> None:
+        c = self.config
         idx = np.asarray(self.fn.resample(w, self.rng), dtype=np.intp)
-        n = len(self.particles)
-        if n > self.config.n_particles and self.spread()[0] < self.config.shrink_spread:
-            n = self.config.n_particles
-            idx = idx[self.rng.choice(len(idx), size=n, replace=False)]
+        n = len(idx)
+        p_inject = self._injection_probability()
+        if p_inject > 0:
+            n = max(n, c.n_particles + round(p_inject * (c.n_global - c.n_particles)))
+        elif n > c.n_particles and self.spread()[0] < c.shrink_spread:
+            n = c.n_particles
+        if n != len(idx):
+            idx = idx[self.rng.choice(len(idx), size=n, replace=n > len(idx))]
         new = self.particles[idx]
-        n_inject = int(self.rng.binomial(n, self._injection_probability()))
+        n_inject = int(self.rng.binomial(n, p_inject))
         if n_inject:
             slots = self.rng.choice(n, size=n_inject, replace=False)
             new[slots] = as_batch(
@@ -505,12 +524,38 @@ class ParticleFilter:
         return w / w.sum()
 
     def estimate(self) -> FloatArray:
-        """``(3,)`` weighted mean pose (circular mean heading)."""
-        return np.asarray(self.fn.estimate_pose(self.particles, self.weights), dtype=np.float64)
+        """``(3,)`` weighted mean pose (circular mean heading) of the dominant cluster."""
+        keep = self._dominant_cluster()
+        w = self.weights[keep]
+        return np.asarray(
+            self.fn.estimate_pose(self.particles[keep], w / w.sum()), dtype=np.float64
+        )
 
     def spread(self) -> FloatArray:
-        """``(2,)`` ``[position spread m, heading spread rad]`` of the cloud."""
-        return pose_spread(self.particles, self.weights)
+        """``(2,)`` ``[position spread m, heading spread rad]`` of the dominant cluster."""
+        keep = self._dominant_cluster()
+        w = self.weights[keep]
+        return pose_spread(self.particles[keep], w / w.sum())
+
+    def _dominant_cluster(self) -> np.ndarray:
+        """Mask of the particles near the heaviest part of the cloud.
+
+        The heaviest cell of a coarse histogram (cell = ``cluster_radius``) seeds
+        two mean-shift steps with a disc of ``cluster_radius``.
+        """
+        p, w, r = self.particles, self.weights, self.config.cluster_radius
+        cells = np.floor(p[:, :2] / r).astype(np.int64)
+        keys, inverse = np.unique(cells, axis=0, return_inverse=True)
+        mass = np.bincount(inverse.ravel(), weights=w, minlength=len(keys))
+        centre = (keys[int(np.argmax(mass))] + 0.5) * r
+        keep = np.ones(len(p), dtype=bool)
+        for _ in range(2):
+            near = np.hypot(*(p[:, :2] - centre).T) <= r
+            if not near.any() or w[near].sum() <= 0:
+                break
+            keep = near
+            centre = w[keep] @ p[keep, :2] / w[keep].sum()
+        return keep
 
 
 def _spread_valid(z: FloatArray, range_min: float, range_max: float, k: int) -> np.ndarray:

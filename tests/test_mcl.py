@@ -196,7 +196,7 @@ def test_functions_from_namespace_uses_student_code(rng):
     pf = ParticleFilter(_room(), FilterConfig(n_particles=50, n_global=50), rng, functions=fns)
     pf.initialize_global()
     pf.estimate()
-    assert calls == [50]
+    assert len(calls) == 1 and 0 < calls[0] <= 50  # called on the dominant cluster
     assert fns.resample is MCLFunctions().resample
 
 
