@@ -13,8 +13,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
+
+# The grader's own numba cache (before labkit imports numba): never a stale in-tree one.
+os.environ.setdefault(
+    "NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"labkit-autograder-numba-{os.geteuid()}")
+)
 
 
 def _parser() -> argparse.ArgumentParser:

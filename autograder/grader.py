@@ -160,13 +160,18 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
         except NotebookFormatError as err:
             functions = _zero_all(contract, unit.notebook, f"{err}: 0 points")
         else:
-            functions, notes, output = grade_code(code, unit.notebook, config, _fixtures())
+            try:
+                functions, notes, output = grade_code(code, unit.notebook, config, _fixtures())
+            except Exception as err:  # a bug of the grader must not stop the batch
+                reason = f"internal error of the grader: {type(err).__name__}: {err}"
+                functions, notes = _zero_all(contract, unit.notebook, reason), [reason]
     result = {
         "student": unit.student, "notebook": unit.notebook, "path": unit.path,
         "sha256": _sha256(unit.path), "fixtures": version,
         "points": sum(f.points for f in functions),
         "max_points": sum(f.max_points for f in functions),
         "functions": [f.to_dict() for f in functions], "notes": notes, "output": output,
+        "internal_error": any(n.startswith("internal error of the grader") for n in notes),
         "seconds": round(time.monotonic() - start, 3),
     }
     _atomic_text(result_path(out, unit), json.dumps(result, indent=1) + "\n")
@@ -180,7 +185,8 @@ def _is_done(out: Path, unit: Unit, version: str) -> bool:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
-    return data.get("fixtures") == version and data.get("sha256") == _sha256(unit.path)
+    return (data.get("fixtures") == version and data.get("sha256") == _sha256(unit.path)
+            and not data.get("internal_error"))
 
 
 # --------------------------------------------------------------------------- reports

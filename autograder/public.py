@@ -116,7 +116,7 @@ PUBLIC: dict[str, list[PublicCase]] = {
                    Call((np.array([1.0, 3.47, 3.49, 3.5, 3.6]), 3.5, 0.02))),
     ],
     "p_rand": [
-        PublicCase("values", "z_max = 3.5", "1 / z_max inside [0, z_max)",
+        PublicCase("values", "z_max = 3.5", "1 / z_max inside [0, z_max]",
                    Call((np.array([-0.1, 0.0, 1.0, 3.4, 3.6]), 3.5))),
     ],
     "beam_mixture": [

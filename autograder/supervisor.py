@@ -111,6 +111,15 @@ class WorkerLost(Exception):
     """The worker stopped answering: it hung, died, flooded output or sent junk."""
 
 
+def numba_cache_dir() -> str:
+    """A numba cache private to the grader (0700), so no stale or foreign cache is loaded."""
+    path = Path(tempfile.gettempdir()) / f"labkit-autograder-numba-{os.geteuid()}"
+    path.mkdir(mode=0o700, exist_ok=True)
+    if path.is_symlink() or path.stat().st_uid != os.geteuid():
+        return tempfile.mkdtemp(prefix="labkit-autograder-numba-")
+    return str(path)
+
+
 def _unprivileged() -> tuple[int, int]:
     if os.geteuid() != 0:
         return -1, -1
@@ -154,7 +163,7 @@ class Worker:
         env = {"PATH": "/usr/bin:/bin", "HOME": self.cwd, "MPLBACKEND": "Agg",
                "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
                "NUMBA_NUM_THREADS": "1", "MPLCONFIGDIR": self.cwd, "PYTHONHASHSEED": "0",
-               "LANG": "C.UTF-8"}
+               "LANG": "C.UTF-8", "NUMBA_CACHE_DIR": numba_cache_dir()}
         code = _LAUNCH.format(root=str(ROOT), req=req_r, resp=resp_w)
         self.proc = subprocess.Popen(
             [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
@@ -286,6 +295,7 @@ class Session:
     notes: list[str] = field(default_factory=list)
     output: bytearray = field(default_factory=bytearray)
     started: int = 0
+    internal: list[str] = field(default_factory=list)
 
     def left(self) -> float:
         """Seconds left in the notebook's budget."""
@@ -380,7 +390,14 @@ def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
             continue
         outcomes: list[Outcome] = []
         try:
-            for call in impl.calls:
+            calls = impl.calls
+        except Exception as err:  # the grader's own inputs failed: not the student's fault
+            session.internal.append(f"{spec.name} [{check.id}]: {type(err).__name__}: {err}")
+            result.checks.append(failed(check, f"{spec.name} [{check.id}]: internal error of the "
+                                               "grader (not your fault; it will be regraded)"))
+            continue
+        try:
+            for call in calls:
                 spec_json, arrays = encode(call.spec())
                 out = session.call(spec.name, spec_json, arrays)
                 assert out is not None
@@ -431,6 +448,8 @@ def _warmups(functions: tuple[FunctionSpec, ...], contract: Contract,
     modules = {contract.function(n).reference for n in allowed if n in contract.graded_names}
     if modules & {"labkit.resampling", "labkit.mcl"}:
         out.append("resampling")
+    if modules & {"labkit.sensor", "labkit.mcl"}:
+        out.append("sensor")
     if "mcl_step" in names:
         out.append("raycast")
     if "likelihood_field_log_likelihood" in names:
@@ -502,6 +521,7 @@ def grade_code(
         session.close()
     notes = list(code.notes) + [session.cell_errors[k] for k in sorted(session.cell_errors)]
     notes += session.notes
+    notes += [f"internal error of the grader: {e}" for e in session.internal]
     text = bytes(session.output).decode("utf-8", errors="replace")
     return results, notes, text
 

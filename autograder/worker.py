@@ -110,27 +110,60 @@ def _preimport(modules: list[str], warmup: list[str]) -> None:
                 importlib.import_module(name)
             except Exception:  # noqa: S110 - a bad import shows up when the cell runs
                 pass
-    if "raycast" in warmup:
-        from labkit.grid import OccupancyGrid
-        from labkit.raycast import Raycaster
+    for step in warmup:
+        try:
+            _WARMUPS[step]()
+        except Exception:  # noqa: S110 - a failed warm-up shows up later as a failed call
+            pass
 
-        occ = np.zeros((8, 8), dtype=bool)
-        occ[:, 7] = True
-        Raycaster(OccupancyGrid.from_occupied(occ, 0.1), 1.0).cast([[0.2, 0.2, 0.0]], [0.0])
-    if "resampling" in warmup:  # numba kernels of labkit's resamplers (reference fills)
-        from labkit import resampling as rs
 
-        w = np.array([0.25, 0.25, 0.5])
-        for method in rs.RESAMPLING_METHODS:
-            rs.resample(w, np.random.default_rng(0), method)
-        rs.multinomial_resample(w, np.sort(np.random.default_rng(0).random(3)))
-    if "field" in warmup:
-        from labkit.sensor import DistanceField
+def _warm_raycast() -> None:
+    from labkit.grid import OccupancyGrid
+    from labkit.raycast import Raycaster
 
-        from labkit.grid import OccupancyGrid
+    occ = np.zeros((8, 8), dtype=bool)
+    occ[:, 7] = True
+    Raycaster(OccupancyGrid.from_occupied(occ, 0.1), 1.0).cast([[0.2, 0.2, 0.0]], [0.0])
 
-        DistanceField(OccupancyGrid.from_occupied(np.eye(4, dtype=bool), 0.1)).lookup(
-            np.zeros((1, 2)))
+
+def _warm_resampling() -> None:
+    """numba kernels of labkit's resamplers (used by reference fills)."""
+    from labkit import resampling as rs
+
+    w = np.array([0.25, 0.25, 0.5])
+    for method in rs.RESAMPLING_METHODS:
+        rs.resample(w, np.random.default_rng(0), method)
+    rs.multinomial_resample(w, np.sort(np.random.default_rng(0).random(3)))
+
+
+def _warm_sensor() -> None:
+    """numba kernels of labkit's beam and likelihood-field models."""
+    from labkit.grid import OccupancyGrid
+    from labkit.sensor import (
+        BeamModelParams,
+        DistanceField,
+        LikelihoodFieldParams,
+        likelihood_field_log_likelihood,
+        scan_log_likelihood,
+    )
+
+    scan_log_likelihood(np.array([1.0, np.nan]), np.ones((2, 2)), BeamModelParams())
+    grid = OccupancyGrid.from_occupied(np.eye(4, dtype=bool), 0.1)
+    likelihood_field_log_likelihood(np.zeros((1, 3)), np.array([0.2]), np.array([0.0]),
+                                    DistanceField(grid), LikelihoodFieldParams())
+
+
+def _warm_field() -> None:
+    from labkit.grid import OccupancyGrid
+    from labkit.sensor import DistanceField
+
+    DistanceField(OccupancyGrid.from_occupied(np.eye(4, dtype=bool), 0.1)).lookup(np.zeros((1, 2)))
+
+
+_WARMUPS: dict[str, Callable[[], None]] = {
+    "raycast": _warm_raycast, "resampling": _warm_resampling, "sensor": _warm_sensor,
+    "field": _warm_field,
+}
 
 
 def _install_sentinels(graded: dict[str, str], allowed: set[str], hits: set[str]) -> None:

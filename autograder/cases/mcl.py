@@ -162,8 +162,8 @@ def _est_values() -> list[Call]:
 def _est_wrap() -> list[Call]:
     n = 40
     return [Call((_cloud(1103, n, (0.5, 0.5, np.pi - 0.05), 0.2), np.full(n, 1 / n))),
-            Call((np.array([[0.0, 0.0, np.pi - 0.1], [2.0, 0.0, -np.pi + 0.1]]),
-                  np.array([0.5, 0.5])))]
+            Call((np.array([[0.0, 0.0, np.pi - 0.2], [3.0, 1.0, -np.pi + 0.1]]),
+                  np.array([0.4, 0.6])))]
 
 
 @case("estimate_pose", "weighted")
