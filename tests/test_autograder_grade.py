@@ -232,3 +232,28 @@ def test_nbgrader_submitted_layout(tmp_path):
             csv.DictReader((tmp_path / "out" / "grades.csv").read_text().splitlines())}
     assert rows[("carol", W)]["points"] == rows[("carol", W)]["max_points"]
     assert rows[("carol", "se2_exp")]["points"] == "0"
+
+
+SOLUTIONS = sorted((ROOT / "solutions").glob("*/*.ipynb"))
+
+
+@pytest.mark.skipif(not SOLUTIONS, reason="no solution notebooks in solutions/ yet")
+def test_solution_notebooks_score_full_marks(tmp_path):
+    """Do the instructor's solution notebooks (solutions/) earn every point of their notebook?"""
+    import shutil
+
+    student = tmp_path / "subs" / "instructor"
+    student.mkdir(parents=True)
+    present = []
+    for nb in SOLUTIONS:
+        if nb.stem in CONTRACT.notebooks:
+            shutil.copy(nb, student / nb.name)
+            present.append(nb.stem)
+    grade_batch(tmp_path / "subs", tmp_path / "out", jobs=2, progress=False,
+                config=replace(FAST, call_seconds=10.0, notebook_seconds=120.0))
+    got = _results(tmp_path / "out")["instructor"]
+    for nb in present:
+        assert got[nb]["points"] == got[nb]["max_points"], (nb, got[nb]["notes"], [
+            (f["name"], f["notes"], [c["message"] for c in f["checks"] if c["message"]])
+            for f in got[nb]["functions"] if f["points"] < f["max_points"]])
+        assert not got[nb]["notes"], got[nb]["notes"]
