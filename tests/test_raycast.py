@@ -1,0 +1,382 @@
+"""Tests of labkit.raycast.
+
+Oracles: closed-form ranges to walls (including rotated and shifted map
+origins), brute-force marching with a step of a thousandth of a cell for the
+exact traversal itself, a brute-force square-to-square distance for the
+clearance field, and :func:`raycast_exact` for the fast caster.
+"""
+
+from __future__ import annotations
+
+import doctest
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+import labkit.raycast as rc
+from labkit.errors import InputError
+from labkit.grid import OccupancyGrid
+from labkit.raycast import (
+    Raycaster,
+    clearance_field,
+    make_benchmark_map,
+    random_free_poses,
+    raycast_exact,
+    raycast_marching_baseline,
+)
+
+CASTERS = {
+    "exact": raycast_exact,
+    "fast": lambda g, p, a, m: Raycaster(g, m).cast(p, a),
+}
+
+
+def _wall_grid(origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> OccupancyGrid:
+    """40 x 60 cells at 0.1 m with a wall filling column 50 (x in [5.0, 5.1) m, map frame)."""
+    occ = np.zeros((40, 60), dtype=bool)
+    occ[:, 50] = True
+    return OccupancyGrid.from_occupied(occ, 0.1, origin)
+
+
+def _to_world(grid: OccupancyGrid, local: np.ndarray) -> np.ndarray:
+    """World poses (N, 3) of poses given in the map frame (origin at the corner of cell [0, 0])."""
+    x0, y0, yaw = grid.origin
+    c, s = math.cos(yaw), math.sin(yaw)
+    x = x0 + c * local[:, 0] - s * local[:, 1]
+    y = y0 + s * local[:, 0] + c * local[:, 1]
+    return np.column_stack([x, y, local[:, 2] + yaw])
+
+
+def _random_grid(rng: np.random.Generator, shape: tuple[int, int], density: float,
+                 origin: tuple[float, float, float]) -> OccupancyGrid:
+    """Random occupied cells plus some unknown (-1) ones, resolution 0.05 m."""
+    data = np.where(rng.random(shape) < density, 100, 0).astype(np.int8)
+    data[rng.random(shape) < 0.05] = -1
+    return OccupancyGrid(data, 0.05, np.array(origin))
+
+
+# --------------------------------------------------------------------------- analytic cases
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (-3.2, 1.7, 0.0), (2.0, -1.0, 0.7),
+                                    (0.0, 0.0, -2.5)])
+def test_range_to_a_wall_matches_the_closed_form(name: str, origin: tuple[float, float, float]
+                                                 ) -> None:
+    """Is the range to a wall d / cos(a) for a sensor d in front of it, whatever the map origin?"""
+    grid = _wall_grid(origin)
+    local = np.array([[1.23, 2.0, 0.0], [4.5, 1.1, 0.3], [0.05, 3.9, -0.2]])
+    angles = np.array([0.0, 0.4, -0.9, 1.2])
+    z = CASTERS[name](grid, _to_world(grid, local), angles, 20.0)
+    dist = 5.0 - local[:, 0]
+    phi = local[:, 2][:, None] + angles[None, :]
+    expected = dist[:, None] / np.cos(phi)
+    # beams whose ray leaves through the top or bottom of the map first return max range
+    y_hit = local[:, 1][:, None] + expected * np.sin(phi)
+    expected = np.where((y_hit >= 0.0) & (y_hit < 4.0), expected, 20.0)
+    assert_allclose(z, expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_max_range_caps_and_rays_leaving_the_map(name: str) -> None:
+    """Is a wall beyond max_range, or a ray leaving the map, reported as exactly max_range?"""
+    grid = _wall_grid((1.0, 2.0, 0.3))
+    local = np.array([[1.0, 2.0, 0.0]])  # the wall is 4 m ahead
+    z = CASTERS[name](grid, _to_world(grid, local), [0.0, np.pi, np.pi / 2, -np.pi / 2], 3.5)
+    assert z.tolist() == [[3.5, 3.5, 3.5, 3.5]]
+    z = CASTERS[name](grid, _to_world(grid, local), [0.0], 4.0 + 1e-6)
+    assert_allclose(z, [[4.0]], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_sensor_inside_an_occupied_cell_gives_zero(name: str) -> None:
+    """Does every beam of a sensor standing in an occupied cell return 0?"""
+    grid = _wall_grid((-1.0, 0.5, 1.0))
+    local = np.array([[5.05, 2.0, 0.1], [5.0, 1.0, 2.0]])  # inside, and on the wall's left edge
+    z = CASTERS[name](grid, _to_world(grid, local), np.linspace(-np.pi, np.pi, 13), 3.5)
+    assert_allclose(z, 0.0, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_unknown_cells_are_transparent(name: str) -> None:
+    """Do rays pass through unknown (-1) cells and stop only at occupied ones?"""
+    data = np.zeros((40, 60), dtype=np.int8)
+    data[:, 20:50] = -1
+    data[:, 50] = 100
+    data[:, 10] = 50  # 50 % is below the occupied threshold of 65 %: not an obstacle
+    grid = OccupancyGrid(data, 0.1)
+    z = CASTERS[name](grid, [[0.5, 2.0, 0.0]], [0.0], 10.0)
+    assert_allclose(z, [[4.5]], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_sensor_outside_the_map(name: str) -> None:
+    """Does a ray from outside the map enter it and hit, and one that misses it return max_range?"""
+    grid = _wall_grid()
+    z = CASTERS[name](grid, [[-2.0, 1.0, 0.0], [-2.0, 5.0, 0.0], [8.0, 1.0, 0.0]],
+                      [0.0, np.pi], 10.0)
+    assert_allclose(z, [[7.0, 10.0], [10.0, 10.0], [10.0, 2.9]], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_axis_aligned_rays_from_cell_boundaries(name: str) -> None:
+    """Are rays at 0, pi/2, pi, -pi/2 from cell edges exact, not pushed across by cos(pi/2)?"""
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[7, 4] = True  # x in [0.5, 0.625), y in [0.875, 1.0): 0.125 m cells, exact in binary
+    grid = OccupancyGrid.from_occupied(occ, 0.125)
+    # on the left edge of column 4 a ray belongs to it and hits; on the right edge it misses
+    poses = [[0.5, 0.25, 0.0], [0.625, 0.25, 0.0], [0.5625, 0.25, 0.0], [0.5, 1.5, 0.0]]
+    assert_allclose(CASTERS[name](grid, poses, [np.pi / 2, -np.pi / 2], 5.0),
+                    [[0.625, 5.0], [5.0, 5.0], [0.625, 5.0], [5.0, 0.5]], rtol=0, atol=1e-9)
+    # along rows: the bottom edge of row 7 belongs to it, its top edge to row 8
+    poses = [[0.125, 0.875, 0.0], [0.125, 1.0, 0.0], [1.125, 0.875, 0.0]]
+    assert_allclose(CASTERS[name](grid, poses, [0.0, np.pi], 5.0),
+                    [[0.375, 5.0], [5.0, 5.0], [5.0, 0.5]], rtol=0, atol=1e-9)
+    # the map is half-open: a ray along its right edge x = 1.25 runs outside it
+    occ[:, 9] = True
+    grid = OccupancyGrid.from_occupied(occ, 0.125)
+    z = CASTERS[name](grid, [[1.25, 0.0625, 0.0], [1.2, 0.0625, 0.0]], [np.pi / 2], 5.0)
+    assert_allclose(z, [[5.0], [0.0]], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(CASTERS))
+def test_rays_through_corners(name: str) -> None:
+    """Can a ray slip between two occupied cells that touch at a corner? (It must not.)"""
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[5, 5] = True  # x, y in [0.625, 0.75)
+    occ[6, 6] = True  # x, y in [0.75, 0.875): touches [5, 5] at the corner (0.75, 0.75)
+    grid = OccupancyGrid.from_occupied(occ, 0.125)
+    poses = [[0.5625, 0.9375, -np.pi / 4], [0.9375, 0.5625, 3 * np.pi / 4]]
+    z = CASTERS[name](grid, poses, [0.0], 5.0)
+    assert_allclose(z, [[0.1875 * math.sqrt(2)], [0.1875 * math.sqrt(2)]], rtol=0, atol=1e-9)
+    # grazing the corner (0.625, 0.625) of a single cell from outside, both ways round:
+    # the touch counts as a hit (the crossing the rounded direction reaches first is x)
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[5, 5] = True
+    grid = OccupancyGrid.from_occupied(occ, 0.125)
+    z = CASTERS[name](grid, [[0.5, 0.75, -np.pi / 4], [0.75, 0.5, 3 * np.pi / 4]], [0.0], 5.0)
+    assert_allclose(z, [[0.125 * math.sqrt(2)]] * 2, rtol=0, atol=1e-9)
+
+
+def test_fast_equals_exact_on_corner_rich_maps() -> None:
+    """Does the fast caster match the oracle on a checkerboard, with rays at multiples of pi/4?"""
+    rows, cols = np.indices((30, 30))
+    occ = (rows + cols) % 2 == 0
+    occ[10:20, 10:20] = False
+    grid = OccupancyGrid.from_occupied(occ, 0.1, (0.3, -0.2, 0.0))
+    grid_pts = np.stack(np.meshgrid(np.arange(10.5, 20, 1.0), np.arange(10, 20.5, 0.5)),
+                        -1).reshape(-1, 2) * 0.1
+    local = np.column_stack([grid_pts, np.zeros(len(grid_pts))])
+    angles = np.arange(8) * (np.pi / 4)
+    poses = _to_world(grid, local)
+    exact = raycast_exact(grid, poses, angles, 2.0)
+    assert_allclose(Raycaster(grid, 2.0).cast(poses, angles), exact, rtol=0, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- oracles agree
+
+
+def test_exact_agrees_with_fine_marching(rng: np.random.Generator) -> None:
+    """Is the exact range within one fine marching step below the marched range?"""
+    grid = _random_grid(rng, (24, 31), 0.08, (0.4, -0.3, 0.5))
+    poses = random_free_poses(grid, 12, rng)
+    angles = rng.uniform(-np.pi, np.pi, size=30)
+    step = grid.resolution * 1e-3
+    exact = raycast_exact(grid, poses, angles, 1.0)
+    marched = raycast_marching_baseline(grid, poses, angles, 1.0, step=step)
+    ok = (marched >= exact - 1e-9) & (marched <= exact + step + 1e-9)
+    assert ok.mean() >= 0.995, np.argwhere(~ok)  # a ray may graze a corner between two samples
+
+
+def test_baseline_is_within_one_step(rng: np.random.Generator) -> None:
+    """Is the default baseline (step = resolution / 2) almost always within a step of the oracle?"""
+    grid = make_benchmark_map(3, shape=(96, 96), n_boxes=12)
+    poses = random_free_poses(grid, 20, rng)
+    angles = np.linspace(-np.pi, np.pi, 90, endpoint=False)
+    exact = raycast_exact(grid, poses, angles, 3.5)
+    base = raycast_marching_baseline(grid, poses, angles, 3.5)
+    close = np.abs(base - exact) <= grid.resolution / 2 + 1e-9
+    assert close.mean() >= 0.99
+    assert np.all(base >= exact - 1e-9)  # marching can only stop late
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_matches_exact_on_random_maps(seed: int) -> None:
+    """Does Raycaster agree with raycast_exact on random maps, origins and poses (incl. off-map)?"""
+    rng = np.random.default_rng(seed)
+    origin = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-np.pi, np.pi))
+    grid = _random_grid(rng, (60, 45), [0.01, 0.05, 0.2][seed], origin)
+    poses = random_free_poses(grid, 25, rng)
+    # a few sensors off the map, with rays that enter it
+    x0, y0, _ = grid.origin
+    off = np.column_stack([x0 + rng.uniform(-2, 5, 5), y0 + rng.uniform(-2, 5, 5),
+                           rng.uniform(-np.pi, np.pi, 5)])
+    poses = np.vstack([poses, off])
+    angles = np.concatenate([np.linspace(-np.pi, np.pi, 64, endpoint=False),
+                             [0.0, np.pi / 2, np.pi, -np.pi / 2]])
+    exact = raycast_exact(grid, poses, angles, 2.5)
+    fast = Raycaster(grid, 2.5).cast(poses, angles)
+    err = np.abs(fast - exact)
+    assert np.mean(err <= grid.resolution) >= 0.99
+    assert np.mean(err <= 1e-9) >= 0.999
+    assert err.max() <= 2 * grid.resolution  # the rest never wildly off
+
+
+def test_fast_matches_exact_on_the_benchmark_map(rng: np.random.Generator) -> None:
+    """On the 384 x 384 benchmark map, is every checked ray within one cell of the oracle?"""
+    grid = make_benchmark_map(0)
+    poses = random_free_poses(grid, 8, rng)
+    angles = np.arange(360) * (2 * np.pi / 360)
+    err = np.abs(Raycaster(grid, 3.5).cast(poses, angles) - raycast_exact(grid, poses, angles, 3.5))
+    assert np.mean(err <= 0.05) >= 0.99
+    assert err.max() <= 0.1
+
+
+@pytest.mark.real_data
+def test_fast_matches_exact_on_turtlebot3_world(shared_datasets: Path,
+                                                rng: np.random.Generator) -> None:
+    """On ROBOTIS' turtlebot3_world map (origin -10, -10), does the fast caster match the oracle?"""
+    from labkit.io.maps import load_map
+
+    grid = load_map(shared_datasets / "maps" / "turtlebot3_world" / "main" / "map.yaml")
+    poses = random_free_poses(grid, 10, rng)
+    angles = np.arange(360) * (2 * np.pi / 360)
+    exact = raycast_exact(grid, poses, angles, 3.5)
+    err = np.abs(Raycaster(grid, 3.5).cast(poses, angles) - exact)
+    assert np.mean(err <= grid.resolution) >= 0.99
+    assert err.max() <= 2 * grid.resolution
+    assert np.mean(exact < 3.5) > 0.5  # the arena's walls are in range
+
+
+# --------------------------------------------------------------------------- clearance field
+
+
+def test_clearance_field_against_brute_force(rng: np.random.Generator) -> None:
+    """Is the clearance the square-to-square distance to the nearest occupied cell, less 1e-3?"""
+    occ = rng.random((17, 23)) < 0.06
+    occ[3, 4] = True
+    field = clearance_field(occ)
+    occ_rc = np.argwhere(occ)
+    for r, c in np.argwhere(~occ):
+        gap = np.maximum(np.abs(occ_rc - [r, c]) - 1, 0)
+        expected = max(np.sqrt((gap.astype(float) ** 2).sum(axis=1)).min() - 1e-3, 0.0)
+        assert field[r, c] == pytest.approx(expected, abs=1e-5)
+    assert np.all(field[occ] == -1.0)
+
+
+def test_clearance_is_a_safe_step(rng: np.random.Generator) -> None:
+    """From any point of a cell, is every occupied cell at least its clearance away?"""
+    occ = rng.random((20, 20)) < 0.05
+    field = clearance_field(occ)
+    occ_rc = np.argwhere(occ)
+    for _ in range(300):
+        p = rng.uniform(0, 20, size=2)  # (u, v) in cells
+        r, c = int(p[1]), int(p[0])
+        if field[r, c] < 0:
+            continue
+        # distance from p to each occupied unit square [c, c+1] x [r, r+1]
+        dx = np.maximum(np.maximum(occ_rc[:, 1] - p[0], p[0] - occ_rc[:, 1] - 1), 0)
+        dy = np.maximum(np.maximum(occ_rc[:, 0] - p[1], p[1] - occ_rc[:, 0] - 1), 0)
+        assert np.hypot(dx, dy).min() >= field[r, c]
+
+
+def test_clearance_of_an_empty_map_is_finite() -> None:
+    """Does a map without obstacles give a finite clearance, and rays at max range?"""
+    field = clearance_field(np.zeros((5, 7), dtype=bool))
+    assert np.all(np.isfinite(field))
+    assert np.all(field >= 5)
+    grid = OccupancyGrid.from_occupied(np.zeros((5, 7), dtype=bool), 0.1)
+    assert Raycaster(grid, 0.3).cast([[0.35, 0.25, 0.1]], [0.0, 2.0]).tolist() == [[0.3, 0.3]]
+
+
+# --------------------------------------------------------------------------- types and errors
+
+
+def test_fixed_return_types() -> None:
+    """Is the result always a float64 (N, K) array, even for one pose and one beam?"""
+    grid = _wall_grid()
+    for fn in (*CASTERS.values(), raycast_marching_baseline):
+        z = fn(grid, [[1.0, 1.0, 0.0]], [0.0], 3.0)
+        assert z.shape == (1, 1)
+        assert z.dtype == np.float64
+    z = Raycaster(grid, 3.0).cast(np.zeros((0, 3)), np.zeros(4))
+    assert z.shape == (0, 4)
+
+
+BAD_ARGS = [
+    ({"sensor_poses": [1.0, 2.0, 0.0]}, "sensor_poses"),
+    ({"sensor_poses": [[1.0, 2.0]]}, "sensor_poses"),
+    ({"sensor_poses": [[np.nan, 2.0, 0.0]]}, "sensor_poses"),
+    ({"angles": [[0.0, 1.0]]}, "angles"),
+    ({"angles": [0.0, np.inf]}, "angles"),
+    ({"max_range": 0.0}, "max_range"),
+    ({"max_range": -1.0}, "max_range"),
+    ({"max_range": np.nan}, "max_range"),
+    ({"grid": np.zeros((4, 4))}, "grid"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "word"), BAD_ARGS)
+@pytest.mark.parametrize("fn", [raycast_exact, raycast_marching_baseline, "raycaster"])
+def test_bad_input_raises_input_error(kwargs: dict[str, object], word: str, fn: object) -> None:
+    """Is an InputError naming the argument raised for wrong shapes, NaN, max_range <= 0?"""
+    args: dict[str, object] = {"grid": _wall_grid(), "sensor_poses": [[1.0, 1.0, 0.0]],
+                               "angles": [0.0], "max_range": 3.0, **kwargs}
+    def call() -> object:
+        if fn == "raycaster":
+            return Raycaster(args["grid"], args["max_range"]).cast(  # type: ignore[arg-type]
+                args["sensor_poses"], args["angles"])
+        return fn(**args)  # type: ignore[operator]
+
+    with pytest.raises(InputError, match=word):
+        call()
+
+
+def test_baseline_rejects_a_bad_step() -> None:
+    """Is a non-positive marching step refused?"""
+    with pytest.raises(InputError, match="step"):
+        raycast_marching_baseline(_wall_grid(), [[1.0, 1.0, 0.0]], [0.0], 3.0, step=0.0)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def test_benchmark_map_is_deterministic_and_poses_are_free(rng: np.random.Generator) -> None:
+    """Is the benchmark map a function of its seed, and do random poses lie in free cells?"""
+    a, b = make_benchmark_map(7), make_benchmark_map(7)
+    assert np.array_equal(a.data, b.data)
+    assert not np.array_equal(a.data, make_benchmark_map(8).data)
+    assert a.shape == (384, 384)
+    assert a.resolution == 0.05
+    assert a.occupied[0].all()
+    assert a.occupied[:, -1].all()
+    poses = random_free_poses(a, 500, rng)
+    cells = a.to_cell(poses[:, :2])
+    assert a.free[cells[:, 0], cells[:, 1]].all()
+    assert np.all((poses[:, 2] >= -np.pi) & (poses[:, 2] < np.pi))
+
+
+def test_random_free_poses_needs_free_cells(rng: np.random.Generator) -> None:
+    """Is an InputError raised when the grid has no free cell?"""
+    with pytest.raises(InputError, match="free"):
+        random_free_poses(OccupancyGrid.from_occupied(np.ones((3, 3), bool), 0.1), 2, rng)
+
+
+def test_benchmark_helper_reports_its_keys() -> None:
+    """Does benchmark_raycast return positive speeds and a perfect agreement on a small run?"""
+    out = rc.benchmark_raycast(n_poses=30, n_beams=36, repeats=1, n_check_poses=3)
+    assert set(out) >= {"raycast_mrays_per_s", "raycast_within_one_cell",
+                        "baseline_raycast_mrays_per_s"}
+    assert out["raycast_mrays_per_s"] > 0
+    assert out["baseline_raycast_mrays_per_s"] > 0
+    assert out["raycast_within_one_cell"] == 1.0
+
+
+def test_doctests() -> None:
+    """Do the examples in the docstrings run as shown?"""
+    result = doctest.testmod(rc, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
+    assert result.attempted >= 2
