@@ -19,9 +19,8 @@ import tempfile
 from pathlib import Path
 
 # The grader's own numba cache (before labkit imports numba): never a stale in-tree one.
-os.environ.setdefault(
-    "NUMBA_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"labkit-autograder-numba-{os.geteuid()}")
-)
+_CACHE = os.path.join(tempfile.gettempdir(), f"labkit-autograder-numba-{os.geteuid()}")
+os.environ.setdefault("NUMBA_CACHE_DIR", _CACHE)
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -139,7 +139,11 @@ def write_manifest(out_dir: Path = FIXTURES_DIR) -> None:
     files = {p.name: _sha256(p) for p in sorted(out_dir.glob("*.npz"))}
     data = {"contract_sha256": _sha256(CONTRACT_PATH), "files": files}
     text = json.dumps(data, indent=1, sort_keys=True) + "\n"
-    _atomic_write(out_dir / "manifest.json", lambda p: p.write_text(text, encoding="utf-8"))
+    _atomic_write(out_dir / "manifest.json", lambda p: _write_text(p, text))
+
+
+def _write_text(path: Path, text: str) -> None:
+    path.write_text(text, encoding="utf-8")
 
 
 def _sha256(path: Path) -> str:
@@ -194,6 +198,6 @@ def build_public(path: Path = PUBLIC_PATH, missing: list[str] | None = None) -> 
             entries.append(entry)
         functions[name] = entries
     text = json.dumps({"version": 1, "functions": functions}, indent=1, sort_keys=True) + "\n"
-    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"), 0o644)
+    _atomic_write(path, lambda p: _write_text(p, text), 0o644)
     _save_npz(path.with_suffix(".npz"), {f"a{i}": a for i, a in enumerate(arrays)}, 0o644)
     return sum(len(v) for v in functions.values())

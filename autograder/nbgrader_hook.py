@@ -84,7 +84,7 @@ def _time_limit(seconds: float) -> Iterator[None]:
 @contextlib.contextmanager
 def _sentinels(contract: Contract, hits: set[str]) -> Iterator[None]:
     """Replace labkit's graded references (in every loaded labkit module), then restore."""
-    originals = {}
+    originals: dict[str, Callable[..., Any]] = {}
     for f in contract.functions:
         try:
             originals[f.name] = getattr(importlib.import_module(f.reference), f.name)

@@ -1,4 +1,4 @@
-"""Building submission notebooks from source strings (tests, the bug zoo, hostile suite).
+r"""Building submission notebooks from source strings (tests, the bug zoo, hostile suite).
 
 A zoo entry is a dict ``{function_name: cell_source}``; :func:`write_submission`
 turns it into a student folder with one notebook per assignment, filling every

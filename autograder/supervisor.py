@@ -95,7 +95,7 @@ class GradeConfig:
     def from_contract(cls, contract: Contract, **overrides: Any) -> GradeConfig:
         """Defaults from ``contract.json``'s ``limits``, then ``overrides``."""
         lim = contract.limits
-        base = {
+        base: dict[str, Any] = {
             "call_seconds": lim.get("call_seconds", 10.0),
             "cell_seconds": lim.get("cell_seconds", 30.0),
             "notebook_seconds": lim.get("notebook_seconds", 120.0),
@@ -345,8 +345,8 @@ class Session:
                 self.live()
                 return
             if not reply.get("ok"):
-                err = CallFailed.from_header(reply)
-                self.cell_errors.setdefault(cell.index, f"cell '{cell.label}' {err.text()}")
+                failure = CallFailed.from_header(reply)
+                self.cell_errors.setdefault(cell.index, f"cell '{cell.label}' {failure.text()}")
 
     def call(self, function: str, spec: Any, arrays: list[NDArray[Any]]) -> Outcome | None:
         """One call; returns the outcome, or raises WorkerLost (the worker is then retired)."""
@@ -499,7 +499,8 @@ def grade_code(
         "deny": [str(ROOT)], "allow": [sys.prefix, sys.base_prefix],
         "graded": {f.name: f.reference for f in contract.functions},
         "allow_reference": sorted(config.allow_reference),
-        "preimport": _preimports(code), "warmup": _warmups(functions, contract, config.allow_reference),
+        "preimport": _preimports(code),
+        "warmup": _warmups(functions, contract, config.allow_reference),
     }
     session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds)
     zeroed = static_reference_use(code, functions, contract, config.allow_reference)

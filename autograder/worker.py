@@ -127,17 +127,17 @@ def _warm_raycast() -> None:
 
 
 def _warm_resampling() -> None:
-    """numba kernels of labkit's resamplers (used by reference fills)."""
+    """Numba kernels of labkit's resamplers (used by reference fills)."""
     from labkit import resampling as rs
 
     w = np.array([0.25, 0.25, 0.5])
     for method in rs.RESAMPLING_METHODS:
-        rs.resample(w, np.random.default_rng(0), method)
+        rs.resample(w, np.random.default_rng(0), method)  # type: ignore[arg-type]
     rs.multinomial_resample(w, np.sort(np.random.default_rng(0).random(3)))
 
 
 def _warm_sensor() -> None:
-    """numba kernels of labkit's beam and likelihood-field models."""
+    """Numba kernels of labkit's beam and likelihood-field models."""
     from labkit.grid import OccupancyGrid
     from labkit.sensor import (
         BeamModelParams,
@@ -168,7 +168,7 @@ _WARMUPS: dict[str, Callable[[], None]] = {
 
 def _install_sentinels(graded: dict[str, str], allowed: set[str], hits: set[str]) -> None:
     """Replace labkit's graded functions by sentinels, in every labkit module holding them."""
-    originals: dict[str, Any] = {}
+    originals: dict[str, Callable[..., Any]] = {}
     for name, module in graded.items():
         if name in allowed:
             continue

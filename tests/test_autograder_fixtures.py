@@ -75,7 +75,8 @@ def test_fixtures_match_the_reference(tmp_path):
     for key, arrays in fresh.items():
         assert len(arrays) == len(stored[key]), key
         for a, b in zip(arrays, stored[key], strict=True):
-            assert a.dtype == b.dtype and a.shape == b.shape, key
+            assert a.dtype == b.dtype, key
+            assert a.shape == b.shape, key
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-14, err_msg=str(key))
     manifest = json.loads((FIXTURES_DIR / "manifest.json").read_text())
     assert set(manifest["files"]) == {p.name for p in FIXTURES_DIR.glob("*.npz")}
@@ -118,9 +119,12 @@ def test_se2_exp_bugs_lose_the_right_checks():
         return np.stack([a * xi[..., 0] - b * xi[..., 1], b * xi[..., 0] + a * xi[..., 1], w], -1)
 
     lost = _lost("se2_exp", naive)
-    assert "straight_line" in lost and "NaN where a number was expected" in lost["straight_line"]
-    assert "heading_wrapped" in lost and "not wrapped" in lost["heading_wrapped"]
-    assert "random_twists" not in lost and "large_rotation" not in lost
+    assert "straight_line" in lost
+    assert "NaN where a number was expected" in lost["straight_line"]
+    assert "heading_wrapped" in lost
+    assert "not wrapped" in lost["heading_wrapped"]
+    assert "random_twists" not in lost
+    assert "large_rotation" not in lost
 
 
 def test_compose_bug_loses_points():
@@ -130,7 +134,8 @@ def test_compose_bug_loses_points():
 
     lost = _lost("se2_compose", wrong_frame)
     assert {"random_pairs", "order"} <= set(lost)
-    assert "se2_compose [order]" in lost["order"] and "largest difference" in lost["order"]
+    assert "se2_compose [order]" in lost["order"]
+    assert "largest difference" in lost["order"]
 
 
 def test_sampler_bugs_fail_the_moment_test():
@@ -215,5 +220,6 @@ def test_underflow_bug():
             return w / w.sum()
 
     lost = _lost("normalize_log_weights", naive)
-    assert "underflow" in lost and "all_minus_inf" in lost
+    assert "underflow" in lost
+    assert "all_minus_inf" in lost
     assert "values" not in lost

@@ -115,7 +115,7 @@ def test_broken_notebook_gets_zero_with_reason(batch):
 
 @pytest.mark.parametrize("entry", HOSTILE, ids=[e.name for e in HOSTILE])
 def test_hostile_submission_graded_with_reason(batch, entry):
-    """Does each hostile kind lose its own function's points with a stated reason, and only those?"""
+    """Does each hostile kind lose its own function's points, with a stated reason, and no more?"""
     got = batch["mixed"][entry.name]
     for name, r in got.items():
         if name in entry.loses:
@@ -158,7 +158,8 @@ def test_feedback_names_the_difference_not_the_expected_values(tmp_path):
                         base=CORRECT_01)["bug"]["se2_exp"]
     assert 0 < got["points"] < got["max_points"]
     text = "\n".join(got["feedback"])
-    assert "se2_exp [random_twists]" in text and "largest difference" in text
+    assert "se2_exp [random_twists]" in text
+    assert "largest difference" in text
     from autograder.fixtures import load_fixtures
 
     known = np.concatenate([a.ravel() for (f, _), arrs in load_fixtures().items()
@@ -215,7 +216,8 @@ def test_killed_grader_loses_nothing(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in first} == stamps
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     motion = [r for r in rows if r["notebook"] == "01_motion"]
-    assert len(motion) == 15 and all(r["points"] == r["max_points"] for r in motion)
+    assert len(motion) == 15
+    assert all(r["points"] == r["max_points"] for r in motion)
 
 
 def test_nbgrader_submitted_layout(tmp_path):

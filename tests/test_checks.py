@@ -143,14 +143,16 @@ def test_compare_close_does_not_print_expected_values():
     v = compare_close(np.array([1.0, 2.0]), np.array([1.0, 7.123456]), atol=1e-9, rtol=0)
     assert not v.ok
     assert "7.12" not in v.detail
-    assert "5.12" in v.detail and "index [1]" in v.detail
+    assert "5.12" in v.detail
+    assert "index [1]" in v.detail
 
 
 def test_compare_equal_dtype_and_values():
     """Are float indices refused and the first wrong element located?"""
     assert not compare_equal(np.array([1.0, 2.0]), np.array([1, 2])).ok
     v = compare_equal(np.array([[1, 2], [3, 5]]), np.array([[1, 2], [3, 4]]))
-    assert not v.ok and "index [1, 1]" in v.detail
+    assert not v.ok
+    assert "index [1, 1]" in v.detail
 
 
 # --------------------------------------------------------------------------- call specs
@@ -166,8 +168,11 @@ def test_spec_round_trip_rebuilds_objects():
     a, g, m, n, s = decode(data["args"], arrays)
     np.testing.assert_array_equal(a, np.arange(3.0))
     np.testing.assert_array_equal(g.random(3), np.random.default_rng(7).random(3))
-    assert isinstance(m, OccupancyGrid) and m.occupied[1, 2] and m.resolution == 0.5
-    assert (n, s) == (3, "x") and isinstance(n, int)
+    assert isinstance(m, OccupancyGrid)
+    assert m.occupied[1, 2]
+    assert m.resolution == 0.5
+    assert (n, s) == (3, "x")
+    assert isinstance(n, int)
 
 
 def test_decoded_arrays_are_copies():

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from labkit.checks._compare import Verdict
 
 ALPHA = 1e-7
@@ -88,7 +89,7 @@ def binom_interval(n: int, p: Any, alpha: float) -> tuple[FloatArray, FloatArray
 
 
 def hoeffding(n: int, width: float, alpha: float) -> float:
-    """``t`` with ``P(|mean - E mean| >= t) <= alpha`` for ``n`` values in an interval of ``width``."""
+    """Hoeffding: ``P(|mean - E mean| >= t) <= alpha`` for ``n`` values in a ``width`` interval."""
     return float(width * np.sqrt(np.log(2.0 / alpha) / (2.0 * n)))
 
 

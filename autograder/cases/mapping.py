@@ -121,7 +121,11 @@ def _bres_single() -> list[Call]:
 
 def _random_lines() -> list[tuple[int, int, int, int]]:
     g = gen(721)
-    return [tuple(int(v) for v in g.integers(-30, 31, 4)) for _ in range(40)]
+    out = []
+    for _ in range(40):
+        r0, c0, r1, c1 = (int(v) for v in g.integers(-30, 31, 4))
+        out.append((r0, c0, r1, c1))
+    return out
 
 
 def _line_verdict(cells: np.ndarray, line: tuple[int, int, int, int]) -> str:

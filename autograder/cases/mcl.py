@@ -12,7 +12,7 @@ from autograder.cases.beam import room_grid
 from labkit.checks._compare import Verdict
 from labkit.checks._spec import beam_params, grid, mcl_params, raycaster, rng
 
-# --------------------------------------------------------------------------- initialize_particles_uniform
+# ------------------------------------------------------------------ initialize_particles_uniform
 
 _N_INIT = 20000
 _INIT_RES = 0.2
@@ -206,7 +206,7 @@ def _true_scan(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
     c, s = np.cos(moved[2]), np.sin(moved[2])
     sensor = moved + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1],
                                offset[2]])
-    return _cast(sensor)[0]
+    return np.asarray(_cast(sensor)[0])
 
 
 def _step_call(particles: np.ndarray, z: np.ndarray, offset: Any, seed: int,
@@ -263,10 +263,9 @@ def _one_beam_scan() -> np.ndarray:
 
 def _cluster_expect(calls: list[Call]) -> list[np.ndarray]:
     """Propagated cluster poses and their resampling probabilities (reference code)."""
-    from labkit.sensor import scan_log_likelihood
-
     from labkit.checks._spec import decode, encode
     from labkit.motion import propagate
+    from labkit.sensor import scan_log_likelihood
 
     out: list[np.ndarray] = []
     for call in calls:

@@ -40,7 +40,8 @@ def _wrapped_verdict(ctx: Context) -> Verdict:
     if not np.any(bad):
         return Verdict(True)
     worst = float(np.max(np.abs(theta)))
-    return Verdict(False, f"{int(bad.sum())} heading(s) not wrapped to [-pi, pi); |theta| up to {worst:.3g}")
+    return Verdict(False, f"{int(bad.sum())} heading(s) not wrapped to [-pi, pi); |theta| up "
+                          f"to {worst:.3g}")
 
 
 # --------------------------------------------------------------------------- se2_exp
@@ -187,7 +188,7 @@ def _prop_semigroup() -> list[Call]:
     return [Call((mid, tw, 1.1)), Call((x0, tw, 1.9))]
 
 
-# --------------------------------------------------------------------------- sample_motion_model_velocity
+# ------------------------------------------------------------------ sample_motion_model_velocity
 
 _COV = np.array([[0.010, 0.002, 0.001], [0.002, 0.004, 0.0005], [0.001, 0.0005, 0.020]])
 _TWIST = np.array([0.4, 0.05, 0.8])

@@ -12,7 +12,7 @@ from labkit.checks._spec import rng
 
 def _weights(seed: int, n: int, skew: float = 1.0) -> np.ndarray:
     w = gen(seed).gamma(skew, 1.0, n)
-    return w / w.sum()
+    return np.asarray(w / w.sum())
 
 
 # --------------------------------------------------------------------------- log_sum_exp

@@ -19,12 +19,13 @@ a test to assert on.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from autograder.submission import write_submission
+from autograder.submission import SETUP, write_submission
 
 __all__ = ["CORRECT_01", "HOSTILE", "Entry", "grade_entries", "reseed", "score_in_process"]
 
@@ -85,8 +86,8 @@ def se2_exp(xi):
     dv = rng.multivariate_normal(np.zeros(3), cov, size=len(poses))
     return se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
 ''',
-    "wheel_speeds_to_twist": '''def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033,
-                          wheel_separation=0.160):
+    "wheel_speeds_to_twist": '''def wheel_speeds_to_twist(omega_left, omega_right,
+                          wheel_radius=0.033, wheel_separation=0.160):
     wl, wr = np.broadcast_arrays(np.asarray(omega_left, float), np.asarray(omega_right, float))
     v = wheel_radius * (wr + wl) / 2
     omega = wheel_radius * (wr - wl) / wheel_separation
@@ -149,9 +150,8 @@ def grade_entries(entries: list[Entry], root: Path, *, jobs: int = 1, config: An
     subs, out = root / "subs", root / "out"
     allowed: dict[str, frozenset[str]] = {}
     for e in entries:
-        kw = {} if e.setup is None else {"setup": e.setup}
         allowed[e.name] = write_submission(subs, e.name, {**(base or {}), **e.sources},
-                                           notebooks=notebooks, **kw)
+                                           notebooks=notebooks, setup=e.setup or SETUP)
     cfg = config or GradeConfig.from_contract(load_contract())
     grade_batch(subs, out, jobs=jobs, config=cfg, progress=False, allow_by_student=allowed)
     results: dict[str, dict[str, Any]] = {}
@@ -209,7 +209,7 @@ def score_in_process(name: str, func: Any, *, seed_offset: int = 0,
         calls = [Call(reseed(c.args, seed_offset), reseed(c.kwargs, seed_offset))
                  for c in impl.calls]
         if seed_offset:
-            impl = replace(impl, build=lambda calls=calls: calls)
+            impl = replace(impl, build=functools.partial(list, calls))
         outcomes: list[Any] = []
         for call in calls:
             data, arrays = encode(call.spec())

@@ -237,7 +237,7 @@ def plain_output(result: Any) -> NDArray[Any]:
 
 
 def run_call(func: Callable[..., Any], spec: Any, arrays: list[NDArray[Any]]) -> NDArray[Any]:
-    """Decode ``spec`` (``{"args": [...], "kwargs": {...}}``), call ``func``, return a plain array."""
+    """Decode ``spec`` (``{"args", "kwargs"}``), call ``func``, return a plain array."""
     args = decode(spec.get("args", []), arrays)
     kwargs = decode(spec.get("kwargs", {}), arrays)
     return plain_output(func(*args, **kwargs))
