@@ -71,7 +71,9 @@ def _cmd_demo_trials(args: argparse.Namespace) -> int:
     from labkit.demos import run_trials
 
     summary = run_trials(
-        dataset=args.dataset, n_seeds=args.seeds, n_particles=args.particles,
+        dataset=args.dataset,
+        n_seeds=args.seeds,
+        n_particles=args.particles,
         progress=not args.no_progress,
     )
     print(json.dumps(summary, indent=2, sort_keys=True))
@@ -127,8 +129,11 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scan-topic", default="/scan")
     p.add_argument("--odom-topic", default="/odom")
     p.add_argument("--cmd-topic", default="/cmd_vel")
-    p.add_argument("--ground-truth-topic", default=None,
-                   help="ground-truth pose topic (default: the kit's, if the bag has it)")
+    p.add_argument(
+        "--ground-truth-topic",
+        default=None,
+        help="ground-truth pose topic (default: the kit's, if the bag has it)",
+    )
     p.add_argument("--out", default="out/demo", help="output folder (created)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -153,8 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     loc.add_argument("--seed", type=int, default=0)
     loc.add_argument("--measurement", choices=["field", "beam"], default="field")
     loc.add_argument("--motion", choices=["auto", "odometry", "velocity"], default="auto")
-    loc.add_argument("--no-injection", action="store_true",
-                     help="plain MCL: no random-particle injection")
+    loc.add_argument(
+        "--no-injection", action="store_true", help="plain MCL: no random-particle injection"
+    )
     loc.set_defaults(func=_cmd_demo_localize)
 
     mp = demo.add_parser("map", help="log-odds occupancy map with known poses")

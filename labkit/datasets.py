@@ -358,13 +358,10 @@ def build_map(recording: Recording, world: Any, settings: MapperSettings = MAPPE
         world.grid_shape(settings.resolution), settings.resolution, world.map_origin,
         max_range=settings.max_range, ism=ism,
     )
-    scans = recording.scans
-    poses = interpolate_poses(recording.ground_truth, scans.stamps)
-    angles = scans.angles
-    for i in range(len(scans)):
-        ranges = scans.ranges[i].astype(np.float64)
-        ranges[ranges > settings.use_range] = np.nan  # skipped by the mapper (invalid beam)
-        mapper.integrate(poses[i], ranges, angles, recording.laser_pose, settings.range_min)
+    from labkit.demos import integrate_recording
+
+    poses = interpolate_poses(recording.ground_truth, recording.scans.stamps)
+    integrate_recording(mapper, recording, poses, settings.use_range)
     return mapper.to_grid()
 
 

@@ -30,13 +30,13 @@ import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from labkit._checks import FloatArray
 from labkit.errors import InputError, LabkitError
-from labkit.geometry import angle_diff, se2_compose
+from labkit.geometry import angle_diff
 from labkit.grid import OccupancyGrid
 from labkit.io.recording import Recording, interpolate_poses, twists_at
 from labkit.mcl import FilterConfig, MCLFunctions, ParticleFilter
@@ -128,7 +128,7 @@ def load_recording(bag: str | Path, topics: Mapping[str, str | None] | None = No
         return reader(path)
     from labkit.io.bags import read_bag
 
-    kwargs = {k: v for k, v in (topics or {}).items() if v is not None}
+    kwargs: dict[str, Any] = {k: v for k, v in (topics or {}).items() if v is not None}
     return read_bag(path, **kwargs)
 
 
@@ -263,14 +263,23 @@ def localize(
         msg = f"{recording.source}: need at least 2 scans to localize, got {n}"
         raise InputError(msg)
     pf = ParticleFilter(
-        grid, config, rng, laser_pose=recording.laser_pose, max_range=scans.range_max,
+        grid,
+        config,
+        rng,
+        laser_pose=recording.laser_pose,
+        max_range=scans.range_max,
         functions=functions,
     )
     stamps = scans.stamps[:n]
-    odom = interpolate_poses(recording.odom, stamps) if config.motion == "odometry" else None
-    cmd = twists_at(recording.cmd, stamps) if config.motion == "velocity" else None
+    odom = None if recording.odom is None else interpolate_poses(recording.odom, stamps)
+    cmd = None if recording.cmd is None else twists_at(recording.cmd, stamps)
+    if config.motion == "odometry":
+        cmd = None
+    else:
+        odom = None
     truth = (
-        None if recording.ground_truth is None
+        None
+        if recording.ground_truth is None
         else interpolate_poses(recording.ground_truth, stamps)
     )
     frame_steps = sorted(set(np.linspace(0, n - 1, min(n, n_frames)).round().astype(int)))
@@ -292,8 +301,14 @@ def localize(
     elapsed = time.perf_counter() - t0
     fit = scan_fit(recording, pf.field, est, range(n))
     return LocalizationRun(
-        times=(stamps - stamps[0]) * 1e-9, estimates=est, spreads=spread, truth=truth,
-        fit=fit, frames=frames, frame_steps=list(frame_steps), seconds_per_scan=elapsed / n,
+        times=(stamps - stamps[0]) * 1e-9,
+        estimates=est,
+        spreads=spread,
+        truth=truth,
+        fit=fit,
+        frames=frames,
+        frame_steps=list(frame_steps),
+        seconds_per_scan=elapsed / n,
     )
 
 
@@ -302,7 +317,8 @@ def _progress(it: Iterable[int], show: bool, desc: str) -> Iterable[int]:
         return it
     from tqdm import tqdm
 
-    return tqdm(it, desc=desc, unit="scan", leave=False)
+    wrapped: Iterable[int] = tqdm(it, desc=desc, unit="scan", leave=False)
+    return wrapped
 
 
 # -- report -----------------------------------------------------------------------------------
@@ -358,7 +374,9 @@ def localization_metrics(run: LocalizationRun, resolution: float) -> dict[str, A
         converged=k is not None,
         convergence_time_s=None if k is None else float(run.times[k]),
         position_error_after_convergence_m=None if k is None else float(pos[k:].mean()),
-        heading_error_after_convergence_deg=None if k is None else float(np.degrees(head[k:].mean())),
+        heading_error_after_convergence_deg=None
+        if k is None
+        else float(np.degrees(head[k:].mean())),
         final_position_error_m=float(pos[-1]),
         final_heading_error_deg=float(np.degrees(head[-1])),
         kidnapped_at_s=None if kid is None else float(run.times[kid]),
@@ -391,23 +409,33 @@ def write_localization_outputs(
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "metrics.json"]
     written[0].write_text(json.dumps(dict(metrics), indent=2, sort_keys=True) + "\n")
-    picks = sorted({0, len(run.frames) // 8, len(run.frames) // 4, len(run.frames) // 2,
-                    len(run.frames) - 1})
+    picks = sorted(
+        {0, len(run.frames) // 8, len(run.frames) // 4, len(run.frames) // 2, len(run.frames) - 1}
+    )
     fig, axes = plotting.new_figure(ncols=len(picks), figsize=(4.2 * len(picks), 4.4))
     for ax, i in zip(axes, picks, strict=True):
         k = run.frame_steps[i]
         plotting.plot_particles(
-            ax, grid, run.frames[i], estimate=run.estimates[k],
+            ax,
+            grid,
+            run.frames[i],
+            estimate=run.estimates[k],
             true_pose=None if run.truth is None else run.truth[k],
             title=f"t = {run.times[k]:.1f} s",
         )
         _zoom_to_data(ax, run, grid)
     written.append(plotting.save_figure(fig, out_dir / "snapshots.png"))
     truth = None if run.truth is None else run.truth[run.frame_steps]
-    written.append(plotting.save_particle_animation(
-        out_dir / "localization.gif", grid, run.frames, true_poses=truth,
-        estimates=run.estimates[run.frame_steps], times=run.times[run.frame_steps],
-    ))
+    written.append(
+        plotting.save_particle_animation(
+            out_dir / "localization.gif",
+            grid,
+            run.frames,
+            true_poses=truth,
+            estimates=run.estimates[run.frame_steps],
+            times=run.times[run.frame_steps],
+        )
+    )
     fig, (ax,) = plotting.new_figure(figsize=(7.0, 3.5))
     if run.truth is not None:
         pos, head = _errors(run)
@@ -439,7 +467,9 @@ def _zoom_to_data(ax: Any, run: LocalizationRun, grid: OccupancyGrid) -> None:
 def _filter_config(
     recording: Recording, n_particles: int | None, measurement: str, motion: str, augmented: bool
 ) -> FilterConfig:
-    config = FilterConfig(measurement=measurement, motion=_motion_kind(recording, motion))
+    config = FilterConfig(
+        measurement=cast(Any, measurement), motion=cast(Any, _motion_kind(recording, motion))
+    )
     changes: dict[str, Any] = {}
     if n_particles is not None:
         changes["n_particles"] = n_particles
@@ -476,12 +506,18 @@ def run_localize_demo(
     recording = load_recording(bag or DEFAULT_BAG, topics)
     grid = load_grid(map_yaml or DEFAULT_MAP)
     config = _filter_config(recording, n_particles, measurement, motion, augmented)
-    run = localize(recording, grid, config, np.random.default_rng(seed), functions=functions,
-                   progress=progress)
+    run = localize(
+        recording, grid, config, np.random.default_rng(seed), functions=functions, progress=progress
+    )
     metrics = localization_metrics(run, grid.resolution)
-    metrics.update(bag=str(bag or DEFAULT_BAG), map=str(map_yaml or DEFAULT_MAP), seed=seed,
-                   particles=config.n_particles, measurement=config.measurement,
-                   motion=config.motion)
+    metrics.update(
+        bag=str(bag or DEFAULT_BAG),
+        map=str(map_yaml or DEFAULT_MAP),
+        seed=seed,
+        particles=config.n_particles,
+        measurement=config.measurement,
+        motion=config.motion,
+    )
     write_localization_outputs(run, grid, metrics, out_dir)
     fit = metrics["scan_fit_final_m"]
     if fit is None or fit > MISMATCH_FIT:
@@ -526,15 +562,61 @@ def _map_bounds(
     return lo - margin, hi + margin
 
 
+def integrate_recording(
+    mapper: Any,
+    recording: Recording,
+    poses: FloatArray,
+    use_range: float,
+    *,
+    progress: bool = False,
+) -> float:
+    """Integrate every scan of a recording into a mapper at known poses.
+
+    Parameters
+    ----------
+    mapper : OccupancyMapper
+    recording : Recording
+    poses : (T, 3) ndarray [m, m, rad]
+        Robot pose at each scan.
+    use_range : float [m]
+        Returns beyond it are skipped (neither marking nor clearing): a noisy
+        long return that overshoots a wall would otherwise wipe it out.
+    progress : bool
+
+    Returns
+    -------
+    float
+        Seconds spent in the mapper per scan.
+    """
+    scans = recording.scans
+    angles = scans.angles
+    t0 = time.perf_counter()
+    for k in _progress(range(len(scans)), progress, "mapping"):
+        z = np.asarray(scans.ranges[k], dtype=np.float64)
+        z[z > use_range] = np.nan  # invalid for the mapper: skipped
+        mapper.integrate(poses[k], z, angles, recording.laser_pose, scans.range_min)
+    return (time.perf_counter() - t0) / max(1, len(scans))
+
+
+def default_use_range(range_max: float) -> float:
+    """Longest return a map uses: 2 m for an LDS-01-class scanner, else up to 20 m."""
+    from labkit.datasets import MAPPER
+
+    return MAPPER.use_range if range_max <= 4.0 else min(range_max, 20.0)
+
+
 def build_map(
     recording: Recording,
     *,
     resolution: float = 0.05,
     pose_source: str = "auto",
-    max_range: float | None = None,
+    use_range: float | None = None,
     progress: bool = False,
 ) -> tuple[Any, dict[str, Any]]:
     """Integrate every scan of a recording at known poses into a log-odds map.
+
+    The grid covers every valid endpoint; the inverse sensor model is the
+    shipped maps' (:data:`labkit.datasets.MAPPER`).
 
     Parameters
     ----------
@@ -542,37 +624,39 @@ def build_map(
     resolution : float [m / cell]
     pose_source : {"auto", "ground_truth", "odometry"}
         ``auto`` takes ground truth when the recording has it.
-    max_range : float, optional [m]
-        Longest range used (default: the scanner's, capped at 20 m).
+    use_range : float, optional [m]
+        Longest return used (default :func:`default_use_range`).
     progress : bool
 
     Returns
     -------
     mapper : OccupancyMapper
     metrics : dict
-        ``scans``, ``pose_source``, ``ms_per_scan``, ``shape``.
+        ``scans``, ``pose_source``, ``ms_per_scan``, ``shape``, ``use_range_m``.
     """
-    from labkit.mapping import OccupancyMapper
+    from labkit.datasets import MAPPER
+    from labkit.mapping import InverseSensorModel, OccupancyMapper
 
     scans = recording.scans
     poses, source = _mapping_poses(recording, pose_source)
-    z_max = min(scans.range_max, 20.0) if max_range is None else float(max_range)
-    lo, hi = _map_bounds(recording, poses, z_max)
+    z_use = default_use_range(scans.range_max) if use_range is None else float(use_range)
+    lo, hi = _map_bounds(recording, poses, z_use)
     shape = tuple(int(v) for v in np.ceil((hi - lo) / resolution)[::-1])
     if shape[0] * shape[1] > 25_000_000:
         msg = f"{recording.source}: the map would be {shape} cells; raise --resolution"
         raise InputError(msg)
-    mapper = OccupancyMapper((shape[0], shape[1]), resolution, (lo[0], lo[1], 0.0), z_max)
-    angles = scans.angles
-    t0 = time.perf_counter()
-    for k in _progress(range(len(scans)), progress, "mapping"):
-        z = np.asarray(scans.ranges[k], dtype=np.float64)
-        z = np.where(z > z_max, np.inf, z)
-        mapper.integrate(poses[k], z, angles, recording.laser_pose, scans.range_min)
-    elapsed = time.perf_counter() - t0
+    ism = InverseSensorModel(p_occ=MAPPER.p_occ, p_free=MAPPER.p_free, alpha=resolution)
+    mapper = OccupancyMapper(
+        (shape[0], shape[1]), resolution, (lo[0], lo[1], 0.0), max(scans.range_max, z_use), ism=ism
+    )
+    per_scan = integrate_recording(mapper, recording, poses, z_use, progress=progress)
     return mapper, {
-        "scans": len(scans), "pose_source": source, "shape": list(shape),
-        "ms_per_scan": 1e3 * elapsed / max(1, len(scans)), "resolution": resolution,
+        "scans": len(scans),
+        "pose_source": source,
+        "shape": list(shape),
+        "ms_per_scan": 1e3 * per_scan,
+        "resolution": resolution,
+        "use_range_m": z_use,
     }
 
 
@@ -585,27 +669,48 @@ def run_map_demo(
     progress: bool = True,
     pose_source: str = "auto",
 ) -> dict[str, Any]:
-    """``labkit demo map``: build a map, write ``map.pgm`` + ``map.yaml`` + ``map.png`` + metrics."""
+    """``labkit demo map``: build a map; write map.pgm, map.yaml, map.png, metrics.json."""
     from labkit import plotting
     from labkit.io.maps import save_map
 
     recording = load_recording(bag or "arena_mapping", topics)
-    mapper, metrics = build_map(recording, resolution=resolution, pose_source=pose_source,
-                                progress=progress)
+    mapper, metrics = build_map(
+        recording, resolution=resolution, pose_source=pose_source, progress=progress
+    )
+    metrics.update(_agreement_with_truth(mapper.to_grid(), bag or "arena_mapping"))
     grid = mapper.to_grid()
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map(grid, out_dir / "map.yaml")
     poses, _ = _mapping_poses(recording, pose_source)
     fig, (ax,) = plotting.new_figure(figsize=(7.0, 7.0))
-    plotting.plot_trajectories(ax, {metrics["pose_source"]: poses}, grid,
-                               title=f"log-odds map of {Path(str(bag or 'arena_mapping')).name}",
-                               arrows=False)
+    plotting.plot_trajectories(
+        ax,
+        {metrics["pose_source"]: poses},
+        grid,
+        title=f"log-odds map of {Path(str(bag or 'arena_mapping')).name}",
+        arrows=False,
+    )
     plotting.save_figure(fig, out_dir / "map.png")
     known = grid.data >= 0
-    metrics.update(bag=str(bag or "arena_mapping"), known_cells=int(known.sum()),
-                   occupied_cells=int((grid.data == 100).sum()))
+    metrics.update(
+        bag=str(bag or "arena_mapping"),
+        known_cells=int(known.sum()),
+        occupied_cells=int((grid.data == 100).sum()),
+    )
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     return metrics
+
+
+def _agreement_with_truth(grid: OccupancyGrid, bag: str | Path) -> dict[str, Any]:
+    """For a shipped simulated dataset: agreement of the map with the simulator's truth."""
+    from labkit import datasets
+
+    if str(bag) not in {d["name"] for d in datasets.list_datasets()}:
+        return {}
+    from labkit.sim.worlds import map_agreement
+
+    a = map_agreement(grid, datasets.dataset_info(str(bag))["world"])
+    return {"agreement_with_truth": a.fraction, "cells_compared": a.n_compared}
 
 
 # -- many seeds -------------------------------------------------------------------------------
@@ -639,13 +744,24 @@ def run_trials(
         run = localize(recording, grid, config, np.random.default_rng(seed))
         m = localization_metrics(run, grid.resolution)
         ok = m.get("recovered", m.get("converged", m["success"]))
-        rows.append({"seed": seed, "success": bool(ok),
-                     "convergence_time_s": m.get("convergence_time_s"),
-                     "final_position_error_m": m.get("final_position_error_m")})
-    wins = sum(r["success"] for r in rows)
-    return {"dataset": dataset, "seeds": n_seeds, "successes": wins,
-            "summary": f"{wins}/{n_seeds} seeds succeeded on {dataset}", "runs": rows,
-            "particles": config.n_particles, "measurement": measurement}
+        rows.append(
+            {
+                "seed": seed,
+                "success": bool(ok),
+                "convergence_time_s": m.get("convergence_time_s"),
+                "final_position_error_m": m.get("final_position_error_m"),
+            }
+        )
+    wins = sum(bool(r["success"]) for r in rows)
+    return {
+        "dataset": dataset,
+        "seeds": n_seeds,
+        "successes": wins,
+        "summary": f"{wins}/{n_seeds} seeds succeeded on {dataset}",
+        "runs": rows,
+        "particles": config.n_particles,
+        "measurement": measurement,
+    }
 
 
 __all__ += ["kidnap_index", "write_localization_outputs"]

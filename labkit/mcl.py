@@ -156,8 +156,8 @@ def pose_spread(particles: Any, w: Any) -> FloatArray:
     weights = _check_weights(w, len(p))
     mean = weights @ p[:, :2]
     var = weights @ np.sum((p[:, :2] - mean) ** 2, axis=1)
-    r = np.hypot(weights @ np.cos(p[:, 2]), weights @ np.sin(p[:, 2]))
-    return np.array([np.sqrt(max(var, 0.0)), np.sqrt(-2.0 * np.log(max(min(r, 1.0), 1e-300)))])
+    r = float(np.clip(np.hypot(weights @ np.cos(p[:, 2]), weights @ np.sin(p[:, 2])), 1e-300, 1))
+    return np.array([np.sqrt(max(float(var), 0.0)), np.sqrt(-2.0 * np.log(r))])
 
 
 def _check_weights(w: Any, n: int) -> FloatArray:
@@ -242,11 +242,7 @@ class MCLFunctions:
     @classmethod
     def from_namespace(cls, namespace: Mapping[str, Any]) -> MCLFunctions:
         """Take every building block found (and callable) in ``namespace``, e.g. ``globals()``."""
-        found = {
-            f.name: namespace[f.name]
-            for f in fields(cls)
-            if callable(namespace.get(f.name))
-        }
+        found = {f.name: namespace[f.name] for f in fields(cls) if callable(namespace.get(f.name))}
         return cls(**found)
 
 
@@ -326,7 +322,9 @@ class FilterConfig:
             msg = f"measurement must be 'field' or 'beam', got {self.measurement!r}"
             raise InputError(msg)
         if not 0.0 <= self.alpha_slow <= self.alpha_fast <= 1.0:
-            msg = f"need 0 <= alpha_slow <= alpha_fast <= 1, got {self.alpha_slow}, {self.alpha_fast}"
+            msg = (
+                f"need 0 <= alpha_slow <= alpha_fast <= 1, got {self.alpha_slow}, {self.alpha_fast}"
+            )
             raise InputError(msg)
 
     def with_(self, **changes: Any) -> FilterConfig:
@@ -444,7 +442,11 @@ class ParticleFilter:
             ll = self.fn.scan_log_likelihood(ranges[idx], z_star, self.beam_params)
         else:
             ll = self.fn.likelihood_field_log_likelihood(
-                self.particles, ranges[idx], ang[idx], self.field, self.field_params,
+                self.particles,
+                ranges[idx],
+                ang[idx],
+                self.field,
+                self.field_params,
                 self.laser_pose,
             )
         return np.asarray(ll, dtype=np.float64)
@@ -479,14 +481,8 @@ class ParticleFilter:
             self.log_w_slow = self.log_w_fast = log_avg
             return
         c = self.config
-        if c.alpha_slow > 0:
-            self.log_w_slow = float(
-                np.logaddexp(np.log1p(-c.alpha_slow) + self.log_w_slow, np.log(c.alpha_slow) + log_avg)
-            )
-        if c.alpha_fast > 0:
-            self.log_w_fast = float(
-                np.logaddexp(np.log1p(-c.alpha_fast) + self.log_w_fast, np.log(c.alpha_fast) + log_avg)
-            )
+        self.log_w_slow = _running_log_mean(self.log_w_slow, log_avg, c.alpha_slow)
+        self.log_w_fast = _running_log_mean(self.log_w_fast, log_avg, c.alpha_fast)
 
     def _injection_probability(self) -> float:
         if self.config.alpha_fast == 0 or not np.isfinite(self.log_w_slow):
@@ -520,7 +516,7 @@ class ParticleFilter:
     @property
     def weights(self) -> FloatArray:
         """``(N,)`` normalised weights."""
-        w = np.exp(self.log_w - np.max(self.log_w))
+        w: FloatArray = np.exp(self.log_w - np.max(self.log_w))
         return w / w.sum()
 
     def estimate(self) -> FloatArray:
@@ -556,6 +552,13 @@ class ParticleFilter:
             keep = near
             centre = w[keep] @ p[keep, :2] / w[keep].sum()
         return keep
+
+
+def _running_log_mean(log_mean: float, log_x: float, alpha: float) -> float:
+    """``log((1 - alpha) exp(log_mean) + alpha exp(log_x))``: an average kept in logs."""
+    if alpha <= 0:
+        return log_mean
+    return float(np.logaddexp(np.log1p(-alpha) + log_mean, np.log(alpha) + log_x))
 
 
 def _spread_valid(z: FloatArray, range_min: float, range_max: float, k: int) -> np.ndarray:

@@ -45,6 +45,7 @@ __all__ = [
     "fig_beam_components",
     "fig_bresenham",
     "fig_deprivation",
+    "fig_distance_field",
     "fig_integration_errors",
     "fig_inverse_sensor_model",
     "fig_likelihood_grid",
@@ -595,6 +596,34 @@ def fig_likelihood_grid(
     fig.colorbar(im, ax=a1, shrink=0.8)
     if title is not None:
         fig.suptitle(title)
+    return fig
+
+
+def fig_distance_field(
+    grid: OccupancyGrid, distances: Any, *, endpoints: Any = None, title: str | None = None
+) -> Figure:
+    """Distance [m] to the nearest occupied cell over a map, with optional beam end points.
+
+    ``distances`` is ``(H, W)`` on the grid of ``grid`` (a ``DistanceField``'s
+    ``distances``); ``endpoints`` is ``(K, 2)`` [m].
+    """
+    d = as_float_array(distances, "distances")
+    if d.shape != grid.shape:
+        msg = f"distances must have the grid's shape {grid.shape}, got {d.shape}"
+        raise InputError(msg)
+    fig, (ax,) = new_figure(figsize=(6.4, 5.2))
+    im = ax.imshow(d, origin="lower", extent=grid.extent, cmap="viridis", interpolation="nearest")
+    fig.colorbar(im, ax=ax, shrink=0.8, label="distance to nearest obstacle [m]")
+    if endpoints is not None:
+        e = _as_points(endpoints, "endpoints")
+        ax.plot(e[:, 0], e[:, 1], ".", color=COLORS["beam"], markersize=3, label="beam end points")
+        ax.legend(loc="upper right")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(False)
+    if title is not None:
+        ax.set_title(title)
     return fig
 
 

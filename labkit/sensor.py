@@ -1,4 +1,4 @@
-"""Range-finder measurement models: the beam mixture and the likelihood field.
+r"""Range-finder measurement models: the beam mixture and the likelihood field.
 
 Beam mixture (Probabilistic Robotics Table 6.1)
 -----------------------------------------------
@@ -239,10 +239,15 @@ def valid_beams(z: Any, range_min: float, range_max: float) -> NDArray[np.bool_]
     """
     zz = as_float_array(z, "z", finite=False)
     with np.errstate(invalid="ignore"):
-        return np.isfinite(zz) & (zz != 0.0) & (zz >= range_min) & (zz <= range_max)
+        ok: NDArray[np.bool_] = (
+            np.isfinite(zz) & (zz != 0.0) & (zz >= range_min) & (zz <= range_max)
+        )
+    return ok
 
 
-def beam_endpoints(poses: Any, ranges: Any, angles: Any, sensor_offset: Any = (0, 0, 0)) -> FloatArray:
+def beam_endpoints(
+    poses: Any, ranges: Any, angles: Any, sensor_offset: Any = (0, 0, 0)
+) -> FloatArray:
     """World coordinates of the beam endpoints for every pose.
 
     Parameters
@@ -279,11 +284,20 @@ def beam_endpoints(poses: Any, ranges: Any, angles: Any, sensor_offset: Any = (0
 
 
 @njit(cache=True)
-def _beam_loglik_nb(z: FloatArray, ok: NDArray[np.bool_], z_star: FloatArray,
-                    prm: FloatArray) -> FloatArray:  # pragma: no cover - numba
+def _beam_loglik_nb(
+    z: FloatArray, ok: NDArray[np.bool_], z_star: FloatArray, prm: FloatArray
+) -> FloatArray:  # pragma: no cover - numba
     """Sum over valid beams of log p(z_k | z*_ik): the loop of Table 6.1."""
     w_hit, w_short, w_max, w_rand, s, lam, z_max, width = (
-        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7])
+        prm[0],
+        prm[1],
+        prm[2],
+        prm[3],
+        prm[4],
+        prm[5],
+        prm[6],
+        prm[7],
+    )
     n, k_beams = z_star.shape
     out = np.zeros(n)
     c_gauss = 1.0 / (s * math.sqrt(2.0 * math.pi))
@@ -337,8 +351,9 @@ def scan_log_likelihood(z: Any, z_star: Any, params: BeamModelParams) -> FloatAr
         raise InputError(msg)
     ok = valid_beams(zz, params.range_min, params.z_max)
     q = params
-    prm = np.array([q.w_hit, q.w_short, q.w_max, q.w_rand, q.sigma_hit, q.lambda_short,
-                    q.z_max, q.max_width])
+    prm = np.array(
+        [q.w_hit, q.w_short, q.w_max, q.w_rand, q.sigma_hit, q.lambda_short, q.z_max, q.max_width]
+    )
     return _beam_loglik_nb(np.where(ok, zz, 0.0), ok, np.ascontiguousarray(zs), prm)
 
 
@@ -384,14 +399,23 @@ class DistanceField:
 
 
 def _field_log_p(d: Any, q: LikelihoodFieldParams) -> FloatArray:
-    gauss = np.exp(-0.5 * (np.asarray(d) / q.sigma_hit) ** 2) / (q.sigma_hit * math.sqrt(2 * math.pi))
+    gauss = np.exp(-0.5 * (np.asarray(d) / q.sigma_hit) ** 2) / (
+        q.sigma_hit * math.sqrt(2 * math.pi)
+    )
     return np.log(q.w_hit * gauss + q.w_rand / q.z_max)
 
 
 @njit(cache=True)
-def _field_loglik_nb(p: FloatArray, z: FloatArray, ca: FloatArray, sa: FloatArray,
-                     off: FloatArray, frame: FloatArray, table: FloatArray,
-                     log_off: float) -> FloatArray:  # pragma: no cover - numba
+def _field_loglik_nb(
+    p: FloatArray,
+    z: FloatArray,
+    ca: FloatArray,
+    sa: FloatArray,
+    off: FloatArray,
+    frame: FloatArray,
+    table: FloatArray,
+    log_off: float,
+) -> FloatArray:  # pragma: no cover - numba
     """For each pose, sum the per-cell log-likelihood at each endpoint (Table 6.3)."""
     ox, oy, cy, sy, res = frame[0], frame[1], frame[2], frame[3], frame[4]
     h, w = table.shape
@@ -464,7 +488,13 @@ def likelihood_field_log_likelihood(
     off = as_poses(sensor_offset, "sensor_offset").reshape(3)
     log_off = float(_field_log_p(field.max_distance, params))
     return _field_loglik_nb(
-        p, zz[ok], np.cos(a[ok]), np.sin(a[ok]), off, field._frame, field.log_table(params),
+        p,
+        zz[ok],
+        np.cos(a[ok]),
+        np.sin(a[ok]),
+        off,
+        field._frame,
+        field.log_table(params),
         log_off,
     )
 
@@ -476,7 +506,8 @@ def subsample_beams(n_beams: int, k: int) -> NDArray[np.intp]:
         raise InputError(msg)
     if k >= n_beams:
         return np.arange(n_beams, dtype=np.intp)
-    return np.floor(np.arange(k) * (n_beams / k)).astype(np.intp)
+    idx: NDArray[np.intp] = np.floor(np.arange(k) * (n_beams / k)).astype(np.intp)
+    return idx
 
 
 # -- learning the mixture (Table 6.2) ---------------------------------------------------------
@@ -513,26 +544,36 @@ def learn_beam_params(
         raise InputError(msg)
     q = init
     for _ in range(int(iterations)):
-        comps = np.stack([
-            q.w_hit * p_hit(zz, zs, q.sigma_hit, q.z_max),
-            q.w_short * p_short(zz, zs, q.lambda_short),
-            q.w_max * p_max(zz, q.z_max, q.max_width),
-            q.w_rand * p_rand(zz, q.z_max),
-        ])
+        comps = np.stack(
+            [
+                q.w_hit * p_hit(zz, zs, q.sigma_hit, q.z_max),
+                q.w_short * p_short(zz, zs, q.lambda_short),
+                q.w_max * p_max(zz, q.z_max, q.max_width),
+                q.w_rand * p_rand(zz, q.z_max),
+            ]
+        )
         e = comps / np.maximum(comps.sum(axis=0), 1e-300)
         share = e.sum(axis=1)
         w = share / zz.size
         sigma = math.sqrt(max(float(e[0] @ (zz - zs) ** 2) / max(share[0], 1e-12), 1e-8))
         lam = float(share[1] / max(float(e[1] @ zz), 1e-12)) if share[1] > 1e-9 else q.lambda_short
         q = BeamModelParams(
-            w_hit=w[0], w_short=w[1], w_max=w[2], w_rand=1.0 - w[0] - w[1] - w[2],
-            sigma_hit=sigma, lambda_short=lam, z_max=q.z_max, max_width=q.max_width,
+            w_hit=w[0],
+            w_short=w[1],
+            w_max=w[2],
+            w_rand=1.0 - w[0] - w[1] - w[2],
+            sigma_hit=sigma,
+            lambda_short=lam,
+            z_max=q.z_max,
+            max_width=q.max_width,
             range_min=q.range_min,
         )
     return q
 
 
-def benchmark_likelihood_field(n: int = 10_000, repeats: int = 5, seed: int = 0) -> dict[str, float]:
+def benchmark_likelihood_field(
+    n: int = 10_000, repeats: int = 5, seed: int = 0
+) -> dict[str, float]:
     """Time :func:`likelihood_field_log_likelihood` for ``n`` particles x 360 beams.
 
     On :func:`labkit.raycast.make_benchmark_map` (384 x 384 at 0.05 m).

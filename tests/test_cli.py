@@ -16,7 +16,10 @@ from labkit.io.recording import PoseSeries, Recording, Scans
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "labkit.cli", *args], capture_output=True, text=True, timeout=600,
+        [sys.executable, "-m", "labkit.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
         check=False,
     )
 
@@ -65,8 +68,16 @@ def test_truncated_bag_is_one_line(tmp_path: Path, good_bag: Path):
 
 def test_bag_without_scan_topic_lists_topics(tmp_path: Path, good_bag: Path):
     """Does asking for a topic the bag lacks list the topics it has?"""
-    proc = _run("demo", "map", "--bag", str(good_bag), "--scan-topic", "/lidar",
-                "--out", str(tmp_path / "o"))
+    proc = _run(
+        "demo",
+        "map",
+        "--bag",
+        str(good_bag),
+        "--scan-topic",
+        "/lidar",
+        "--out",
+        str(tmp_path / "o"),
+    )
     _assert_one_line_error(proc, "/lidar", "/scan")
 
 
@@ -74,8 +85,17 @@ def test_malformed_map_is_one_line(tmp_path: Path, good_bag: Path):
     """Does a map yaml without its image give one line naming the yaml and exit 2?"""
     bad = tmp_path / "bad.yaml"
     bad.write_text("resolution: 0.05\norigin: [0, 0, 0]\n")
-    proc = _run("demo", "localize", "--bag", str(good_bag), "--map", str(bad),
-                "--out", str(tmp_path / "o"), "--no-progress")
+    proc = _run(
+        "demo",
+        "localize",
+        "--bag",
+        str(good_bag),
+        "--map",
+        str(bad),
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+    )
     _assert_one_line_error(proc, "bad.yaml")
 
 

@@ -40,7 +40,8 @@ def test_uniform_particles_lie_in_free_cells(rng):
     cells = grid.to_cell(p[:, :2])
     assert grid.contains(cells).all()
     assert grid.free[cells[:, 0], cells[:, 1]].all()
-    assert (p[:, 2] >= -np.pi).all() and (p[:, 2] < np.pi).all()
+    assert (p[:, 2] >= -np.pi).all()
+    assert (p[:, 2] < np.pi).all()
 
 
 def test_uniform_particles_are_uniform_over_area(rng):
@@ -109,13 +110,13 @@ def test_mcl_step_concentrates_on_truth(rng):
     angles = np.linspace(0, 2 * np.pi, 36, endpoint=False)
     truth = np.array([1.0, 1.0, 0.3])
     particles = truth + rng.normal(0, [0.3, 0.3, 0.3], size=(2000, 3))
-    params = MCLParams(motion_cov=np.diag([0.01, 0.01, 0.02]) ** 2,
-                       beam=BeamModelParams(z_max=3.5))
+    params = MCLParams(motion_cov=np.diag([0.01, 0.01, 0.02]) ** 2, beam=BeamModelParams(z_max=3.5))
     twist = np.zeros(3)
     start = np.hypot(*(particles[:, :2] - truth[:2]).T).mean()
     for _ in range(5):
-        particles = mcl_step(particles, twist, 0.2, _scan(grid, truth, angles), angles, caster,
-                             params, rng)
+        particles = mcl_step(
+            particles, twist, 0.2, _scan(grid, truth, angles), angles, caster, params, rng
+        )
     err = np.hypot(*(particles[:, :2] - truth[:2]).T).mean()
     assert particles.shape == (2000, 3)
     assert err < 0.1 < start
@@ -137,8 +138,9 @@ def _global_run(measurement: str, seed: int) -> float:
     """Position error after a 5 s drive, starting from particles uniform over the room."""
     grid = _room()
     angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
-    config = FilterConfig(n_particles=1000, n_global=10000, motion="velocity",
-                          measurement=measurement, n_beams=45)
+    config = FilterConfig(
+        n_particles=1000, n_global=10000, motion="velocity", measurement=measurement, n_beams=45
+    )
     pf = ParticleFilter(grid, config, np.random.default_rng(seed), max_range=3.5)
     pf.initialize_global()
     truth = np.array([0.5, 0.3, 0.0])
@@ -196,7 +198,8 @@ def test_functions_from_namespace_uses_student_code(rng):
     pf = ParticleFilter(_room(), FilterConfig(n_particles=50, n_global=50), rng, functions=fns)
     pf.initialize_global()
     pf.estimate()
-    assert len(calls) == 1 and 0 < calls[0] <= 50  # called on the dominant cluster
+    assert len(calls) == 1
+    assert 0 < calls[0] <= 50  # called on the dominant cluster only
     assert fns.resample is MCLFunctions().resample
 
 
