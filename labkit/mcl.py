@@ -517,7 +517,8 @@ class ParticleFilter:
     def weights(self) -> FloatArray:
         """``(N,)`` normalised weights."""
         w: FloatArray = np.exp(self.log_w - np.max(self.log_w))
-        return w / w.sum()
+        out: FloatArray = w / w.sum()
+        return out
 
     def estimate(self) -> FloatArray:
         """``(3,)`` weighted mean pose (circular mean heading) of the dominant cluster."""
