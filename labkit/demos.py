@@ -160,6 +160,8 @@ class LocalizationRun:
     frames : list of (n, 3) ndarray
         Particle snapshots (subsampled) at ``frame_steps``.
     frame_steps : list of int
+    prior : (n, 3) ndarray
+        The initial cloud, before the first scan (subsampled).
     seconds_per_scan : float
         Wall-clock filter time per scan.
     """
@@ -171,6 +173,7 @@ class LocalizationRun:
     fit: FloatArray
     frames: list[FloatArray] = field(default_factory=list)
     frame_steps: list[int] = field(default_factory=list)
+    prior: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     seconds_per_scan: float = 0.0
 
 
@@ -282,10 +285,12 @@ def localize(
         if recording.ground_truth is None
         else interpolate_poses(recording.ground_truth, stamps)
     )
-    frame_steps = sorted(set(np.linspace(0, n - 1, min(n, n_frames)).round().astype(int)))
+    early = {k for k in (0, 1, 2, 4, 8, 16) if k < n}  # the collapse happens early: show it
+    frame_steps = sorted(early | set(np.linspace(0, n - 1, min(n, n_frames)).round().astype(int)))
     est, spread, frames = np.zeros((n, 3)), np.zeros((n, 2)), []
     angles = scans.angles
     pf.initialize_global()
+    prior = pf.particles[:: max(1, len(pf.particles) // 1500)].copy()
     t0 = time.perf_counter()
     for k in _progress(range(n), progress, "localizing"):
         if k > 0:
@@ -308,6 +313,7 @@ def localize(
         fit=fit,
         frames=frames,
         frame_steps=list(frame_steps),
+        prior=prior,
         seconds_per_scan=elapsed / n,
     )
 
@@ -409,11 +415,17 @@ def write_localization_outputs(
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "metrics.json"]
     written[0].write_text(json.dumps(dict(metrics), indent=2, sort_keys=True) + "\n")
-    picks = sorted(
-        {0, len(run.frames) // 8, len(run.frames) // 4, len(run.frames) // 2, len(run.frames) - 1}
+    picks = sorted({0, 2, len(run.frames) // 4, len(run.frames) // 2, len(run.frames) - 1})
+    fig, axes = plotting.new_figure(ncols=len(picks) + 1, figsize=(4.2 * (len(picks) + 1), 4.4))
+    plotting.plot_particles(
+        axes[0],
+        grid,
+        run.prior,
+        true_pose=None if run.truth is None else run.truth[0],
+        title="before the first scan: uniform over free space",
     )
-    fig, axes = plotting.new_figure(ncols=len(picks), figsize=(4.2 * len(picks), 4.4))
-    for ax, i in zip(axes, picks, strict=True):
+    _zoom_to_data(axes[0], run, grid)
+    for ax, i in zip(axes[1:], picks, strict=True):
         k = run.frame_steps[i]
         plotting.plot_particles(
             ax,
@@ -421,7 +433,7 @@ def write_localization_outputs(
             run.frames[i],
             estimate=run.estimates[k],
             true_pose=None if run.truth is None else run.truth[k],
-            title=f"t = {run.times[k]:.1f} s",
+            title=f"after scan {k + 1} (t = {run.times[k]:.1f} s)",
         )
         _zoom_to_data(ax, run, grid)
     written.append(plotting.save_figure(fig, out_dir / "snapshots.png"))
