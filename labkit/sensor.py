@@ -16,7 +16,8 @@ A measured range ``z`` of a beam whose expected range is ``z*`` (from
 * ``p_max``: a narrow uniform ``1 / width`` on ``[z_max - width, z_max]``;
 * ``p_rand``: uniform ``1 / z_max`` on ``[0, z_max]``.
 
-Each component, and so the mixture, integrates to one on ``[0, z_max]``.
+Each component, and so the mixture, integrates to one on ``[0, z_max]``
+(``p_short`` only when ``z* > 0``; it is 0 for ``z* = 0``).
 
 Valid beams (LaserScan rules)
 -----------------------------
@@ -46,6 +47,7 @@ import cv2
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+from scipy.optimize import brentq
 from scipy.special import ndtr
 
 from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector, positive
@@ -511,22 +513,94 @@ def subsample_beams(n_beams: int, k: int) -> NDArray[np.intp]:
 
 
 # -- learning the mixture (Table 6.2) ---------------------------------------------------------
+def _responsibilities(z: FloatArray, z_star: FloatArray, q: BeamModelParams) -> FloatArray:
+    """E-step: ``(4, M)`` posterior of hit, short, max, rand for every reading."""
+    comps = np.stack([
+        q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max),
+        q.w_short * p_short(z, z_star, q.lambda_short),
+        q.w_max * p_max(z, q.z_max, q.max_width),
+        q.w_rand * p_rand(z, q.z_max),
+    ])
+    e: FloatArray = comps / np.maximum(comps.sum(axis=0), 1e-300)
+    return e
+
+
+def _truncated_exp_mean(lam: float, z_star: FloatArray) -> FloatArray:
+    """Mean of ``lam e^{-lam z}`` truncated to ``[0, z*]``: ``1/lam - z* / (e^{lam z*} - 1)``."""
+    x = lam * z_star
+    with np.errstate(over="ignore", invalid="ignore"):
+        tail = np.where(x > 0, z_star * np.exp(-x) / -np.expm1(-np.maximum(x, 1e-300)), 1 / lam)
+    mean: FloatArray = 1.0 / lam - tail
+    return mean
+
+
+def _fit_lambda_short(z: FloatArray, z_star: FloatArray, e: FloatArray, lam: float) -> float:
+    """M-step for ``lambda_short``: the weighted maximum-likelihood rate of a truncated exponential.
+
+    Solves ``sum_i e_i (mean of the exponential truncated at z*_i) = sum_i e_i z_i``;
+    the book's ``sum e / sum e z`` is the untruncated answer, biased low on
+    ``w_short`` and high on ``lambda`` when ``lambda z*`` is small.
+    """
+    keep = (e > 1e-12) & (z_star > 0)
+    if e[keep].sum() <= 1e-9:
+        return lam
+    ek, zk, zsk = e[keep], z[keep], z_star[keep]
+    target = float(np.sum(ek * zk))  # not @: a BLAS call per step is slow on a busy machine
+
+    def gap(log_lam: float) -> float:
+        return float(np.sum(ek * _truncated_exp_mean(math.exp(log_lam), zsk))) - target
+
+    # gap decreases with lambda: bracket the root around the previous lambda, widening as needed
+    lo_lim, hi_lim = math.log(1e-6), math.log(1e4)
+    lo, hi = max(math.log(lam) - 0.5, lo_lim), min(math.log(lam) + 0.5, hi_lim)
+    while gap(lo) < 0.0:
+        if lo <= lo_lim:  # readings as long as uniform ones: the flattest exponential
+            return 1e-6
+        lo, hi = max(lo - 2.0, lo_lim), lo
+    while gap(hi) > 0.0:
+        if hi >= hi_lim:
+            return 1e4
+        lo, hi = hi, min(hi + 2.0, hi_lim)
+    return math.exp(brentq(gap, lo, hi, xtol=1e-10))
+
+
 def learn_beam_params(
-    z: Any, z_star: Any, init: BeamModelParams, iterations: int = 50
+    z: Any, z_star: Any, init: BeamModelParams, iterations: int = 50, tol: float = 1e-9
 ) -> BeamModelParams:
     """Fit the mixture weights, ``sigma_hit`` and ``lambda_short`` by EM.
 
     Parameters
     ----------
     z, z_star : (M,) array_like [m]
-        Measured and expected ranges of valid beams (invalid ones are dropped).
+        Measured and expected ranges. Invalid readings are dropped, which
+        also drops true short readings below ``range_min``: fit with
+        ``init.range_min = 0`` when the data have them.
     init : BeamModelParams
         Starting point; ``z_max``, ``max_width`` and ``range_min`` are kept.
     iterations : int
+        At most this many EM iterations, >= 1.
+    tol : float
+        Stop when no weight, and no relative change of ``sigma_hit`` or
+        ``lambda_short``, moves by more than this in one iteration.
 
     Returns
     -------
     BeamModelParams
+
+    Raises
+    ------
+    InputError
+        Shapes differ, fewer than 10 valid readings, ``iterations < 1``.
+
+    Notes
+    -----
+    Table 6.2, with two corrections that make it an EM for this mixture: the
+    responsibilities include the mixture weights
+    (``e_hit = w_hit p_hit / sum_c w_c p_c``; the book's table drops them),
+    and ``lambda_short`` maximises the truncated-exponential likelihood
+    (:func:`_fit_lambda_short`). ``sigma_hit`` is the book's
+    ``sqrt(sum e_hit (z - z*)^2 / sum e_hit)``, which ignores the truncation
+    of ``p_hit`` at 0 and ``z_max`` (negligible when ``sigma_hit`` is small).
 
     References
     ----------
@@ -537,6 +611,9 @@ def learn_beam_params(
     if zz.shape != zs.shape:
         msg = f"z {zz.shape} and z_star {zs.shape} must have the same shape (M,)"
         raise InputError(msg)
+    if int(iterations) < 1:
+        msg = f"iterations must be >= 1, got {iterations!r}"
+        raise InputError(msg)
     ok = valid_beams(zz, init.range_min, init.z_max)
     zz, zs = zz[ok], zs[ok]
     if zz.size < 10:
@@ -544,30 +621,23 @@ def learn_beam_params(
         raise InputError(msg)
     q = init
     for _ in range(int(iterations)):
-        comps = np.stack(
-            [
-                q.w_hit * p_hit(zz, zs, q.sigma_hit, q.z_max),
-                q.w_short * p_short(zz, zs, q.lambda_short),
-                q.w_max * p_max(zz, q.z_max, q.max_width),
-                q.w_rand * p_rand(zz, q.z_max),
-            ]
-        )
-        e = comps / np.maximum(comps.sum(axis=0), 1e-300)
-        share = e.sum(axis=1)
-        w = share / zz.size
-        sigma = math.sqrt(max(float(e[0] @ (zz - zs) ** 2) / max(share[0], 1e-12), 1e-8))
-        lam = float(share[1] / max(float(e[1] @ zz), 1e-12)) if share[1] > 1e-9 else q.lambda_short
-        q = BeamModelParams(
-            w_hit=w[0],
-            w_short=w[1],
-            w_max=w[2],
-            w_rand=1.0 - w[0] - w[1] - w[2],
-            sigma_hit=sigma,
-            lambda_short=lam,
-            z_max=q.z_max,
-            max_width=q.max_width,
+        e = _responsibilities(zz, zs, q)
+        w = e.sum(axis=1) / zz.size
+        sq = float(np.sum(e[0] * (zz - zs) ** 2))
+        sigma = math.sqrt(max(sq / max(float(e[0].sum()), 1e-12), 1e-8))
+        lam = _fit_lambda_short(zz, zs, e[1], q.lambda_short)
+        new = BeamModelParams(
+            w_hit=w[0], w_short=w[1], w_max=w[2], w_rand=1.0 - w[0] - w[1] - w[2],
+            sigma_hit=sigma, lambda_short=lam, z_max=q.z_max, max_width=q.max_width,
             range_min=q.range_min,
         )
+        step = max(
+            float(np.max(np.abs(w - [q.w_hit, q.w_short, q.w_max, q.w_rand]))),
+            abs(sigma / q.sigma_hit - 1.0), abs(lam / q.lambda_short - 1.0),
+        )
+        q = new
+        if step < tol:
+            break
     return q
 
 
