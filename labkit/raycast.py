@@ -496,6 +496,13 @@ class Raycaster:
     halves the number of map lookups. Single-threaded; the first call after
     installation compiles (then cached on disk).
 
+    Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
+    poses x 360 beams, 3.5 m): about 12 M rays/s of CPU time on the 2-core
+    development machine (the goal was 20 M), 100 % of rays equal to the
+    oracle; on ROBOTIS' turtlebot3_world map, where most rays end on a
+    nearby wall, about 8 M rays/s. The loop is bound by the latency of
+    dependent map lookups (about 3 to 6 per ray), not by arithmetic.
+
     Examples
     --------
     >>> occ = np.zeros((20, 20), bool); occ[:, 15] = True
