@@ -79,6 +79,11 @@ class GradeConfig:
     allow_reference : frozenset of str
         Graded functions whose labkit reference a submission may use (tests
         and the bug zoo fill the other functions of a notebook with it).
+    python : str
+        Interpreter of the workers.
+    fork_server : bool
+        Fork workers from a pre-imported fork server (fast start) instead of
+        starting each one from scratch.
     """
 
     call_seconds: float = 10.0
@@ -90,6 +95,7 @@ class GradeConfig:
     processes: int = 64
     allow_reference: frozenset[str] = frozenset()
     python: str = sys.executable
+    fork_server: bool = True
 
     @classmethod
     def from_contract(cls, contract: Contract, **overrides: Any) -> GradeConfig:
@@ -148,11 +154,105 @@ def protect_fixtures(path: Path = AUTOGRADER_DIR / "fixtures") -> None:
         pass
 
 
+def _worker_env(home: str) -> dict[str, str]:
+    return {"PATH": "/usr/bin:/bin", "HOME": home, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1",
+            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
+            "MPLCONFIGDIR": home, "PYTHONHASHSEED": "0", "LANG": "C.UTF-8",
+            "NUMBA_CACHE_DIR": numba_cache_dir()}
+
+
+class Zygote:
+    """A fork server (:func:`autograder.worker.zygote_main`): imports once, forks workers.
+
+    One per supervisor process, started on first use; if it cannot start or
+    dies, workers are started directly (slower: each imports numpy and labkit).
+    """
+
+    def __init__(self, python: str, seconds: float) -> None:
+        import socket
+
+        self.cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
+        os.chmod(self.cwd, 0o755)
+        self.sock, child = socket.socketpair()
+        code = ("import sys; sys.path.insert(0, {root!r}); "
+                "from autograder.worker import zygote_main; zygote_main({fd})").format(
+                    root=str(ROOT), fd=child.fileno())
+        self.proc = subprocess.Popen(
+            [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, pass_fds=(child.fileno(),), cwd=self.cwd,
+            env=_worker_env(self.cwd), start_new_session=True)
+        child.close()
+        self.lock = threading.Lock()
+        reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
+        if reply.get("ready") is not True:
+            raise WorkerLost("the fork server did not start")
+
+    def _ask(self, header: dict[str, Any], fds: list[int], seconds: float) -> dict[str, Any]:
+        import socket
+
+        from autograder.protocol import write_message
+
+        with self.lock:
+            socket.send_fds(self.sock, [b"F"], fds)
+            write_message(self.sock.fileno(), header)
+            reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
+        return reply
+
+    def fork(self, fds: list[int]) -> int:
+        """Fork a worker on the given (request, reply, output) pipe ends; returns its pid."""
+        pid = self._ask({"op": "fork"}, fds, 30.0).get("pid")
+        if not isinstance(pid, int) or pid <= 0:
+            raise WorkerLost("the fork server did not fork")
+        return pid
+
+    def status(self, pid: int) -> int | None:
+        """Exit status of a worker it forked (None if still running after 5 s)."""
+        code = self._ask({"op": "status", "pid": pid}, [], 30.0).get("status")
+        return code if isinstance(code, int) else None
+
+    def alive(self) -> bool:
+        """The fork server is still running."""
+        return self.proc.poll() is None
+
+    def close(self) -> None:
+        """Stop the fork server."""
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self.proc.wait(timeout=10)
+        self.sock.close()
+        shutil.rmtree(self.cwd, ignore_errors=True)
+
+
+_ZYGOTE: dict[str, Zygote | None] = {}
+
+
+def zygote(config: GradeConfig) -> Zygote | None:
+    """This process's fork server (started on first use), or None if it cannot run."""
+    z = _ZYGOTE.get(config.python)
+    if z is not None and z.alive():
+        return z
+    if config.python in _ZYGOTE and z is None:
+        return None  # failed before: do not retry for every notebook
+    try:
+        z = Zygote(config.python, config.startup_seconds)
+    except (WorkerLost, OSError, Timeout, ProtocolError):
+        z = None
+    _ZYGOTE[config.python] = z
+    if z is not None:
+        import atexit
+
+        atexit.register(z.close)
+    return z
+
+
 class Worker:
-    """One sandboxed worker process and its pipes."""
+    """One sandboxed worker process and its pipes (forked by the fork server, or spawned)."""
 
     def __init__(self, config: GradeConfig, init: dict[str, Any]) -> None:
         self.config = config
+        self.init = init
         self.output = bytearray()
         self.output_total = 0
         self.flooded = False
@@ -160,22 +260,45 @@ class Worker:
         os.chmod(self.cwd, 0o755)
         req_r, self.req_w = os.pipe()
         self.resp_r, resp_w = os.pipe()
-        env = {"PATH": "/usr/bin:/bin", "HOME": self.cwd, "MPLBACKEND": "Agg",
-               "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-               "NUMBA_NUM_THREADS": "1", "MPLCONFIGDIR": self.cwd, "PYTHONHASHSEED": "0",
-               "LANG": "C.UTF-8", "NUMBA_CACHE_DIR": numba_cache_dir()}
-        code = _LAUNCH.format(root=str(ROOT), req=req_r, resp=resp_w)
-        self.proc = subprocess.Popen(
-            [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w),
-            cwd=self.cwd, env=env, start_new_session=True,
-        )
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.zygote = zygote(config) if config.fork_server else None
+        if self.zygote is not None:
+            self.out_r, out_w = os.pipe()
+            try:
+                self.pid = self.zygote.fork([req_r, resp_w, out_w])
+            except (WorkerLost, OSError, Timeout, ProtocolError):
+                self.zygote = None
+            finally:
+                os.close(out_w)
+            if self.zygote is None:
+                os.close(self.out_r)
+        if self.zygote is None:
+            code = _LAUNCH.format(root=str(ROOT), req=req_r, resp=resp_w)
+            self.proc = subprocess.Popen(
+                [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w),
+                cwd=self.cwd, env=_worker_env(self.cwd), start_new_session=True,
+            )
+            assert self.proc.stdout is not None
+            self.pid = self.proc.pid
+            self.out_r = self.proc.stdout.fileno()
         os.close(req_r)
         os.close(resp_w)
         os.set_blocking(self.req_w, False)
         self._drain = threading.Thread(target=self._drain_output, daemon=True)
         self._drain.start()
-        self.init = init
+
+    def _wait(self, seconds: float) -> int | None:
+        if self.proc is not None:
+            try:
+                return self.proc.wait(timeout=seconds)
+            except subprocess.TimeoutExpired:
+                return None
+        assert self.zygote is not None
+        try:
+            return self.zygote.status(self.pid)
+        except (OSError, Timeout, ProtocolError):
+            return None
 
     def start(self) -> None:
         """Send the ``init`` message and wait for ``ready`` (WorkerLost on failure)."""
@@ -186,8 +309,7 @@ class Worker:
             raise WorkerLost(msg)
 
     def _drain_output(self) -> None:
-        assert self.proc.stdout is not None
-        fd = self.proc.stdout.fileno()
+        fd = self.out_r
         while True:
             try:
                 chunk = os.read(fd, 65536)
@@ -241,10 +363,7 @@ class Worker:
         raise WorkerLost(reason)
 
     def _death_reason(self, doing: str, err: Exception) -> str:
-        try:
-            code = self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            code = None
+        code = self._wait(5.0)
         if isinstance(err, ProtocolError) and not isinstance(err, Closed):
             return f"sent malformed data while {doing} ({err})"
         if code is None:
@@ -259,25 +378,27 @@ class Worker:
     def kill(self) -> None:
         """SIGKILL the worker's whole process group."""
         try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
+            os.killpg(self.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
 
     def close(self) -> None:
         """Stop the worker and release everything."""
         self.kill()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
+        self._wait(10.0)
         for fd in (self.req_w, self.resp_r):
             try:
                 os.close(fd)
             except OSError:
                 pass
         self._drain.join(timeout=2)
-        if self.proc.stdout is not None:
+        if self.proc is not None and self.proc.stdout is not None:
             self.proc.stdout.close()
+        elif self.proc is None:
+            try:
+                os.close(self.out_r)
+            except OSError:
+                pass
         shutil.rmtree(self.cwd, ignore_errors=True)
 
 

@@ -376,3 +376,88 @@ def main(req_fd: int, resp_fd: int) -> None:
         traceback.print_exc()
         sys.stdout.flush()
         os._exit(3)
+
+
+# --------------------------------------------------------------------------- fork server
+
+# Everything a notebook may import, imported once by the fork server (a superset of what
+# one worker imports), so that a forked worker starts in milliseconds instead of seconds.
+ZYGOTE_IMPORTS = ("labkit.plotting", "labkit.widgets", "matplotlib.pyplot", "scipy.special",
+                  "scipy.stats", "ipywidgets")
+
+
+def _forked_child(req_fd: int, resp_fd: int, out_fd: int, ctl: Any) -> None:
+    """In the child of the fork server: own session and output pipe, then serve."""
+    try:
+        ctl.close()
+        os.setsid()
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        os.dup2(out_fd, 1)
+        os.dup2(out_fd, 2)
+        for fd in (devnull, out_fd):
+            os.close(fd)
+        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        serve(req_fd, resp_fd)
+    except BaseException:  # noqa: BLE001
+        traceback.print_exc()
+        sys.stdout.flush()
+    os._exit(3)
+
+
+def _reap(pid: int, seconds: float = 5.0) -> int | None:
+    """Exit status of a child as ``subprocess`` reports it (negative: killed by a signal)."""
+    import time
+
+    deadline = time.monotonic() + seconds
+    while True:
+        try:
+            done, status = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            return None
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.01)
+
+
+def zygote_main(ctl_fd: int) -> None:
+    """Fork server: import and warm up once, then fork one worker per request.
+
+    Requests on the control socket: ``{"op": "fork"}`` with three file
+    descriptors attached (the worker's request pipe, reply pipe and output
+    pipe), answered ``{"pid"}``; ``{"op": "status", "pid"}`` answered with the
+    child's exit status; anything else ends the server. The children run
+    :func:`serve`, so every worker still reads its own ``init`` message and
+    enters its own sandbox; the fork server itself never runs student code.
+    """
+    import socket
+
+    ctl = socket.socket(fileno=ctl_fd)
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)  # no thread pool: forking a process with threads is unsafe
+    except Exception:  # noqa: S110
+        pass
+    _preimport(list(ZYGOTE_IMPORTS), list(_WARMUPS))
+    write_message(ctl.fileno(), {"ready": True, "pid": os.getpid()})
+    while True:
+        data, fds, _, _ = socket.recv_fds(ctl, 1, 3)
+        if not data:  # the supervisor is gone
+            os._exit(0)
+        req, _ = read_message(ctl.fileno())
+        if req.get("op") == "fork" and len(fds) == 3:
+            pid = os.fork()
+            if pid == 0:
+                _forked_child(fds[0], fds[1], fds[2], ctl)
+            for fd in fds:
+                os.close(fd)
+            write_message(ctl.fileno(), {"pid": pid})
+        elif req.get("op") == "status":
+            for fd in fds:
+                os.close(fd)
+            write_message(ctl.fileno(), {"status": _reap(int(req["pid"]))})
+        else:
+            os._exit(0)
