@@ -14,7 +14,7 @@ call them one at a time:
    :class:`labkit.mapping.OccupancyMapper` at known poses.
 3. *report*: :func:`localization_metrics` turns a run into numbers
    (convergence time, errors after convergence when ground truth exists, and
-   always the *scan fit*: the mean distance from scan endpoints at the
+   always the *scan fit*: the median distance from scan endpoints at the
    estimated pose to the nearest occupied cell, which needs no ground
    truth), and the ``run_*_demo`` functions write PNG, GIF, JSON and maps.
 
@@ -59,8 +59,11 @@ __all__ = [
 #: Success thresholds of global relocalization (issue 3).
 POSITION_TOL = 0.2
 HEADING_TOL = np.radians(10.0)
-#: Scan fit [m] above which, after localization, the map is declared not to match.
-MISMATCH_FIT = 0.25
+#: Scan fit (fraction of endpoints on walls) below which, after localization, the map is
+#: declared not to match the bag.
+MISMATCH_FIT = 0.75
+#: Scan fit from which a run counts as converged when there is no ground truth.
+CONVERGED_FIT = 0.8
 DEFAULT_BAG = "arena_relocalization"
 DEFAULT_MAP = "arena_map"
 
@@ -180,7 +183,10 @@ class LocalizationRun:
 def scan_fit(
     recording: Recording, field_: DistanceField, poses: FloatArray, steps: Iterable[int]
 ) -> FloatArray:
-    """Mean distance [m] from each scan's valid endpoints to the nearest occupied cell.
+    """Fraction of each scan's endpoints that land on a wall of the map.
+
+    An endpoint lands on a wall when it lies within ``max(0.1 m, 3 cells)``
+    of an occupied cell.
 
     Parameters
     ----------
@@ -194,13 +200,14 @@ def scan_fit(
 
     Returns
     -------
-    (len(steps),) ndarray [m]
+    (len(steps),) ndarray in [0, 1]
         NaN for a scan without a valid beam. A well localized robot in the
-        right map scores about the map resolution; a lost one, or one in
-        the wrong map, scores tenths of metres.
+        right map scores about 0.9 (clutter and unmapped things take the
+        rest); a lost one, or one in the wrong map, scores about 0.5.
     """
     scans = recording.scans
     angles = scans.angles
+    tol = max(0.1, 3 * field_.grid.resolution)
     out = []
     for k in steps:
         z = np.asarray(scans.ranges[k], dtype=np.float64)
@@ -210,7 +217,7 @@ def scan_fit(
             out.append(np.nan)
             continue
         ends = beam_endpoints(poses[k][None], z[ok], angles[ok], recording.laser_pose)[0]
-        out.append(float(np.mean(field_.lookup(ends))))
+        out.append(float(np.mean(field_.lookup(ends) <= tol)))
     return np.asarray(out, dtype=np.float64)
 
 
@@ -349,11 +356,11 @@ def localization_metrics(run: LocalizationRun, resolution: float) -> dict[str, A
     With ground truth: position and heading error over time, convergence
     time (from when both stay under 0.2 m and 10 degrees to the end), mean
     errors after convergence, success, and for a kidnapped robot whether it
-    recovered. Always: the scan fit [m] (see :func:`scan_fit`) and the time
-    from which the fit stays under ``3 * resolution + 0.05`` m with the cloud
+    recovered. Always: the scan fit (see :func:`scan_fit`) and the time
+    from which the fit stays at or above ``CONVERGED_FIT`` with the cloud
     spread under 0.5 m, a convergence measure that needs no ground truth.
     """
-    fit_ok = np.nan_to_num(run.fit, nan=np.inf) < 3 * resolution + 0.05
+    fit_ok = np.nan_to_num(run.fit, nan=0.0) >= CONVERGED_FIT
     fit_ok &= run.spreads[:, 0] < 0.5
     k_fit = _settled_from(_smooth_ok(fit_ok))
     tail = run.fit[len(run.fit) * 3 // 4 :]
@@ -361,7 +368,7 @@ def localization_metrics(run: LocalizationRun, resolution: float) -> dict[str, A
         "scans": len(run.times),
         "duration_s": float(run.times[-1]),
         "filter_ms_per_scan": 1e3 * run.seconds_per_scan,
-        "scan_fit_final_m": float(np.nanmedian(tail)) if np.isfinite(tail).any() else None,
+        "scan_fit_final": float(np.nanmedian(tail)) if np.isfinite(tail).any() else None,
         "converged_by_fit": k_fit is not None,
         "convergence_time_by_fit_s": None if k_fit is None else float(run.times[k_fit]),
         "final_estimate": run.estimates[-1].round(4).tolist(),
@@ -455,10 +462,11 @@ def write_localization_outputs(
         ax.set_title("error against ground truth")
         written.append(plotting.save_figure(fig, out_dir / "errors.png"))
     else:
-        ax.plot(run.times, run.fit, label="scan fit [m]")
-        ax.plot(run.times, run.spreads[:, 0], label="cloud spread [m]")
+        ax.plot(run.times, run.fit, label="scan fit: endpoints on walls")
+        ax.plot(run.times, np.minimum(run.spreads[:, 0], 1.0), label="cloud spread [m], max 1")
+        ax.axhline(CONVERGED_FIT, color="gray", lw=0.8, ls="--")
         ax.set_xlabel("time [s]")
-        ax.set_yscale("log")
+        ax.set_ylim(0, 1.05)
         ax.legend()
         ax.set_title("no ground truth: scan fit and spread")
         written.append(plotting.save_figure(fig, out_dir / "scan_fit.png"))
@@ -531,13 +539,13 @@ def run_localize_demo(
         motion=config.motion,
     )
     write_localization_outputs(run, grid, metrics, out_dir)
-    fit = metrics["scan_fit_final_m"]
-    if fit is None or fit > MISMATCH_FIT:
-        shown = "no valid beam" if fit is None else f"{fit:.2f} m"
+    fit = metrics["scan_fit_final"]
+    if fit is None or fit < MISMATCH_FIT:
+        shown = "no valid beam" if fit is None else f"{100 * fit:.0f} %"
         msg = (
             f"the scans of {metrics['bag']} do not fit the map {metrics['map']}: "
-            f"scan endpoints lie {shown} from the nearest wall after localization "
-            f"(a matching map gives under {MISMATCH_FIT} m); outputs are in {out_dir}"
+            f"only {shown} of scan endpoints land on its walls after localization "
+            f"(a matching map gives over {100 * MISMATCH_FIT:.0f} %); outputs are in {out_dir}"
         )
         raise MapMismatchError(msg)
     return metrics
