@@ -174,9 +174,8 @@ class Zygote:
         self.cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
         os.chmod(self.cwd, 0o755)
         self.sock, child = socket.socketpair()
-        code = ("import sys; sys.path.insert(0, {root!r}); "
-                "from autograder.worker import zygote_main; zygote_main({fd})").format(
-                    root=str(ROOT), fd=child.fileno())
+        code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
+                f"from autograder.worker import zygote_main; zygote_main({child.fileno()})")
         self.proc = subprocess.Popen(
             [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL, pass_fds=(child.fileno(),), cwd=self.cwd,
@@ -229,7 +228,7 @@ _ZYGOTE: dict[str, Zygote | None] = {}
 
 
 def zygote(config: GradeConfig) -> Zygote | None:
-    """This process's fork server (started on first use), or None if it cannot run."""
+    """Return the fork server of this process (started on first use), or None if it cannot run."""
     z = _ZYGOTE.get(config.python)
     if z is not None and z.alive():
         return z
