@@ -28,7 +28,7 @@ from typing import Any
 
 import matplotlib as mpl
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.animation import PillowWriter
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PathCollection
@@ -165,11 +165,28 @@ def plot_map(ax: Axes, grid: OccupancyGrid, *, title: str | None = None) -> Axes
 
 
 def plot_pose(
-    ax: Axes, pose: Any, *, color: str, label: str | None = None, length: float = 0.25
+    ax: Axes,
+    pose: Any,
+    *,
+    color: str,
+    label: str | None = None,
+    length: float = 0.25,
+    hollow: bool = False,
 ) -> None:
-    """Draw a pose ``(3,)`` [m, m, rad] as a dot with a heading arrow of ``length`` metres."""
-    p = as_poses(pose, "pose").reshape(3)
-    ax.plot(p[0], p[1], "o", color=color, markersize=7, label=label, zorder=5)
+    """Draw a pose ``(3,)`` [m, m, rad] as a dot with a heading arrow of ``length`` metres.
+
+    ``hollow`` draws an open circle (so that what lies under it stays
+    visible). A pose with a NaN (no estimate yet) draws nothing.
+    """
+    p = as_float_array(pose, "pose", finite=False).reshape(-1)
+    if p.shape != (3,):
+        msg = f"pose must have shape (3,), got {np.shape(pose)}"
+        raise InputError(msg)
+    if not np.all(np.isfinite(p)):
+        return
+    face = "none" if hollow else color
+    ax.plot(p[0], p[1], "o", color=color, markerfacecolor=face, markersize=7, mew=1.5,
+            label=label, zorder=5)  # fmt: skip
     ax.annotate(
         "",
         xy=(p[0] + length * np.cos(p[2]), p[1] + length * np.sin(p[2])),
@@ -221,7 +238,7 @@ def plot_particles(
     if true_pose is not None:
         plot_pose(ax, true_pose, color=COLORS["truth"], label="truth")
     if estimate is not None:
-        plot_pose(ax, estimate, color=COLORS["estimate"], label="estimate")
+        plot_pose(ax, estimate, color=COLORS["estimate"], label="estimate", hollow=True)
     if title is not None:
         ax.set_title(title)
     return dots
@@ -295,8 +312,8 @@ def plot_pose_errors(ax: Axes, times: Any, pos_err: Any, head_err: Any) -> Axes:
     Returns the twin axis (heading).
     """
     t = as_vector(times, "times")
-    e_pos = as_vector(pos_err, "pos_err")
-    e_head = as_vector(head_err, "head_err")
+    e_pos = as_vector(pos_err, "pos_err", finite=False)  # NaN: no estimate at that time
+    e_head = as_vector(head_err, "head_err", finite=False)
     if not t.shape == e_pos.shape == e_head.shape:
         msg = (
             "times, pos_err, head_err must have equal shapes, "
@@ -369,7 +386,8 @@ def save_particle_animation(
     frames : sequence of (N_t, 3) array_like [m, m, rad]
         Particles at each step (N_t may change between frames).
     true_poses, estimates : (T, 3) array_like, optional
-        One pose per frame; drawn as a trail up to the current frame.
+        One pose per frame; drawn as a trail up to the current frame. A NaN row
+        (no estimate yet) draws nothing at that frame.
     times : (T,) array_like [s], optional
         Shown in the frame title.
     fps : int
@@ -388,36 +406,71 @@ def save_particle_animation(
     est = None if estimates is None else _per_frame(estimates, "estimates", n)
     stamps = None if times is None else as_vector(times, "times")
     fig, (ax,) = new_figure(figsize=(5.5, 5.0))
+    plot_map(ax, grid)  # the static background is drawn once; each frame moves the artists
+    artists = _AnimationArtists(ax, truth is not None, est is not None)
 
     def draw(k: int) -> list[Any]:
-        ax.clear()
         label = f"{title}: step {k + 1}/{n}"
         if stamps is not None:
             label += f", t = {stamps[k] - stamps[0]:.1f} s"
-        plot_particles(
-            ax,
-            grid,
-            frames[k],
-            title=label,
-            max_particles=max_particles,
-            true_pose=None if truth is None else truth[k],
-            estimate=None if est is None else est[k],
-        )
-        if truth is not None:
-            ax.plot(truth[: k + 1, 0], truth[: k + 1, 1], "-", color=COLORS["truth"], lw=1)
-        if est is not None:
-            ax.plot(est[: k + 1, 0], est[: k + 1, 1], "-", color=COLORS["estimate"], lw=1)
+        ax.set_title(label)
+        p = as_batch(frames[k], f"frames[{k}]", 3)
+        keep = np.linspace(0, max(len(p) - 1, 0), min(len(p), max_particles)).astype(np.intp)
+        artists.update(p[keep], None if truth is None else truth[: k + 1],
+                       None if est is None else est[: k + 1])  # fmt: skip
         return []
 
     out = Path(path_gif)
     out.parent.mkdir(parents=True, exist_ok=True)
-    anim = FuncAnimation(fig, draw, frames=n, blit=False, repeat=False)
-    anim.save(str(out), writer=PillowWriter(fps=max(1, int(fps))), dpi=dpi)
+    draw(0)
+    fig.canvas.draw()  # lay the figure out once (constrained layout), then freeze it:
+    fig.set_layout_engine("none")  # re-running the layout on every frame triples the time
+    writer = PillowWriter(fps=max(1, int(fps)))
+    with writer.saving(fig, str(out), dpi):
+        for k in range(n):
+            draw(k)
+            writer.grab_frame()
     return out
 
 
+class _AnimationArtists:
+    """The moving parts of a particle animation: the cloud, the poses and their trails."""
+
+    def __init__(self, ax: Axes, truth: bool, estimate: bool) -> None:
+        self.cloud = ax.scatter([], [], s=6, c=COLORS["particles"], linewidths=0, zorder=3)
+        self.poses = {}
+        for name, on, face in (("truth", truth, None), ("estimate", estimate, "none")):
+            if not on:
+                continue
+            color = COLORS[name]
+            (trail,) = ax.plot([], [], "-", color=color, lw=1, zorder=4)
+            (dot,) = ax.plot([], [], "o", color=color, markerfacecolor=face or color,
+                             markersize=7, mew=1.5, zorder=5, label=name)  # fmt: skip
+            (head,) = ax.plot([], [], "-", color=color, lw=2.5, zorder=5)
+            self.poses[name] = (trail, dot, head)
+        if self.poses:
+            ax.legend(loc="upper right", fontsize=8)
+
+    def update(self, particles: FloatArray, truth: FloatArray | None,
+               estimate: FloatArray | None) -> None:  # fmt: skip
+        """Show ``particles`` (N, 3) and the trails (k, 3) up to the current pose (last row)."""
+        self.cloud.set_offsets(particles[:, :2])
+        for name, trail_xy in (("truth", truth), ("estimate", estimate)):
+            if trail_xy is None:
+                continue
+            trail, dot, head = self.poses[name]
+            trail.set_data(trail_xy[:, 0], trail_xy[:, 1])  # NaN rows leave gaps
+            x, y, th = trail_xy[-1]
+            dot.set_data([x], [y])
+            head.set_data([x, x + 0.3 * np.cos(th)], [y, y + 0.3 * np.sin(th)])
+
+
 def _per_frame(x: Any, name: str, n: int) -> FloatArray:
-    arr = as_batch(x, name, 3)
+    """One pose per frame ``(n, 3)``; NaN rows (no pose at that frame) are allowed."""
+    arr = as_float_array(x, name, finite=False)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        msg = f"{name} must have shape (T, 3), got {arr.shape}"
+        raise InputError(msg)
     if len(arr) != n:
         msg = f"{name} must have one pose per frame ({n}), got {len(arr)}"
         raise InputError(msg)
@@ -521,12 +574,14 @@ def fig_beam_components(
         )
     for name, dens in components.items():
         ax.plot(zz, as_vector(dens, f"components[{name!r}]"), lw=1.2, label=name)
-    ax.plot(zz, as_vector(mixture, "mixture"), "k", lw=2, label="mixture p(z | z*)")
+    mix = as_vector(mixture, "mixture")
+    ax.plot(zz, mix, "k", lw=2, label="mixture p(z | z*)")
     ax.axvline(z_star, color="0.4", ls=":", label=f"z* = {z_star:.2f} m")
     ax.set_xlim(0.0, z_max * 1.03)
     ax.set_xlabel("measured range z [m]")
-    ax.set_ylabel("density [1/m]")
-    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylabel("density [1/m] (log scale)")
+    ax.set_yscale("log")
+    ax.set_ylim(1e-3, 3.0 * max(float(np.max(mix)), 1e-3))
     ax.legend(loc="upper left", fontsize=8)
     if title is not None:
         ax.set_title(title)
@@ -566,34 +621,37 @@ def fig_likelihood_grid(
 ) -> Figure:
     """Scan log-likelihood over a grid of positions ``(len(ys), len(xs))`` around the truth.
 
-    Left: ``exp(l - max l)`` over the map near the truth; right: the
-    log-likelihood itself (relative to its maximum).
+    Left: the log-likelihood relative to its maximum (clipped at -200) over
+    the map, with the truth and the maximum; right: the likelihood
+    ``exp(l - max l)`` along x and along y through the maximum, against the
+    offset from the true position, which shows how peaked it is.
     """
     x, y = as_vector(xs, "xs"), as_vector(ys, "ys")
     ll = as_float_array(log_lik, "log_lik", finite=False)
     if ll.shape != (len(y), len(x)):
         msg = f"log_lik must have shape (len(ys), len(xs)) = {(len(y), len(x))}, got {ll.shape}"
         raise InputError(msg)
+    truth = as_poses(true_pose, "true_pose").reshape(3)
     rel = ll - np.max(ll[np.isfinite(ll)])
-    ext = (x[0], x[-1], y[0], y[-1])
-    fig, (a0, a1) = new_figure(1, 2, figsize=(10.0, 4.4))
+    r, c = np.unravel_index(int(np.nanargmax(ll)), ll.shape)
+    fig, (a0, a1) = new_figure(1, 2, figsize=(10.5, 4.4))
     plot_map(a0, grid)
-    a0.imshow(np.exp(rel), origin="lower", extent=ext, cmap="magma", alpha=0.75, vmin=0.0, vmax=1.0)
-    plot_pose(a0, true_pose, color=COLORS["truth"], label="truth", length=0.1)
-    half = max(x[-1] - x[0], y[-1] - y[0])
-    _zoom(a0, true_pose, half)
-    a0.set_title("likelihood exp(l - max l)")
-    a0.legend(loc="upper right")
-    im = a1.imshow(np.maximum(rel, -200.0), origin="lower", extent=ext, cmap="viridis")
-    best = np.unravel_index(int(np.nanargmax(ll)), ll.shape)
-    a1.plot(x[best[1]], y[best[0]], "r+", markersize=12, label="maximum")
-    plot_pose(a1, true_pose, color=COLORS["truth"], label="truth", length=0.05)
-    a1.set_aspect("equal")
-    a1.set_xlabel("x [m]")
-    a1.set_title("log-likelihood - max (clipped at -200)")
-    a1.grid(False)
-    a1.legend(loc="upper right")
-    fig.colorbar(im, ax=a1, shrink=0.8)
+    im = a0.imshow(np.maximum(rel, -200.0), origin="lower", extent=(x[0], x[-1], y[0], y[-1]),
+                   cmap="viridis", alpha=0.85, zorder=2)  # fmt: skip
+    a0.plot(x[c], y[r], "r+", markersize=12, mew=2, label="maximum", zorder=6)
+    plot_pose(a0, truth, color=COLORS["truth"], label="truth", length=0.1, hollow=True)
+    _zoom(a0, truth, 0.75 * max(x[-1] - x[0], y[-1] - y[0]))
+    a0.set_title("log-likelihood - max (clipped at -200)")
+    a0.legend(loc="lower left", fontsize=8, framealpha=0.8, frameon=True)
+    fig.colorbar(im, ax=a0, shrink=0.8)
+    a1.plot(100 * (x - truth[0]), np.exp(rel[r, :]), ".-", label="along x through the maximum")
+    a1.plot(100 * (y - truth[1]), np.exp(rel[:, c]), ".-", label="along y through the maximum")
+    a1.axvline(0.0, color=COLORS["truth"], lw=1, label="true position")
+    a1.set_xlim(-25, 25)
+    a1.set_xlabel("offset from the true position [cm]")
+    a1.set_ylabel("exp(l - max l)")
+    a1.set_title("how peaked the likelihood is")
+    a1.legend(loc="upper right", fontsize=8)
     if title is not None:
         fig.suptitle(title)
     return fig
@@ -874,6 +932,7 @@ def fig_particle_snapshots(
                        max_particles=1500)  # fmt: skip
         if pose is not None:
             _zoom(ax, pose, zoom)
+    axes[0].legend(loc="upper right", fontsize=7, markerscale=2)
     return fig
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from IPython.display import display
 
 from labkit import plotting
-from labkit._checks import as_batch
+from labkit._checks import FloatArray, as_float_array
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
 
@@ -304,8 +304,8 @@ def mcl_explorer(
     if len(frames) == 0:
         msg = "frames must contain at least one particle set"
         raise InputError(msg)
-    truth = None if true_poses is None else as_batch(true_poses, "true_poses", 3)
-    est = None if estimates is None else as_batch(estimates, "estimates", 3)
+    truth = None if true_poses is None else _poses_or_nan(true_poses, "true_poses", len(frames))
+    est = None if estimates is None else _poses_or_nan(estimates, "estimates", len(frames))
     stamps = None if times is None else np.asarray(times, dtype=np.float64)
 
     def figure(step: int) -> Any:
@@ -325,3 +325,12 @@ def mcl_explorer(
     play = widgets.Play(min=0, max=len(frames) - 1, step=1, interval=400, value=0)
     widgets.jslink((play, "value"), (step_slider, "value"))
     return widgets.VBox([widgets.HBox([play, step_slider]), *box.children[1:]])
+
+
+def _poses_or_nan(x: Any, name: str, n: int) -> FloatArray:
+    """``(n, 3)`` poses, one per frame; a NaN row means "no pose at this frame"."""
+    arr = as_float_array(x, name, finite=False)
+    if arr.shape != (n, 3):
+        msg = f"{name} must have shape ({n}, 3), one pose per frame, got {arr.shape}"
+        raise InputError(msg)
+    return arr

@@ -1,0 +1,487 @@
+"""Student releases: regenerate ``notebooks/`` from ``solutions/`` and build the student bundle.
+
+Two commands (also ``make notebooks`` and ``labkit bundle --out dist``)::
+
+    python -m labkit.bundle notebooks            # solutions/ -> notebooks/ with nbgrader
+    python -m labkit.bundle build --out dist     # dist/labkit-student/ and dist/labkit-student.zip
+
+The bundle
+----------
+``labkit-student/`` holds the student notebooks, the shipped datasets, a
+``pyproject.toml`` and a README, and a copy of labkit in which the body of
+every graded function (listed, with the module of its reference, in
+``autograder/contract.json``) is replaced by ``raise NotImplementedError``.
+Signatures, docstrings, parameter dataclasses and helpers stay; the
+autograder, the instructor solutions and any hidden fixture are left out.
+The replacement is done on the source text with the ``ast`` module's
+line numbers, so everything else in a module stays byte for byte.
+:func:`verify_bundle` re-reads the result and lists any graded function
+whose body is not the stub.
+
+Helpers that call a graded function (for instance anything composing poses
+with ``se2_compose``) raise the same ``NotImplementedError`` in the bundle:
+the notebooks only call helpers that do not, and pass the student's own
+functions wherever a graded one is needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tomllib
+import zipfile
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from pathlib import Path
+
+from labkit.errors import InputError, LabkitError
+
+__all__ = [
+    "BUNDLE_NAME",
+    "REPO",
+    "assignments",
+    "build_bundle",
+    "generate_notebooks",
+    "graded_functions",
+    "is_stub",
+    "main",
+    "strip_graded",
+    "verify_bundle",
+]
+
+#: The repository (the nbgrader course root).
+REPO = Path(__file__).resolve().parents[1]
+#: Folder (and zip) name of the student bundle.
+BUNDLE_NAME = "labkit-student"
+_CONTRACT = REPO / "autograder" / "contract.json"
+_ASSIGNMENT = re.compile(r"^\d\d_[a-z0-9_]+$")
+_SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", "out", ".pytest_cache"}
+_SKIP_SUFFIXES = {".pyc", ".nbi", ".nbc"}
+
+
+class BundleError(LabkitError):
+    """The bundle cannot be built (missing contract, nbgrader failure, stub check failed)."""
+
+
+# -- what is graded -------------------------------------------------------------------------
+def graded_functions(contract: Path | str = _CONTRACT) -> dict[str, dict[str, str]]:
+    """Graded functions by reference module, from the autograder contract.
+
+    Returns
+    -------
+    dict
+        ``{"labkit.geometry": {"se2_exp": "01_motion", ...}, ...}``: for each
+        module, its graded functions and the notebook each is written in.
+
+    Raises
+    ------
+    BundleError
+        If the contract is missing or malformed.
+    """
+    path = Path(contract)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        entries = [(f["reference"], f["name"], f["notebook"]) for f in data["functions"]]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        msg = f"cannot read the graded functions from {path}: {err}"
+        raise BundleError(msg) from err
+    out: dict[str, dict[str, str]] = {}
+    for module, name, notebook in entries:
+        out.setdefault(module, {})[name] = notebook
+    return out
+
+
+def assignments(source: Path | str = REPO / "solutions") -> list[str]:
+    """List the assignments ``NN_name`` found as ``source/NN_name/NN_name.ipynb``, sorted."""
+    root = Path(source)
+    found = (p.name for p in root.iterdir() if _ASSIGNMENT.match(p.name))
+    return sorted(n for n in found if (root / n / f"{n}.ipynb").is_file())
+
+
+# -- stripping ------------------------------------------------------------------------------
+def _stub_line(name: str, notebook: str) -> str:
+    message = (
+        f"{name} is a graded function: the student bundle has no reference of it, "
+        f"write your own in notebook {notebook}"
+    )
+    return f"raise NotImplementedError({message!r})"
+
+
+def _has_docstring(func: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    first = func.body[0]
+    return (
+        isinstance(first, ast.Expr)
+        and isinstance(first.value, ast.Constant)
+        and isinstance(first.value.value, str)
+    )
+
+
+def strip_graded(source: str, graded: Mapping[str, str], *, filename: str = "<module>") -> str:
+    r"""Replace the bodies of the top-level functions named in ``graded`` by a stub.
+
+    Parameters
+    ----------
+    source : str
+        Python source of a module.
+    graded : mapping of str to str
+        Function name to the notebook where students write it (used in the message).
+    filename : str
+        Shown in the error when ``source`` does not parse.
+
+    Returns
+    -------
+    str
+        The source with each graded function's body (after its docstring,
+        which stays) replaced by ``raise NotImplementedError("...")``; every
+        other line unchanged.
+
+    Raises
+    ------
+    BundleError
+        If the source does not parse, or a graded name is missing from it.
+
+    Examples
+    --------
+    >>> src = "def f(x):\n    'Doc.'\n    return x + 1\n\ny = 2\n"
+    >>> print(strip_graded(src, {"f": "01_motion"}))  # doctest: +ELLIPSIS
+    def f(x):
+        'Doc.'
+        raise NotImplementedError('f is a graded function: ... notebook 01_motion')
+    <BLANKLINE>
+    y = 2
+    <BLANKLINE>
+    """
+    try:
+        tree = ast.parse(source, filename=filename)
+    except SyntaxError as err:
+        msg = f"{filename} does not parse: {err}"
+        raise BundleError(msg) from err
+    lines = source.splitlines(keepends=True)
+    found = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.name in graded:
+            found[node.name] = node
+    missing = sorted(set(graded) - set(found))
+    if missing:
+        msg = f"{filename} has no top-level function(s) {', '.join(missing)}"
+        raise BundleError(msg)
+    # splice from the bottom up so that earlier line numbers stay valid
+    for node in sorted(found.values(), key=lambda n: n.lineno, reverse=True):
+        body = node.body
+        # keep the docstring; drop everything after it, comments included
+        start = body[0].lineno
+        if _has_docstring(node):
+            start = (body[0].end_lineno or start) + 1
+        end = node.end_lineno or node.lineno
+        indent = " " * body[0].col_offset
+        lines[start - 1 : end] = [indent + _stub_line(node.name, graded[node.name]) + "\n"]
+    return "".join(lines)
+
+
+def is_stub(func: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    """Tell whether a body is just an optional docstring and ``raise NotImplementedError(...)``."""
+    body = list(func.body)
+    if _has_docstring(func):
+        body = body[1:]
+    if len(body) != 1 or not isinstance(body[0], ast.Raise) or body[0].exc is None:
+        return False
+    exc = body[0].exc
+    target = exc.func if isinstance(exc, ast.Call) else exc
+    return isinstance(target, ast.Name) and target.id == "NotImplementedError"
+
+
+# -- notebooks ------------------------------------------------------------------------------
+def _nbgrader_env(db_url: str | None) -> dict[str, str]:
+    env = dict(os.environ)
+    # nbgrader runs the `alembic` script of its own environment to set up the gradebook
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    if db_url is not None:
+        env["LABKIT_NBGRADER_DB"] = db_url
+    return env
+
+
+def generate_notebooks(
+    out: Path | str | None = None,
+    *,
+    names: Sequence[str] | None = None,
+    source: Path | str | None = None,
+    db_url: str | None = None,
+) -> list[Path]:
+    """Generate the student notebooks with ``nbgrader generate_assignment``.
+
+    Parameters
+    ----------
+    out : path, optional
+        Release folder (default ``notebooks/`` of the repository); notebook
+        ``NN_name`` is written to ``out/NN_name/NN_name.ipynb``.
+    names : sequence of str, optional
+        Assignments to generate (default: every one in ``solutions/``).
+    source : path, optional
+        Source folder (default ``solutions/``).
+    db_url : str, optional
+        Gradebook database (default: the one of ``nbgrader_config.py``).
+
+    Returns
+    -------
+    list of Path
+        The written notebooks.
+
+    Raises
+    ------
+    BundleError
+        If nbgrader fails (its output is in the message).
+    """
+    release = Path(out) if out is not None else REPO / "notebooks"
+    src = Path(source) if source is not None else REPO / "solutions"
+    todo = list(names) if names is not None else assignments(src)
+    written = []
+    for name in todo:
+        cmd = [
+            sys.executable, "-m", "nbgrader", "generate_assignment", name, "--force",
+            f"--CourseDirectory.source_directory={src.resolve()}",
+            f"--CourseDirectory.release_directory={release.resolve()}",
+        ]  # fmt: skip
+        run = subprocess.run(
+            cmd, cwd=REPO, env=_nbgrader_env(db_url), capture_output=True, text=True, check=False
+        )
+        notebook = release / name / f"{name}.ipynb"
+        if run.returncode != 0 or not notebook.is_file():
+            msg = f"nbgrader generate_assignment {name} failed:\n{run.stdout}\n{run.stderr}"
+            raise BundleError(msg)
+        _normalise(notebook)
+        written.append(notebook)
+    return written
+
+
+def _normalise(notebook: Path) -> None:
+    """Strip what makes a generated notebook differ between runs (outputs, counts)."""
+    nb = json.loads(notebook.read_text(encoding="utf-8"))
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            cell["outputs"] = []
+            cell["execution_count"] = None
+    notebook.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+# -- the bundle -----------------------------------------------------------------------------
+def _copy_tree(src: Path, dst: Path) -> None:
+    for path in sorted(src.rglob("*")):
+        rel = path.relative_to(src)
+        if set(rel.parts) & _SKIP_PARTS or path.suffix in _SKIP_SUFFIXES or path.is_dir():
+            continue
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, dst / rel)
+
+
+def _module_file(root: Path, module: str) -> Path:
+    return root.joinpath(*module.split(".")).with_suffix(".py")
+
+
+def _strip_package(pkg: Path, graded: Mapping[str, Mapping[str, str]]) -> None:
+    for module, names in graded.items():
+        path = _module_file(pkg.parent, module)
+        if not path.is_file():
+            msg = f"graded module {module} not found at {path}"
+            raise BundleError(msg)
+        text = path.read_text(encoding="utf-8")
+        path.write_text(strip_graded(text, names, filename=str(path)), encoding="utf-8")
+
+
+def _pyproject(repo: Path) -> str:
+    """Write the bundle's pyproject.toml: labkit only (no autograder), same dependencies."""
+    meta = tomllib.loads((repo / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    deps = ",\n".join(f"  {d!r}".replace("'", '"') for d in meta.get("dependencies", []))
+    return (
+        '[build-system]\nrequires = ["setuptools>=68"]\nbuild-backend = "setuptools.build_meta"\n\n'
+        f'[project]\nname = "labkit"\nversion = "{meta["version"]}"\n'
+        f'description = "{meta.get("description", "labkit")} (student bundle)"\n'
+        f'requires-python = "{meta.get("requires-python", ">=3.11")}"\n'
+        f"dependencies = [\n{deps},\n]\n\n"
+        '[project.scripts]\nlabkit = "labkit.cli:main"\n\n'
+        '[tool.setuptools.packages.find]\ninclude = ["labkit*"]\n\n'
+        '[tool.setuptools.package-data]\nlabkit = ["py.typed", "checks/*.json", "checks/*.npz"]\n'
+    )
+
+
+_README = """\
+# labkit — student bundle
+
+Five notebooks on probabilistic mobile robotics, the TurtleBot3 recordings they
+use, and the labkit package **without** the reference implementations of the
+functions you write (their bodies raise `NotImplementedError`).
+
+## Set up (once)
+
+    python3 -m venv .venv
+    .venv/bin/python -m pip install -r environment.txt
+    .venv/bin/python -m pip install --no-deps -e .
+
+(`-e` keeps labkit in this folder, next to `datasets/`, where it finds the recordings.)
+
+## Work
+
+    .venv/bin/jupyter lab notebooks
+
+Open the notebooks in order, {order}. In each, write one function at a
+time in place of `raise NotImplementedError(todo())`, run its cell, then the
+check cell under it: it says which public case failed, with what was expected
+and what you returned. The hidden tests run when your notebook is graded.
+
+The recordings in `datasets/` are **simulated** (labkit's TurtleBot3 simulator);
+see `datasets/README.md`.
+"""
+
+
+def build_bundle(
+    out: Path | str = REPO / "dist",
+    *,
+    make_zip: bool = True,
+    notebooks: Path | str | None = None,
+    repo: Path | str = REPO,
+) -> Path:
+    """Build the student bundle ``out/labkit-student/`` (and ``out/labkit-student.zip``).
+
+    Parameters
+    ----------
+    out : path
+        Output folder; an existing ``labkit-student`` in it is replaced.
+    make_zip : bool
+        Also write ``labkit-student.zip``.
+    notebooks : path, optional
+        Student notebooks to ship (default ``notebooks/`` of the repository,
+        which a test keeps in sync with ``solutions/``).
+    repo : path
+        Repository to take labkit, datasets and the contract from.
+
+    Returns
+    -------
+    Path
+        The bundle folder.
+
+    Raises
+    ------
+    BundleError
+        If a graded function cannot be stripped, or the result fails
+        :func:`verify_bundle`.
+    """
+    src = Path(repo)
+    nb_dir = Path(notebooks) if notebooks is not None else src / "notebooks"
+    graded = graded_functions(src / "autograder" / "contract.json")
+    target = Path(out) / BUNDLE_NAME
+    if target.exists():
+        shutil.rmtree(target)
+    target.mkdir(parents=True)
+    _copy_tree(src / "labkit", target / "labkit")
+    _strip_package(target / "labkit", graded)
+    _copy_tree(nb_dir, target / "notebooks")
+    _copy_tree(src / "datasets", target / "datasets")
+    shutil.copy2(src / "environment.txt", target / "environment.txt")
+    (target / "pyproject.toml").write_text(_pyproject(src), encoding="utf-8")
+    order = ", ".join(assignments(target / "notebooks"))
+    (target / "README.md").write_text(_README.format(order=order), encoding="utf-8")
+    problems = verify_bundle(target, graded)
+    if problems:
+        msg = "the student bundle failed its checks:\n  " + "\n  ".join(problems)
+        raise BundleError(msg)
+    if make_zip:
+        _zip(target, Path(out) / f"{BUNDLE_NAME}.zip")
+    return target
+
+
+def _zip(folder: Path, path: Path) -> Path:
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for file in sorted(p for p in folder.rglob("*") if p.is_file()):
+            zf.write(file, Path(BUNDLE_NAME) / file.relative_to(folder))
+    return path
+
+
+_MARKERS = ("BEGIN SOLUTION", "END SOLUTION", "BEGIN HIDDEN TESTS", "END HIDDEN TESTS")
+
+
+def verify_bundle(root: Path | str, graded: Mapping[str, Mapping[str, str]] | None = None
+                  ) -> list[str]:  # fmt: skip
+    """List what is wrong with a bundle folder (empty when it is fit to hand out).
+
+    Checks: every graded function in its module is a stub (:func:`is_stub`);
+    no other labkit module defines a function of a graded name that is not a
+    stub; no ``autograder`` or ``solutions`` folder; no nbgrader solution or
+    hidden-test marker in any notebook.
+    """
+    base = Path(root)
+    graded = graded if graded is not None else graded_functions()
+    names = {n for funcs in graded.values() for n in funcs}
+    problems = [f"{d}/ must not be in the bundle" for d in ("autograder", "solutions")
+                if (base / d).exists()]  # fmt: skip
+    for path in sorted((base / "labkit").rglob("*.py")):
+        problems += _check_module(path, names)
+    for module, funcs in graded.items():
+        defined = _top_level_functions(_module_file(base, module))
+        problems += [f"{module}.{n} is missing" for n in funcs if n not in defined]
+    for nb in sorted((base / "notebooks").rglob("*.ipynb")):
+        text = nb.read_text(encoding="utf-8")
+        problems += [f"{nb.name} contains {m!r}" for m in _MARKERS if m in text]
+    return problems
+
+
+def _top_level_functions(path: Path) -> dict[str, ast.FunctionDef | ast.AsyncFunctionDef]:
+    if not path.is_file():
+        return {}
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    return {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)}
+
+
+def _check_module(path: Path, names: Collection[str]) -> list[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    return [
+        f"{path.name}:{node.lineno} {node.name} is not a stub"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+        and node.name in names
+        and not is_stub(node)
+    ]
+
+
+# -- command line ---------------------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    summary = (__doc__ or "").split("\n")[0]
+    parser = argparse.ArgumentParser(prog="python -m labkit.bundle", description=summary)
+    sub = parser.add_subparsers(dest="command", required=True)
+    nb = sub.add_parser("notebooks", help="regenerate notebooks/ from solutions/ with nbgrader")
+    nb.add_argument("names", nargs="*", help="assignments (default: all)")
+    nb.add_argument("--out", type=Path, default=None, help="release folder (default notebooks/)")
+    build = sub.add_parser("build", help="build the student bundle and its zip")
+    build.add_argument("--out", type=Path, default=REPO / "dist", help="output (default dist/)")
+    build.add_argument("--no-zip", action="store_true", help="do not write the zip")
+    check = sub.add_parser("verify", help="check a bundle folder for solution code")
+    check.add_argument("folder", type=Path)
+    return parser
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    """Run the command line; return the exit status (2 on a labkit error)."""
+    args = _parser().parse_args(None if argv is None else list(argv))
+    try:
+        if args.command == "notebooks":
+            for path in generate_notebooks(args.out, names=args.names or None):
+                print(path)
+        elif args.command == "build":
+            target = build_bundle(args.out, make_zip=not args.no_zip)
+            print(target)
+        else:
+            problems = verify_bundle(args.folder)
+            for p in problems:
+                print(p)
+            return 1 if problems else 0
+    except (LabkitError, InputError) as err:
+        print(f"labkit bundle: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
