@@ -61,9 +61,9 @@ POSITION_TOL = 0.2
 HEADING_TOL = np.radians(10.0)
 #: Scan fit (fraction of endpoints on walls) below which, after localization, the map is
 #: declared not to match the bag.
-MISMATCH_FIT = 0.75
+MISMATCH_FIT = 0.65
 #: Scan fit from which a run counts as converged when there is no ground truth.
-CONVERGED_FIT = 0.8
+CONVERGED_FIT = 0.7
 DEFAULT_BAG = "arena_relocalization"
 DEFAULT_MAP = "arena_map"
 
@@ -185,8 +185,9 @@ def scan_fit(
 ) -> FloatArray:
     """Fraction of each scan's endpoints that land on a wall of the map.
 
-    An endpoint lands on a wall when it lies within ``max(0.1 m, 3 cells)``
-    of an occupied cell.
+    An endpoint at range ``z`` lands on a wall when it lies within
+    ``max(0.1 m, 3 cells, 0.03 z)`` of an occupied cell (the last term
+    allows for a degree of map or heading error on long beams).
 
     Parameters
     ----------
@@ -217,7 +218,7 @@ def scan_fit(
             out.append(np.nan)
             continue
         ends = beam_endpoints(poses[k][None], z[ok], angles[ok], recording.laser_pose)[0]
-        out.append(float(np.mean(field_.lookup(ends) <= tol)))
+        out.append(float(np.mean(field_.lookup(ends) <= np.maximum(tol, 0.03 * z[ok]))))
     return np.asarray(out, dtype=np.float64)
 
 

@@ -285,6 +285,11 @@ class FilterConfig:
         few cluttered scans do not scatter a good cloud). While injecting, the
         cloud grows towards ``n_global`` in proportion, so a kidnapped robot is
         searched for with as many particles as a robot waking up.
+    update_min_d, update_min_a : float [m, rad]
+        After the first scan, a scan is used only once the robot has moved
+        this far or turned this much since the last used scan (as AMCL
+        does): a robot standing still would otherwise resample the same
+        evidence over and over and collapse its cloud onto one particle.
     cluster_radius : float [m]
         :meth:`ParticleFilter.estimate` averages the particles within this
         distance of the heaviest part of the cloud, so injected particles do
@@ -307,6 +312,8 @@ class FilterConfig:
     alpha_fast: float = 0.1
     injection_threshold: float = 0.5
     cluster_radius: float = 0.75
+    update_min_d: float = 0.02
+    update_min_a: float = 0.03
 
     def __post_init__(self) -> None:
         positive(self.n_particles, "n_particles")
@@ -378,6 +385,7 @@ class ParticleFilter:
         self.log_w_slow = -np.inf
         self.log_w_fast = -np.inf
         self.injected = 0
+        self._moved = np.array([np.inf, np.inf])  # [m, rad] since the last used scan
 
     # -- set-up -------------------------------------------------------------
     def initialize_global(self) -> None:
@@ -388,6 +396,7 @@ class ParticleFilter:
         )
         self.log_w = np.full(n, -np.log(n))
         self.log_w_slow = self.log_w_fast = -np.inf
+        self._moved = np.array([np.inf, np.inf])
 
     def initialize_at(self, pose: Any, std: Any = (0.1, 0.1, 0.1)) -> None:
         """Start from a Gaussian around a known pose (position tracking)."""
@@ -419,12 +428,17 @@ class ParticleFilter:
         self.particles = self.fn.sample_motion_model_velocity(
             self.particles, twist, dt, self.config.motion_cov, self.rng
         )
+        u = as_float_array(twist, "twist").reshape(3) * float(dt)
+        self._moved += [np.hypot(u[0], u[1]), abs(u[2])]
 
     def predict_odometry(self, odom_prev: Any, odom_now: Any) -> None:
         """Move every particle by the odometry increment between two odometry poses."""
         self.particles = self.fn.sample_motion_model_odometry(
             self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng
         )
+        a = as_poses(odom_prev, "odom_prev").reshape(3)
+        b = as_poses(odom_now, "odom_now").reshape(3)
+        self._moved += [np.hypot(b[0] - a[0], b[1] - a[1]), abs(float(wrap_angle(b[2] - a[2])))]
 
     def scan_log_likelihoods(self, z: Any, angles: Any) -> FloatArray:
         """``(N,)`` log p(z | x_i, m) for a scan, on a subsample of the valid beams."""
@@ -454,11 +468,18 @@ class ParticleFilter:
     def update(self, z: Any, angles: Any) -> bool:
         """Weight by a scan; resample (with injection) when the ESS is low.
 
+        The scan is skipped (see ``update_min_d``) while the robot has not
+        moved since the last scan used.
+
         Returns
         -------
         bool
             Whether the particles were resampled.
         """
+        c = self.config
+        if self._moved[0] < c.update_min_d and self._moved[1] < c.update_min_a:
+            return False
+        self._moved = np.zeros(2)
         ll = self.config.likelihood_scale * self.scan_log_likelihoods(z, angles)
         self._track_average_likelihood(ll)
         self.log_w = self.log_w + ll

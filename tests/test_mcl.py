@@ -171,19 +171,35 @@ def test_particle_filter_recovers_from_kidnapping():
     pf = ParticleFilter(grid, config, rng, max_range=3.5)
     start = np.array([0.5, 0.3, 0.0])
     pf.initialize_at(start, std=(0.05, 0.05, 0.05))
+    spin = np.array([0.0, 0.0, 0.2])  # turning on the spot: the filter keeps updating
     for _ in range(30):  # well localized: w_slow learns what a good fit looks like
-        pf.predict_velocity(np.zeros(3), 0.2)
+        pf.predict_velocity(spin, 0.2)
+        start = se2_compose(start, spin * 0.2)
         pf.update(_scan(grid, start, angles), angles)
     kidnapped = np.array([2.2, 1.6, 2.0])
     recovered_at = None
     for k in range(80):
-        pf.predict_velocity(np.zeros(3), 0.2)
+        pf.predict_velocity(spin, 0.2)
+        kidnapped = se2_compose(kidnapped, spin * 0.2)
         pf.update(_scan(grid, kidnapped, angles), angles)
         est = pf.estimate()
         if np.hypot(*(est[:2] - kidnapped[:2])) < 0.2 and recovered_at is None:
             recovered_at = k
     assert recovered_at is not None
     assert np.hypot(*(pf.estimate()[:2] - kidnapped[:2])) < 0.2
+
+
+def test_standing_still_keeps_the_cloud(rng):
+    """Does a robot standing still keep a spread cloud instead of collapsing onto one particle?"""
+    grid = _room()
+    angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    truth = np.array([0.5, 0.3, 0.0])
+    pf = ParticleFilter(grid, FilterConfig(n_particles=500, motion="velocity"), rng, max_range=3.5)
+    pf.initialize_at(truth, std=(0.1, 0.1, 0.1))
+    for _ in range(50):
+        pf.predict_velocity(np.zeros(3), 0.2)
+        pf.update(_scan(grid, truth, angles), angles)
+    assert len(np.unique(pf.particles, axis=0)) > 50
 
 
 def test_functions_from_namespace_uses_student_code(rng):
