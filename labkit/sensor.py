@@ -302,24 +302,28 @@ def _beam_loglik_nb(
     )
     n, k_beams = z_star.shape
     out = np.zeros(n)
-    c_gauss = 1.0 / (s * math.sqrt(2.0 * math.pi))
-    r2 = math.sqrt(2.0)
-    q_max = w_max / width
-    q_rand = w_rand / z_max
+    c_hit = w_hit / (s * math.sqrt(2.0 * math.pi))
+    r2 = s * math.sqrt(2.0)
+    # Per beam, independent of the particle: the short numerator and the max/rand terms.
+    short_num = np.empty(k_beams)
+    const = np.empty(k_beams)
+    for k in range(k_beams):
+        short_num[k] = w_short * lam * math.exp(-lam * z[k])
+        const[k] = w_rand / z_max + (w_max / width if z[k] >= z_max - width else 0.0)
+    tail = 9.0 * s  # Phi(-9) ~ 1e-19: below double precision next to 1
     for i in range(n):
         acc = 0.0
         for k in range(k_beams):
             if not ok[k]:
                 continue
             zk, zs = z[k], z_star[i, k]
-            norm = 0.5 * math.erfc(-(z_max - zs) / (s * r2)) - 0.5 * math.erfc(zs / (s * r2))
+            lo = 0.5 * math.erfc(zs / r2) if zs < tail else 0.0  # Phi(-z*/s)
+            hi = 1.0 - 0.5 * math.erfc((z_max - zs) / r2) if z_max - zs < tail else 1.0
             d = (zk - zs) / s
-            p = w_hit * c_gauss * math.exp(-0.5 * d * d) / max(norm, 1e-300)
+            p = c_hit * math.exp(-0.5 * d * d) / max(hi - lo, 1e-300) + const[k]
             if zs > 0.0 and zk <= zs:
-                p += w_short * lam * math.exp(-lam * zk) / (-math.expm1(-lam * zs))
-            if zk >= z_max - width:
-                p += q_max
-            p += q_rand
+                lz = lam * zs  # 1 - e^{-lz}: expm1 only where the subtraction would cancel
+                p += short_num[k] / (1.0 - math.exp(-lz) if lz > 1e-2 else -math.expm1(-lz))
             acc += math.log(p)
         out[i] = acc
     return out
