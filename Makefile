@@ -7,9 +7,12 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean-venv
 
+# numpy's BLAS threads only fight each other on a small machine; the kernels are single-threaded.
+export OPENBLAS_NUM_THREADS ?= 1
+export MPLBACKEND ?= Agg
+
 $(STAMP): environment.txt pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r environment.txt
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
