@@ -197,9 +197,15 @@ class Zygote:
             reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
         return reply
 
-    def fork(self, fds: list[int]) -> int:
-        """Fork a worker on the given (request, reply, output) pipe ends; returns its pid."""
-        pid = self._ask({"op": "fork"}, fds, 30.0).get("pid")
+    def fork(self, fds: list[int], init: dict[str, Any]) -> int:
+        """Fork a worker on the given (request, reply, output) pipe ends; returns its pid.
+
+        The fork server first imports the modules and runs the warm-ups ``init``
+        asks for (once: later workers inherit them).
+        """
+        header = {"op": "fork", "preimport": init.get("preimport", []),
+                  "warmup": init.get("warmup", [])}
+        pid = self._ask(header, fds, 120.0).get("pid")
         if not isinstance(pid, int) or pid <= 0:
             raise WorkerLost("the fork server did not fork")
         return pid
@@ -264,7 +270,7 @@ class Worker:
         if self.zygote is not None:
             self.out_r, out_w = os.pipe()
             try:
-                self.pid = self.zygote.fork([req_r, resp_w, out_w])
+                self.pid = self.zygote.fork([req_r, resp_w, out_w], init)
             except (WorkerLost, OSError, Timeout, ProtocolError):
                 self.zygote = None
             finally:

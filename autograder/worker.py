@@ -380,10 +380,10 @@ def main(req_fd: int, resp_fd: int) -> None:
 
 # --------------------------------------------------------------------------- fork server
 
-# Everything a notebook may import, imported once by the fork server (a superset of what
-# one worker imports), so that a forked worker starts in milliseconds instead of seconds.
-ZYGOTE_IMPORTS = ("labkit.plotting", "labkit.widgets", "matplotlib.pyplot", "scipy.special",
-                  "scipy.stats", "ipywidgets")
+# Imported by the fork server at start; what a notebook imports beyond these (and the numba
+# warm-ups it needs) is imported by the fork server on the first fork request that asks for
+# it, and inherited by every later worker, so a forked worker starts in milliseconds.
+ZYGOTE_IMPORTS = ("scipy.special",)
 
 
 def _forked_child(req_fd: int, resp_fd: int, out_fd: int, ctl: Any) -> None:
@@ -441,7 +441,8 @@ def zygote_main(ctl_fd: int) -> None:
         cv2.setNumThreads(1)  # no thread pool: forking a process with threads is unsafe
     except Exception:  # noqa: S110
         pass
-    _preimport(list(ZYGOTE_IMPORTS), list(_WARMUPS))
+    _preimport(list(ZYGOTE_IMPORTS), ["raycast"])
+    warmed = {"raycast"}
     write_message(ctl.fileno(), {"ready": True, "pid": os.getpid()})
     while True:
         data, fds, _, _ = socket.recv_fds(ctl, 1, 3)
@@ -449,6 +450,9 @@ def zygote_main(ctl_fd: int) -> None:
             os._exit(0)
         req, _ = read_message(ctl.fileno())
         if req.get("op") == "fork" and len(fds) == 3:
+            todo = [w for w in req.get("warmup", []) if w in _WARMUPS and w not in warmed]
+            _preimport([str(m) for m in req.get("preimport", [])], todo)
+            warmed.update(todo)
             pid = os.fork()
             if pid == 0:
                 _forked_child(fds[0], fds[1], fds[2], ctl)
