@@ -117,7 +117,8 @@ def _mr_unsorted() -> list[Call]:
 @case("multinomial_resample", "zero_weights")
 def _mr_zero() -> list[Call]:
     w = np.array([0.0, 0.3, 0.0, 0.0, 0.7, 0.0])
-    return [Call((w, np.array([1e-9, 0.05, 0.2999, 0.31, 0.6, 0.9999])))]
+    # u = 0 lands on the zero-weight particle 0 unless the search is "first C_i > u"
+    return [Call((w, np.array([0.0, 1e-9, 0.05, 0.2999, 0.31, 0.6, 0.9999])))]
 
 
 @case("multinomial_resample", "single_particle")
@@ -135,8 +136,10 @@ def _sr_values() -> list[Call]:
 
 @case("systematic_resample", "zero_weights")
 def _sr_zero() -> list[Call]:
-    return [Call((np.array([0.0, 0.5, 0.0, 0.25, 0.25, 0.0]), 0.01)),
-            Call((np.array([0.0, 0.5, 0.0, 0.25, 0.25, 0.0]), 0.999))]
+    w = np.array([0.0, 0.5, 0.0, 0.25, 0.25, 0.0])
+    # u0 = 0 puts the first point on C_0 = 0 (particle 0, weight zero) unless the search
+    # is "first C_i > U_k"
+    return [Call((w, 0.01)), Call((w, 0.999)), Call((w, 0.0))]
 
 
 @case("systematic_resample", "one_hot")
