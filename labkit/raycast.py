@@ -352,20 +352,22 @@ def _reuse_discs_nb(discs: FloatArray, n: int, dx: float, dy: float, t: float
     """Advance ``t`` along the ray through the chain of free discs of the previous beam.
 
     Disc ``j`` has centre ``discs[j, :2]`` (relative to the sensor) and
-    radius ``r = discs[j, 2]`` (``discs[j, 3] = 1 / r``); nothing occupied
-    lies inside it. Where the ray passes at distance ``e < r`` from the
-    centre, it crosses the disc on ``along +- sqrt(r^2 - e^2)``; the cheaper
-    ``r - e^2 / r`` is never larger. Returns the new ``t`` and how many
-    leading discs were used (they stay valid for the next beam).
+    squared radius ``r^2 = discs[j, 2]``; nothing occupied lies inside it.
+    Where the ray passes at distance ``e < r`` from the centre, it crosses
+    the disc on ``along +- sqrt(r^2 - e^2)`` (the exact chord: one square
+    root costs less than the sphere-tracing steps a shorter chord leaves;
+    its rounding is far inside the 1e-3 cell margin of the clearances).
+    Returns the new ``t`` and how many leading discs were used (they stay
+    valid for the next beam).
     """
     m = 0
     while m < n:
         along = discs[m, 0] * dx + discs[m, 1] * dy
         across = discs[m, 0] * dy - discs[m, 1] * dx
         e2 = across * across
-        if e2 >= discs[m, 2] * discs[m, 2]:
+        if e2 >= discs[m, 2]:
             break
-        half = discs[m, 2] - e2 * discs[m, 3]
+        half = math.sqrt(discs[m, 2] - e2)
         if along - half > t:  # a gap: the chain of free space ends
             break
         t = max(t, along + half)
@@ -436,12 +438,14 @@ def _cast_pose_nb(field: NDArray[np.float32], u: float, v: float, cp: float, sp:
         record, hit = inside, -1.0
         while t < t1:
             px, py = t * dx, t * dy
-            col = min(max(int(math.floor(u + px)), 0), w - 1)
-            row = min(max(int(math.floor(v + py)), 0), h - 1)
+            # int() truncates towards 0, which equals max(floor(.), 0) above -1:
+            # every point of [t0, t1] is inside the box, up to rounding
+            col = min(int(u + px), w - 1)
+            row = min(int(v + py), h - 1)
             s = field[row, col]
             if s >= _JUMP:
                 if record and m < discs.shape[0]:
-                    discs[m, 0], discs[m, 1], discs[m, 2], discs[m, 3] = px, py, s, 1.0 / s
+                    discs[m, 0], discs[m, 1], discs[m, 2] = px, py, s * s
                     m += 1
                 t += s
                 continue
@@ -463,7 +467,7 @@ def _cast_all_nb(field: NDArray[np.float32], u: FloatArray, v: FloatArray,
                  res: float, max_range: float, out: FloatArray) -> None:  # pragma: no cover
     """Fill ``out[i, k]`` with the range [m] of pose ``i``, beam ``k``."""
     t_max = max_range / res
-    discs = np.empty((_MAX_DISCS, 4))
+    discs = np.empty((_MAX_DISCS, 3))
     row = np.empty(ca.shape[0])
     for i in range(u.shape[0]):
         _cast_pose_nb(field, u[i], v[i], cp[i], sp[i], ca, sa, t_max, discs, row)

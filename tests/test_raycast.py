@@ -176,6 +176,35 @@ def test_fast_equals_exact_on_corner_rich_maps() -> None:
     assert_allclose(Raycaster(grid, 2.0).cast(poses, angles), exact, rtol=0, atol=1e-9)
 
 
+def test_fast_equals_exact_where_rounding_matters(rng: np.random.Generator) -> None:
+    """Does the fast caster return the oracle's ranges exactly for rays that leave the map,
+    pass through lattice corners, or run along cell boundaries?"""
+    occ = rng.random((48, 40)) < 0.04  # sparse: rays often cross the whole map and leave it
+    occ[20:23, 10:30] = True
+    occ[5, 5] = occ[6, 6] = True  # two cells touching at a corner
+    grid = OccupancyGrid.from_occupied(occ, 0.125, (0.0, 0.0, 0.0))  # exact in binary
+    # sensors on cell corners, on cell edges, at centres, near the map edges and off the map
+    corners = np.stack(np.meshgrid(np.arange(0, 41, 4), np.arange(0, 49, 4)), -1).reshape(-1, 2)
+    edges = corners + [0.5, 0.0]
+    centres = corners + [0.5, 0.5]
+    border = np.array([[0.0, 24.0], [39.999, 24.0], [20.0, 0.0], [20.0, 47.999], [1e-9, 1e-9]])
+    off = np.array([[-3.0, 10.0], [45.0, 30.0], [20.0, -5.0], [-2.0, -2.0], [42.0, 50.0]])
+    cells = np.vstack([corners, edges, centres, border, off])
+    local = np.column_stack([cells * 0.125, np.zeros(len(cells))])
+    free = ~occ[np.clip(cells[:, 1].astype(int), 0, 47), np.clip(cells[:, 0].astype(int), 0, 39)]
+    poses = _to_world(grid, local[free | (cells[:, 0] < 0) | (cells[:, 0] >= 40)])
+    # axis-aligned and diagonal beams (every multiple of pi/4), plus atan(1/2)-type slopes
+    angles = np.concatenate([np.arange(8) * (np.pi / 4),
+                             np.arctan2([1, 2, -1, 1], [2, 1, 2, -3]),
+                             rng.uniform(-np.pi, np.pi, 20)])
+    for max_range in (1.0, 3.5, 10.0):  # short, benchmark, and longer than the map
+        exact = raycast_exact(grid, poses, angles, max_range)
+        fast = Raycaster(grid, max_range).cast(poses, angles)
+        assert_allclose(fast, exact, rtol=0, atol=1e-12)
+        assert np.any(exact == max_range)
+        assert np.any(exact < max_range)
+
+
 # --------------------------------------------------------------------------- oracles agree
 
 
