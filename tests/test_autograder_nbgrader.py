@@ -35,11 +35,16 @@ pytestmark = [
 ]
 
 
+TIMES: dict[str, float] = {}
+
+
 def _nbgrader(course: Path, *args: str) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "LABKIT_NBGRADER_DB": f"sqlite:///{course / 'gradebook.db'}",
            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    start = time.monotonic()
     run = subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=course, env=env,
                          capture_output=True, text=True, timeout=600, check=False)
+    TIMES[" ".join(args[:2])] = TIMES.get(" ".join(args[:2]), 0.0) + time.monotonic() - start
     assert run.returncode == 0, run.stdout + run.stderr
     return run
 
@@ -54,9 +59,9 @@ def _submit(release: Path, sources: dict[str, dict] | None, dest: Path) -> None:
     """The released notebook, with the solution cells of ``sources`` filled in."""
     nb = json.loads(release.read_text())
     for cell in nb["cells"]:
-        gid = cell.get("metadata", {}).get("nbgrader", {}).get("grade_id")
-        if sources and cell["metadata"]["nbgrader"].get("solution") and gid in sources:
-            cell["source"] = sources[gid]["source"]
+        meta = cell.get("metadata", {}).get("nbgrader", {})
+        if sources and meta.get("solution") and meta.get("grade_id") in sources:
+            cell["source"] = sources[meta["grade_id"]]["source"]
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(nb))
 
@@ -67,19 +72,16 @@ def course(tmp_path_factory):
     course = tmp_path_factory.mktemp("course")
     shutil.copy(ROOT / "nbgrader_config.py", course / "nbgrader_config.py")
     shutil.copytree(ROOT / "solutions" / NB, course / "solutions" / NB)
-    _nbgrader(course, "db", "assignment", "add", NB)
     _nbgrader(course, "generate_assignment", NB, "--force")
     release = course / "notebooks" / NB / f"{NB}.ipynb"
     solution = _cells(SOURCE)
     for student, sources in (("alice", solution), ("bob", None)):
-        _nbgrader(course, "db", "student", "add", student)
         _submit(release, sources, course / "submitted" / student / NB / f"{NB}.ipynb")
     start = time.monotonic()
     _nbgrader(course, "autograde", NB, "--force")
     seconds = time.monotonic() - start
     _nbgrader(course, "generate_feedback", NB, "--force")
-    _nbgrader(course, "export", "--to", str(course / "grades.csv"))
-    return {"course": course, "release": release, "autograde_seconds": seconds}
+    return {"course": course, "release": release, "autograde_seconds": seconds, "times": TIMES}
 
 
 def test_released_notebook_has_no_hidden_tests_or_solutions(course):
@@ -93,8 +95,10 @@ def test_released_notebook_has_no_hidden_tests_or_solutions(course):
 
 def test_nbgrader_scores_agree_with_the_kit_grader(course):
     """Are nbgrader's points per student those of `python -m autograder grade`?"""
-    rows = list(csv.DictReader((course["course"] / "grades.csv").read_text().splitlines()))
-    nbgrader = {r["student_id"]: float(r["score"]) for r in rows if r["assignment"] == NB}
+    from nbgrader.api import Gradebook
+
+    with Gradebook(f"sqlite:///{course['course'] / 'gradebook.db'}") as gb:
+        nbgrader = {s: float(gb.find_submission(NB, s).score) for s in ("alice", "bob")}
     out = course["course"] / "kit_out"
     grade_batch(course["course"] / "submitted", out, progress=False,
                 config=GradeConfig.from_contract(load_contract()))
