@@ -400,7 +400,10 @@ def _zip(folder: Path, path: Path) -> Path:
     return path
 
 
-_MARKERS = ("BEGIN SOLUTION", "END SOLUTION", "BEGIN HIDDEN TESTS", "END HIDDEN TESTS")
+# nbgrader's region markers, assembled so that this file (which ships) does not contain them
+_MARKERS = tuple(
+    f"{edge} {region}" for region in ("SOLUTION", "HIDDEN TESTS") for edge in ("BEGIN", "END")
+)
 
 
 def verify_bundle(root: Path | str, graded: Mapping[str, Mapping[str, str]] | None = None

@@ -1,0 +1,262 @@
+"""Tests of the student bundle: stripped graded functions, installable, notebooks run on it.
+
+The bundle is built once into a temporary folder and installed (editable,
+``--no-deps``) into a fresh virtual environment that sees the project's
+packages through a ``.pth`` file; nothing of the repository's own labkit is
+importable there. The proof that no reference implementation ships is an
+AST walk written here, independent of ``labkit.bundle.is_stub``.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from labkit.bundle import (
+    BUNDLE_NAME,
+    BundleError,
+    build_bundle,
+    graded_functions,
+    is_stub,
+    strip_graded,
+    verify_bundle,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+NBUTILS = Path(__file__).with_name("nbutils.py")
+CONTRACT = json.loads((REPO / "autograder" / "contract.json").read_text(encoding="utf-8"))
+
+SOURCE = '''"""Module doc."""
+
+import numpy as np
+
+
+def graded(x, y=1):
+    """Docstring that stays.
+
+    Returns
+    -------
+    float
+    """
+    # the straightforward loop, a hint that must go
+    total = 0.0
+    for v in x:
+        total += v * y
+    return total
+
+
+def helper(x):
+    return graded(x) + 1
+
+
+class Params:
+    graded = 3
+'''
+
+
+# -- stripping, on small sources ------------------------------------------------------------
+def test_strip_graded_keeps_docstring_and_everything_else() -> None:
+    """Is only the body after the docstring replaced, every other line left byte for byte?"""
+    out = strip_graded(SOURCE, {"graded": "04_resampling"})
+    tree = ast.parse(out)
+    func = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "graded")
+    assert ast.get_docstring(func) == "Docstring that stays.\n\nReturns\n-------\nfloat"
+    assert len(func.body) == 2
+    assert isinstance(func.body[1], ast.Raise)
+    assert "straightforward loop" not in out
+    assert "total" not in out
+    assert "notebook 04_resampling" in out
+    before, after = SOURCE.split("def graded")[0], SOURCE.split("def helper")[1]
+    assert out.startswith(before)
+    assert out.endswith(after)
+    assert "def helper(x):\n    return graded(x) + 1\n" in out
+
+
+def test_stripped_function_raises_not_implemented_naming_itself() -> None:
+    """Does calling a stripped function raise NotImplementedError that names it?"""
+    namespace: dict = {}
+    exec(compile(strip_graded(SOURCE, {"graded": "04_resampling"}), "<m>", "exec"), namespace)
+    with pytest.raises(NotImplementedError, match="graded is a graded function"):
+        namespace["graded"]([1.0])
+
+
+def test_strip_graded_without_docstring_and_missing_names() -> None:
+    """Is a function without docstring stubbed, and is a missing graded name an error?"""
+    out = strip_graded("def f(a):\n    return a\n", {"f": "01_motion"})
+    assert out.startswith("def f(a):\n    raise NotImplementedError(")
+    with pytest.raises(BundleError, match="no top-level function"):
+        strip_graded(SOURCE, {"nope": "01_motion"})
+    with pytest.raises(BundleError, match="does not parse"):
+        strip_graded("def (:\n", {"f": "01_motion"})
+
+
+@pytest.mark.parametrize(
+    ("body", "stub"),
+    [
+        ('    """Doc."""\n    raise NotImplementedError("x")\n', True),
+        ("    raise NotImplementedError\n", True),
+        ('    """Doc."""\n    raise NotImplementedError("x")\n    return 1\n', False),
+        ("    raise ValueError('x')\n", False),
+        ("    return 1\n", False),
+        ('    """Doc."""\n', False),
+    ],
+)
+def test_is_stub(body: str, stub: bool) -> None:
+    """Is a body recognised as a stub only when it is an optional docstring and the raise?"""
+    func = ast.parse("def f():\n" + body).body[0]
+    assert isinstance(func, ast.FunctionDef)
+    assert is_stub(func) is stub
+
+
+def test_graded_functions_follow_the_contract() -> None:
+    """Does the list of graded functions by module match the contract, with notebooks?"""
+    graded = graded_functions()
+    flat = {(m, n): nb for m, fns in graded.items() for n, nb in fns.items()}
+    expected = {(f["reference"], f["name"]): f["notebook"] for f in CONTRACT["functions"]}
+    assert flat == expected
+
+
+# -- the real bundle ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("dist")
+    return build_bundle(out)
+
+
+def _body_is_only_the_raise(func: ast.FunctionDef) -> bool:
+    """The oracle: docstring (optional), then exactly ``raise NotImplementedError(<str>)``."""
+    body = func.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]
+    if len(body) != 1 or not isinstance(body[0], ast.Raise):
+        return False
+    exc = body[0].exc
+    return (
+        isinstance(exc, ast.Call)
+        and isinstance(exc.func, ast.Name)
+        and exc.func.id == "NotImplementedError"
+        and len(exc.args) == 1
+        and isinstance(exc.args[0], ast.Constant)
+    )
+
+
+def test_bundle_holds_no_reference_implementation(bundle: Path) -> None:
+    """Is every graded function's body in the bundle just the NotImplementedError raise?"""
+    names = {f["name"] for f in CONTRACT["functions"]}
+    seen = set()
+    for path in (bundle / "labkit").rglob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and node.name in names:
+                assert _body_is_only_the_raise(node), f"{path}: {node.name} has a body"
+                seen.add(node.name)
+    assert seen == names, f"graded functions missing from the bundle: {names - seen}"
+    assert verify_bundle(bundle) == []
+
+
+def test_bundle_contents(bundle: Path) -> None:
+    """Does the bundle ship notebooks, datasets and labkit, and no autograder or solutions?"""
+    files = {p.relative_to(bundle).as_posix() for p in bundle.rglob("*") if p.is_file()}
+    assert {"README.md", "pyproject.toml", "environment.txt"} <= files
+    for name in CONTRACT["notebooks"]:
+        assert f"notebooks/{name}/{name}.ipynb" in files
+    assert "datasets/manifest.json" in files
+    assert "labkit/checks/public_cases.json" in files
+    assert not any(f.startswith(("autograder/", "solutions/", "tests/")) for f in files)
+    assert not any("__pycache__" in f or f.endswith((".pyc", ".nbi", ".nbc")) for f in files)
+    for f in files:
+        if f.endswith((".py", ".ipynb", ".json", ".md", ".toml")):
+            text = (bundle / f).read_text(encoding="utf-8")
+            assert "BEGIN HIDDEN TESTS" not in text, f
+            assert "### BEGIN SOLUTION" not in text, f
+    with zipfile.ZipFile(bundle.parent / f"{BUNDLE_NAME}.zip") as zf:
+        zipped = {n.removeprefix(f"{BUNDLE_NAME}/") for n in zf.namelist()}
+    assert zipped == files
+
+
+@pytest.fixture(scope="module")
+def venv(bundle: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fresh venv with the bundle installed; the project's packages come through a .pth."""
+    root = tmp_path_factory.mktemp("venv") / "student"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True)
+    python = root / "bin" / "python"
+    query = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    site = subprocess.run([str(python), "-c", query], check=True, capture_output=True,
+                          text=True).stdout.strip()  # fmt: skip
+    # the project's site-packages as a plain path: its own .pth files (the editable install
+    # of the repository's labkit among them) are not processed, so only the bundle's labkit exists
+    Path(site, "project_packages.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    env = {**os.environ, "PIP_NO_INDEX": "1", "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+    subprocess.run(
+        [str(python), "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+         "-e", str(bundle)],
+        check=True, env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    return python
+
+
+def _run(python: Path, code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(python), "-c", code], capture_output=True, text=True, check=False,
+                          cwd=python.parent)  # fmt: skip
+
+
+def test_installed_bundle_imports_and_stubs_graded_functions(venv: Path, bundle: Path) -> None:
+    """In the fresh venv, is labkit the bundle's, do all modules import, and do stubs raise?"""
+    code = (
+        "import importlib, pkgutil, labkit\n"
+        "print(labkit.__file__)\n"
+        "for m in pkgutil.walk_packages(labkit.__path__, 'labkit.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "from labkit.geometry import se2_exp\n"
+        "try:\n    se2_exp([0.0, 0.0, 0.0])\n"
+        "except NotImplementedError as err:\n    print('stub:', err)\n"
+        "import importlib.util\n"
+        "print('autograder importable:', importlib.util.find_spec('autograder') is not None)\n"
+    )
+    run = _run(venv, code)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert Path(lines[0]).resolve().is_relative_to(bundle.resolve()), lines[0]
+    assert lines[1].startswith("stub: se2_exp is a graded function")
+    assert lines[2] == "autograder importable: False"
+
+
+def test_student_notebook_runs_to_its_first_stub_from_the_bundle(
+    venv: Path, bundle: Path, tmp_path: Path
+) -> None:
+    """Does the bundle's notebook 1 run in the venv until se2_exp, which names itself?"""
+    result = tmp_path / "result.json"
+    notebook = bundle / "notebooks" / "01_motion" / "01_motion.ipynb"
+    run = subprocess.run([str(venv), str(NBUTILS), str(notebook), str(tmp_path / "nb"),
+                          str(result)], capture_output=True, text=True, check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(result.read_text())
+    assert Path(summary["labkit_file"]).resolve().is_relative_to(bundle.resolve())
+    error = summary["error"]
+    assert error is not None
+    assert error["grade_id"] == "check_se2_exp"
+    assert "se2_exp is not implemented yet" in error["evalue"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CONTRACT["notebooks"])
+def test_completed_notebook_runs_on_the_bundle(venv: Path, name: str, tmp_path: Path) -> None:
+    """With every function written (the solutions, hidden tests removed), does each notebook run
+    to the end on the bundle's labkit, i.e. do its demos take the student's functions only?"""
+    result = tmp_path / "result.json"
+    notebook = REPO / "solutions" / name / f"{name}.ipynb"
+    run = subprocess.run([str(venv), str(NBUTILS), str(notebook), str(tmp_path / name),
+                          str(result), "--strip-hidden"], capture_output=True, text=True,
+                         check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(result.read_text())
+    assert summary["error"] is None, f"{name} on the bundle: {summary['error']}"
+    assert summary["seconds"] < 90
