@@ -351,8 +351,10 @@ def _reuse_discs_nb(discs: FloatArray, n: int, dx: float, dy: float, t: float
                     ) -> tuple[float, int]:  # pragma: no cover
     """Advance ``t`` along the ray through the chain of free discs of the previous beam.
 
-    Disc ``j`` has centre ``discs[j, :2]`` (relative to the sensor) and
-    squared radius ``r^2 = discs[j, 2]``; nothing occupied lies inside it.
+    Disc ``j`` has centre ``discs[j, :2]`` (the centre of a cell the
+    previous beam jumped from, relative to the sensor) and squared radius
+    ``r^2 = discs[j, 2]`` (the cell's clearance plus half a cell); nothing
+    occupied lies inside it.
     Where the ray passes at distance ``e < r`` from the centre, it crosses
     the disc on ``along +- sqrt(r^2 - e^2)`` (the exact chord: one square
     root costs less than the sphere-tracing steps a shorter chord leaves;
@@ -445,7 +447,10 @@ def _cast_pose_nb(field: NDArray[np.float32], u: float, v: float, cp: float, sp:
             s = field[row, col]
             if s >= _JUMP:
                 if record and m < discs.shape[0]:
-                    discs[m, 0], discs[m, 1], discs[m, 2] = px, py, s * s
+                    # the disc of radius s + 1/2 about the cell centre is free: each
+                    # of its points is within s of a point of the cell
+                    r = s + 0.5
+                    discs[m, 0], discs[m, 1], discs[m, 2] = col + 0.5 - u, row + 0.5 - v, r * r
                     m += 1
                 t += s
                 continue
