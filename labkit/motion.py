@@ -83,6 +83,10 @@ Space = Literal["pose", "control"]
 # --------------------------------------------------------------------------- checks
 
 
+#: Odometry translations shorter than this [m] count as pure rotations (``rot1 = 0``).
+MIN_TRANSLATION = 1e-3
+
+
 def _check_rng(rng: Any) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
         msg = f"rng must be a numpy.random.Generator, got {type(rng).__name__}"
@@ -680,8 +684,10 @@ def odometry_to_control(odom_prev: Any, odom_now: Any) -> FloatArray:
     Returns
     -------
     (..., 3) ndarray [rad, m, rad]
-        ``rot1 = atan2(dy, dx) - theta`` (0 for a pure rotation, where the
-        direction is undefined), ``trans = |(dx, dy)|``,
+        ``rot1 = atan2(dy, dx) - theta`` (0 for a pure rotation, and for a
+        translation under :data:`MIN_TRANSLATION` — odometry jitter of a robot
+        standing still would otherwise give a random ``rot1`` and with it
+        a huge rotational noise, as AMCL also guards against), ``trans = |(dx, dy)|``,
         ``rot2 = theta' - theta - rot1``; angles wrapped to ``[-pi, pi)``.
 
     Raises
@@ -706,17 +712,30 @@ def odometry_to_control(odom_prev: Any, odom_now: Any) -> FloatArray:
         raise InputError(msg) from err
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
     trans = np.hypot(dx, dy)
-    rot1 = np.where(trans > 1e-12, angle_diff(np.arctan2(dy, dx), a[..., 2]), 0.0)
+    rot1 = np.where(trans >= MIN_TRANSLATION, angle_diff(np.arctan2(dy, dx), a[..., 2]), 0.0)
     rot2 = angle_diff(b[..., 2] - a[..., 2], rot1)
     return np.stack([rot1, trans, rot2], axis=-1)
 
 
 def _odometry_variances(u: FloatArray, a: FloatArray) -> FloatArray:
-    """Variances of ``[rot1, trans, rot2]`` (PR Table 5.6 lines 5-7), shape ``(..., 3)``."""
-    r1, tr, r2 = u[..., 0] ** 2, u[..., 1] ** 2, u[..., 2] ** 2
+    """Variances of ``[rot1, trans, rot2]`` (PR Table 5.6 lines 5-7), shape ``(..., 3)``.
+
+    Driving backwards gives ``rot1`` and ``rot2`` near ``+-pi``; as in AMCL the
+    noise is computed from the turn *relative to the line of travel*,
+    ``min(|rot|, pi - |rot|)``, so reversing is not treated as two half-turns.
+    """
+    r1 = _turn(u[..., 0]) ** 2
+    tr = u[..., 1] ** 2
+    r2 = _turn(u[..., 2]) ** 2
     return np.stack(
         [a[0] * r1 + a[1] * tr, a[2] * tr + a[3] * (r1 + r2), a[0] * r2 + a[1] * tr], axis=-1
     )
+
+
+def _turn(rot: FloatArray) -> FloatArray:
+    """``min(|rot|, pi - |rot|)``: a turn measured against the line of travel, either way."""
+    r = np.abs(rot)
+    return np.minimum(r, np.pi - r)
 
 
 def sample_motion_model_odometry(

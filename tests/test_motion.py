@@ -612,3 +612,25 @@ def test_docstring_examples() -> None:
     result = doctest.testmod(mo, globs={"np": np, **vars(mo)})
     assert result.attempted > 0
     assert result.failed == 0
+
+
+def test_odometry_jitter_of_a_standing_robot_adds_no_turn(rng):
+    """Does a micrometre of odometry jitter leave particles where they are (no random rot1)?"""
+    from labkit.motion import sample_motion_model_odometry
+
+    poses = np.zeros((1000, 3))
+    out = sample_motion_model_odometry(
+        poses, [0.0, 0.0, 0.0], [1e-6, -1e-6, 0.0], [0.1, 0.02, 0.1, 0.05], rng
+    )
+    assert np.abs(out).max() < 1e-4
+
+
+def test_odometry_noise_of_reversing_is_that_of_driving_forward(rng):
+    """Is backing up 0.1 m no noisier in heading than driving 0.1 m forward?"""
+    from labkit.motion import sample_motion_model_odometry
+
+    poses = np.zeros((20000, 3))
+    alphas = [0.1, 0.02, 0.1, 0.05]
+    fwd = sample_motion_model_odometry(poses, [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], alphas, rng)
+    back = sample_motion_model_odometry(poses, [0.0, 0.0, 0.0], [-0.1, 0.0, 0.0], alphas, rng)
+    assert np.std(back[:, 2]) < 1.2 * np.std(fwd[:, 2])
