@@ -506,11 +506,16 @@ class Raycaster:
     installation compiles (then cached on disk).
 
     Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
-    poses x 360 beams, 3.5 m): about 12 M rays/s of CPU time on the 2-core
-    development machine (the goal was 20 M), 100 % of rays equal to the
-    oracle; on ROBOTIS' turtlebot3_world map, where most rays end on a
-    nearby wall, about 8 M rays/s. The loop is bound by the latency of
-    dependent map lookups (about 3 to 6 per ray), not by arithmetic.
+    poses x 360 beams, 3.5 m): about 13 M rays/s of CPU time (27 ms per
+    call) on the 2-core development machine (the goal was 20 M), 100 % of
+    rays equal to the oracle; on ROBOTIS' turtlebot3_world map, where most
+    rays end on a nearby wall, about 9 M rays/s. Per ray it checks about 5
+    remembered discs and makes about 2.4 dependent map lookups; the loop is
+    bound by the latency of those lookups and by mispredicted loop exits,
+    not by memory or arithmetic. Tried and measured without gain: a
+    one-byte field (147 kB instead of 590 kB), 2 to 8 rays marched in
+    lockstep, and longer (square-root or cell-box) sphere steps, whose extra
+    latency costs more than the steps they save.
 
     Examples
     --------
