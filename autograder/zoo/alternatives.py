@@ -1,0 +1,403 @@
+"""Correct alternative implementations: other styles that must still earn full marks.
+
+A grader that only accepts the reference's exact arithmetic, or the
+reference's order of random draws, punishes correct students. Each entry
+here replaces every graded function of one notebook (or one stochastic
+function) with code that is right but written differently from labkit's
+reference and from the solutions:
+
+* plain Python loops instead of vectorised numpy;
+* other equivalent formulas (homogeneous matrices, complex numbers,
+  ``scipy.stats`` distributions, ``scipy.special.expit`` / ``logit``, the
+  classic integer-error Bresenham);
+* other orders and kinds of random draws (noise drawn per particle in a loop,
+  standard normals times a Cholesky or an eigen-decomposition factor drawn in
+  column order, ``rng.choice`` for multinomial resampling, rejection sampling
+  for the uniform initialisation).
+
+Every entry lists all its functions in ``Entry.full``: each must score 100 %.
+"""
+
+from __future__ import annotations
+
+import textwrap
+
+from autograder.zoo import Entry
+
+__all__ = ["ALTERNATIVES"]
+
+
+def _src(text: str) -> str:
+    return textwrap.dedent(text).lstrip("\n")
+
+
+# --------------------------------------------------------------------------- 01_motion
+
+MOTION_LOOPS = {
+    "se2_exp": _src('''
+        import math
+        import numpy as np
+
+        def se2_exp(xi):
+            xi = np.asarray(xi, dtype=float)
+            flat = xi.reshape(-1, 3)
+            out = np.empty_like(flat)
+            for k, (vx, vy, w) in enumerate(flat):
+                if abs(w) < 1e-5:  # Taylor series of sin(w)/w and (1 - cos(w))/w
+                    a, b = 1 - w * w / 6 + w**4 / 120, w / 2 - w**3 / 24
+                else:
+                    a, b = math.sin(w) / w, (1 - math.cos(w)) / w
+                theta = math.atan2(math.sin(w), math.cos(w))
+                if theta >= math.pi:
+                    theta -= 2 * math.pi
+                out[k] = (a * vx - b * vy, b * vx + a * vy, theta)
+            return out.reshape(xi.shape)
+        '''),
+    "se2_compose": _src('''
+        import numpy as np
+
+        def _mat(p):
+            c, s = np.cos(p[2]), np.sin(p[2])
+            return np.array([[c, -s, p[0]], [s, c, p[1]], [0.0, 0.0, 1.0]])
+
+        def se2_compose(a, b):
+            a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+            out = np.empty(a.shape)
+            for idx in np.ndindex(a.shape[:-1]):  # one pair at a time, as 3x3 matrices
+                m = _mat(a[idx]) @ _mat(b[idx])
+                theta = np.arctan2(m[1, 0], m[0, 0])
+                out[idx] = (m[0, 2], m[1, 2], -np.pi if theta >= np.pi else theta)
+            return out
+        '''),
+    "propagate": _src('''
+        def propagate(x0, twist, t):
+            x0, twist = np.broadcast_arrays(np.asarray(x0, float), np.asarray(twist, float))
+            out = np.empty(x0.shape)
+            for idx in np.ndindex(x0.shape[:-1]):
+                out[idx] = se2_compose(x0[idx], se2_exp(t * twist[idx]))
+            return out
+        '''),
+    "sample_motion_model_velocity": _src('''
+        def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+            poses = np.asarray(poses, dtype=float)
+            chol = np.linalg.cholesky(np.asarray(cov, dtype=float))
+            out = np.empty_like(poses)
+            for i in range(len(poses)):  # noise drawn particle by particle
+                dv = chol @ rng.standard_normal(3)
+                out[i] = se2_compose(poses[i], se2_exp(dt * (np.asarray(twist) + dv)))
+            return out
+        '''),
+    "wheel_speeds_to_twist": _src('''
+        def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033,
+                                  wheel_separation=0.160):
+            r, sep = wheel_radius, wheel_separation
+            kin = np.array([[r / 2, r / 2], [0.0, 0.0], [-r / sep, r / sep]])  # [v, vy, w]
+            wheels = np.stack(np.broadcast_arrays(np.asarray(omega_left, float),
+                                                  np.asarray(omega_right, float)), axis=-1)
+            return wheels @ kin.T
+        '''),
+}
+
+_SE2 = _src('''
+    import numpy as np
+
+    def _exp(xi):
+        vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
+        small = np.abs(w) < 1e-7
+        ws = np.where(small, 1.0, w)
+        a = np.where(small, 1.0, np.sin(ws) / ws)
+        b = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+        return a * vx - b * vy, b * vx + a * vy, w
+
+    def _moved(poses, xi):
+        dx, dy, dth = _exp(xi)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        theta = np.angle(np.exp(1j * (poses[:, 2] + dth)))
+        theta = np.where(theta >= np.pi, -np.pi, theta)
+        return np.column_stack([poses[:, 0] + c * dx - s * dy, poses[:, 1] + s * dx + c * dy,
+                                theta])
+    ''')
+
+SAMPLER_CHOLESKY = {"sample_motion_model_velocity": _SE2 + _src('''
+    def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+        poses = np.asarray(poses, dtype=float)
+        z = rng.standard_normal((len(poses), 3))  # standard normals times a Cholesky factor
+        dv = z @ np.linalg.cholesky(np.asarray(cov, dtype=float)).T
+        return _moved(poses, dt * (np.asarray(twist, dtype=float) + dv))
+    ''')}
+
+SAMPLER_EIGEN = {"sample_motion_model_velocity": _SE2 + _src('''
+    def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+        poses = np.asarray(poses, dtype=float)
+        lam, vec = np.linalg.eigh(np.asarray(cov, dtype=float))
+        z = rng.normal(0.0, 1.0, size=(3, len(poses)))  # drawn axis by axis, not row by row
+        dv = (vec @ (np.sqrt(np.clip(lam, 0, None))[:, None] * z)).T
+        return _moved(poses, dt * (np.asarray(twist, dtype=float) + dv))
+    ''')}
+
+# --------------------------------------------------------------------------- 02_beam_model
+
+BEAM_SCIPY = {
+    "beam_endpoints": _src('''
+        import math
+        import numpy as np
+
+        def beam_endpoints(poses, ranges, angles, sensor_offset=(0.0, 0.0, 0.0)):
+            poses = np.asarray(poses, dtype=float)
+            ox, oy, oth = (float(v) for v in sensor_offset)
+            out = np.empty((len(poses), len(ranges), 2))
+            for i, (x, y, th) in enumerate(poses):
+                xs = x + math.cos(th) * ox - math.sin(th) * oy
+                ys = y + math.sin(th) * ox + math.cos(th) * oy
+                for k, (z, a) in enumerate(zip(ranges, angles)):
+                    out[i, k] = (xs + z * math.cos(th + oth + a), ys + z * math.sin(th + oth + a))
+            return out
+        '''),
+    "p_hit": _src('''
+        from scipy import stats
+
+        def p_hit(z, z_star, sigma_hit, z_max):
+            z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            a, b = (0.0 - z_star) / sigma_hit, (z_max - z_star) / sigma_hit
+            return stats.truncnorm.pdf(z, a, b, loc=z_star, scale=sigma_hit)
+        '''),
+    "p_short": _src('''
+        from scipy import stats
+
+        def p_short(z, z_star, lambda_short):
+            z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            dens = stats.truncexpon.pdf(z, b=lambda_short * z_star, scale=1.0 / lambda_short)
+            return np.where(z_star > 0, dens, 0.0)
+        '''),
+    "p_max": _src('''
+        def p_max(z, z_max, width):
+            flat = np.asarray(z, dtype=float).ravel()
+            out = [1.0 / width if z_max - width <= v <= z_max else 0.0 for v in flat]
+            return np.array(out).reshape(np.shape(z))
+        '''),
+    "p_rand": _src('''
+        def p_rand(z, z_max):
+            z = np.asarray(z, dtype=float)
+            return ((z >= 0) & (z <= z_max)) / z_max
+        '''),
+    "beam_mixture": _src('''
+        def beam_mixture(z, z_star, params):
+            parts = [(params.w_hit, p_hit(z, z_star, params.sigma_hit, params.z_max)),
+                     (params.w_short, p_short(z, z_star, params.lambda_short)),
+                     (params.w_max, p_max(z, params.z_max, params.max_width)),
+                     (params.w_rand, p_rand(z, params.z_max))]
+            return sum(w * p for w, p in parts)
+        '''),
+    "scan_log_likelihood": _src('''
+        import math
+
+        def scan_log_likelihood(z, z_star, params):
+            z_star = np.asarray(z_star, dtype=float)
+            total = np.zeros(len(z_star))
+            for k, zk in enumerate(np.asarray(z, dtype=float)):
+                if not (math.isfinite(zk) and zk != 0 and params.range_min <= zk <= params.z_max):
+                    continue  # invalid beam: no information
+                total += np.log(beam_mixture(np.full(len(z_star), zk), z_star[:, k], params))
+            return total
+        '''),
+    "likelihood_field_log_likelihood": _src('''
+        def likelihood_field_log_likelihood(poses, z, angles, field, params,
+                                            sensor_offset=(0.0, 0.0, 0.0)):
+            z, angles = np.asarray(z, dtype=float), np.asarray(angles, dtype=float)
+            keep = [k for k, zk in enumerate(z)
+                    if np.isfinite(zk) and params.range_min <= zk < params.z_max]
+            ends = beam_endpoints(poses, z[keep], angles[keep], sensor_offset)
+            d = field.lookup(ends)
+            hit = stats.norm.pdf(d, loc=0.0, scale=params.sigma_hit)
+            return np.log(params.w_hit * hit + params.w_rand / params.z_max).sum(axis=-1)
+        '''),
+}
+
+# --------------------------------------------------------------------------- 03_mapping
+
+MAPPING_OTHER = {
+    "logit": _src('''
+        from scipy import special
+
+        def logit(p):
+            return special.logit(np.asarray(p, dtype=float))
+        '''),
+    "inverse_logit": _src('''
+        def inverse_logit(l):
+            return special.expit(np.asarray(l, dtype=float))
+        '''),
+    "world_to_cell": _src('''
+        def world_to_cell(points, origin, resolution):
+            x0, y0, yaw = (float(v) for v in origin)
+            c, s = np.cos(yaw), np.sin(yaw)
+            world_from_map = np.array([[c, -s, x0], [s, c, y0], [0.0, 0.0, 1.0]])
+            p = np.asarray(points, dtype=float)
+            homog = np.concatenate([p, np.ones(p.shape[:-1] + (1,))], axis=-1)
+            uv = homog @ np.linalg.inv(world_from_map).T
+            col, row = uv[..., 0] // resolution, uv[..., 1] // resolution
+            return np.stack([row, col], axis=-1).astype(np.int64)
+        '''),
+    "bresenham": _src('''
+        def bresenham(r0, c0, r1, c1):
+            """The classic integer version: an error term, no floating point."""
+            dr, dc = abs(r1 - r0), abs(c1 - c0)
+            sr, sc = (1 if r1 >= r0 else -1), (1 if c1 >= c0 else -1)
+            swap = dr > dc  # step along the major axis
+            if swap:
+                dr, dc = dc, dr
+            err, r, c, cells = 2 * dr - dc, r0, c0, []
+            for _ in range(dc + 1):
+                cells.append((r, c))
+                if err > 0:  # past the midpoint: step the minor axis too
+                    if swap:
+                        c += sc
+                    else:
+                        r += sr
+                    err -= 2 * dc
+                if swap:
+                    r += sr
+                else:
+                    c += sc
+                err += 2 * dr
+            return np.array(cells, dtype=int)
+        '''),
+    "inverse_sensor_model": _src('''
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            l_occ, l_free, l0 = (float(logit(p)) for p in
+                                 (params.p_occ, params.p_free, params.p_prior))
+            out = []
+            for r in np.asarray(cell_ranges, dtype=float):
+                if z >= z_max:
+                    out.append(l_free if r <= z_max else l0)
+                elif r < z - params.alpha / 2:
+                    out.append(l_free)
+                elif abs(r - z) <= params.alpha / 2:
+                    out.append(l_occ)
+                else:
+                    out.append(l0)
+            return np.array(out)
+        '''),
+    "update_log_odds": _src('''
+        def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
+            total = np.add(l_prev, l_ism) - l0
+            return np.minimum(np.maximum(total, l_min), l_max)
+        '''),
+    "to_trinary": _src('''
+        def to_trinary(log_odds, occupied_thresh=0.65, free_thresh=0.196):
+            p = inverse_logit(log_odds)  # compare probabilities instead of log-odds
+            return np.select([p > occupied_thresh, p < free_thresh], [100, 0], -1).astype(np.int8)
+        '''),
+}
+
+# --------------------------------------------------------------------------- 04_resampling
+
+RESAMPLING_LOOPS = {
+    "log_sum_exp": _src('''
+        import numpy as np
+
+        def log_sum_exp(log_w):
+            return float(np.logaddexp.reduce(np.asarray(log_w, dtype=float)))
+        '''),
+    "normalize_log_weights": _src('''
+        from scipy import special
+
+        def normalize_log_weights(log_w):
+            log_w = np.asarray(log_w, dtype=float)
+            if np.all(log_w == -np.inf):
+                raise ValueError("no particle has any weight")
+            return special.softmax(log_w)
+        '''),
+    "effective_sample_size": _src('''
+        def effective_sample_size(w):
+            w = np.asarray(w, dtype=float)
+            return 1.0 / float(np.dot(w, w))
+        '''),
+    "multinomial_resample": _src('''
+        def multinomial_resample(w, u):
+            c = np.cumsum(np.asarray(w, dtype=float))
+            c = c / c[-1]
+            out = []
+            for uk in u:  # the first i with c[i] > u_k, searched by hand
+                i = 0
+                while c[i] <= uk:
+                    i += 1
+                out.append(i)
+            return np.array(out, dtype=np.int64)
+        '''),
+    "systematic_resample": _src('''
+        def systematic_resample(w, u0):
+            """Probabilistic Robotics Table 4.4, with the comparison that skips zero weights."""
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            r, c, i, out = u0 / n, w[0], 0, []
+            for m in range(n):
+                u = r + m / n
+                while u >= c and i < n - 1:
+                    i += 1
+                    c += w[i]
+                out.append(i)
+            return np.array(out)
+        '''),
+    "resample": _src('''
+        def resample(w, rng, method="systematic"):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            if method == "systematic":
+                return systematic_resample(w, rng.uniform(0.0, 1.0))
+            if method == "multinomial":
+                return rng.choice(n, size=n, p=w / w.sum())  # numpy's own multinomial draw
+            raise ValueError(f"unknown method {method!r}")
+        '''),
+}
+
+# --------------------------------------------------------------------------- 05_mcl
+
+MCL_OTHER = {
+    "initialize_particles_uniform": _src('''
+        import numpy as np
+
+        def initialize_particles_uniform(grid, n, rng):
+            """Rejection sampling: uniform points of the map's rectangle, kept when free."""
+            h, w = grid.shape
+            x0, y0, yaw = grid.origin
+            c, s = np.cos(yaw), np.sin(yaw)
+            kept = np.empty((0, 2))
+            while len(kept) < n:
+                uv = rng.random((2 * n, 2)) * [w * grid.resolution, h * grid.resolution]
+                cell = np.floor(uv / grid.resolution).astype(int)
+                ok = grid.free[np.minimum(cell[:, 1], h - 1), np.minimum(cell[:, 0], w - 1)]
+                kept = np.vstack([kept, uv[ok]])
+            uv = kept[:n]
+            xy = np.column_stack([x0 + c * uv[:, 0] - s * uv[:, 1],
+                                  y0 + s * uv[:, 0] + c * uv[:, 1]])
+            return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+        '''),
+    "estimate_pose": _src('''
+        def estimate_pose(particles, w):
+            p, w = np.asarray(particles, dtype=float), np.asarray(w, dtype=float)
+            heading = np.angle(np.sum(w * np.exp(1j * p[:, 2])))  # circular mean as a phasor
+            return np.array([np.sum(w * p[:, 0]), np.sum(w * p[:, 1]), heading])
+        '''),
+    "mcl_step": _src('''
+        def mcl_step(particles, twist, dt, z, angles, raycaster, params, rng):
+            moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+            ox, oy, oth = params.sensor_offset
+            c, s = np.cos(moved[:, 2]), np.sin(moved[:, 2])
+            laser = np.column_stack([moved[:, 0] + c * ox - s * oy, moved[:, 1] + s * ox + c * oy,
+                                     moved[:, 2] + oth])
+            ll = scan_log_likelihood(z, raycaster.cast(laser, angles), params.beam)
+            w = np.exp(ll - ll.max())  # weights in probability space, shifted by the best
+            idx = rng.choice(len(w), size=len(w), p=w / w.sum())  # multinomial resampling
+            return moved[idx]
+        '''),
+}
+
+ALTERNATIVES: list[Entry] = [
+    Entry("alt_motion_loops", MOTION_LOOPS, full=tuple(MOTION_LOOPS)),
+    Entry("alt_sampler_cholesky", SAMPLER_CHOLESKY, full=tuple(SAMPLER_CHOLESKY)),
+    Entry("alt_sampler_eigen_columns", SAMPLER_EIGEN, full=tuple(SAMPLER_EIGEN)),
+    Entry("alt_beam_scipy_loops", BEAM_SCIPY, full=tuple(BEAM_SCIPY)),
+    Entry("alt_mapping_other_formulas", MAPPING_OTHER, full=tuple(MAPPING_OTHER)),
+    Entry("alt_resampling_loops", RESAMPLING_LOOPS, full=tuple(RESAMPLING_LOOPS)),
+    Entry("alt_mcl_rejection_phasor_choice", MCL_OTHER, full=tuple(MCL_OTHER)),
+]

@@ -1,0 +1,900 @@
+"""The bug zoo: realistic wrong implementations of every graded function.
+
+Each entry is the cell a student might really write, with one typical
+mistake, and declares the graded function that must lose points and a
+substring of the feedback that names the symptom (``Entry.loses``). Every
+other graded function of the entry's notebook is filled with labkit's
+reference (:func:`autograder.submission.write_submission`), so the entry must
+keep full marks on those: a bug costs points on its own function only.
+
+The sources are self-contained student code (plain numpy, the notebook's
+setup imports only ``numpy as np``): they never call labkit's reference of
+the function they implement. Notebook 05's ``mcl_step`` entries call the
+helpers the notebook defines (the reference fills), as a student's
+``mcl_step`` calls the student's own helpers.
+
+:func:`grade_own_notebooks` grades every entry on the notebooks of its
+functions only (one batch, the other notebooks are simply not submitted),
+which keeps the whole zoo to well under a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from autograder.contract import load_contract
+from autograder.submission import SETUP, write_submission
+from autograder.zoo import Entry
+
+__all__ = ["BUGS", "bug", "grade_own_notebooks", "notebooks_of"]
+
+
+def bug(name: str, function: str, source: str, symptom: str) -> Entry:
+    """One zoo entry: ``source`` replaces ``function``, which must lose points.
+
+    Parameters
+    ----------
+    name : str
+        Student folder name (``bug_<name>``).
+    function : str
+        Graded function the source defines.
+    source : str
+        Cell source (dedented here).
+    symptom : str
+        Substring of one of the function's feedback lines.
+    """
+    text = textwrap.dedent(source).lstrip("\n")
+    return Entry(f"bug_{name}", {function: text}, loses={function: symptom})
+
+
+
+# --------------------------------------------------------------------------- 01_motion
+
+_EXP_BODY = """
+    xi = np.asarray(xi, dtype=float)
+    vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
+    small = np.abs(w) < 1e-6
+    ws = np.where(small, 1.0, w)
+    a = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
+    b = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+"""
+
+_COMPOSE = '''
+import numpy as np
+
+def se2_compose(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    theta = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
+
+def se2_exp(xi):
+''' + _EXP_BODY + '''
+    theta = (w + np.pi) % (2 * np.pi) - np.pi
+    return np.stack([a * vx - b * vy, b * vx + a * vy, theta], axis=-1)
+'''
+
+MOTION = [
+    bug("exp_degrees", "se2_exp", '''
+        import numpy as np
+
+        def se2_exp(xi):
+            xi = np.asarray(xi, dtype=float)
+            vx, vy = xi[..., 0], xi[..., 1]
+            w = np.deg2rad(xi[..., 2])  # omega taken for degrees
+            small = np.abs(w) < 1e-6
+            ws = np.where(small, 1.0, w)
+            a = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
+            b = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+            theta = (w + np.pi) % (2 * np.pi) - np.pi
+            return np.stack([a * vx - b * vy, b * vx + a * vy, theta], axis=-1)
+        ''', "largest difference"),
+    bug("exp_omega_zero", "se2_exp", '''
+        import numpy as np
+
+        def se2_exp(xi):
+            xi = np.asarray(xi, dtype=float)
+            vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
+            with np.errstate(all="ignore"):
+                a, b = np.sin(w) / w, (1 - np.cos(w)) / w  # 0 / 0 at omega = 0
+            theta = (w + np.pi) % (2 * np.pi) - np.pi
+            return np.stack([a * vx - b * vy, b * vx + a * vy, theta], axis=-1)
+        ''', "NaN where a number was expected"),
+    bug("exp_theta_not_wrapped", "se2_exp", '''
+        import numpy as np
+
+        def se2_exp(xi):
+            xi = np.asarray(xi, dtype=float)
+            vx, vy, w = xi[..., 0], xi[..., 1], xi[..., 2]
+            small = np.abs(w) < 1e-6
+            ws = np.where(small, 1.0, w)
+            a = np.where(small, 1 - w**2 / 6, np.sin(ws) / ws)
+            b = np.where(small, w / 2, (1 - np.cos(ws)) / ws)
+            return np.stack([a * vx - b * vy, b * vx + a * vy, w], axis=-1)  # omega unwrapped
+        ''', "not wrapped to [-pi, pi)"),
+    bug("exp_straight_then_turn", "se2_exp", '''
+        import numpy as np
+
+        def se2_exp(xi):
+            xi = np.asarray(xi, dtype=float)
+            theta = (xi[..., 2] + np.pi) % (2 * np.pi) - np.pi
+            return np.stack([xi[..., 0], xi[..., 1], theta], axis=-1)  # no arc: drive, then turn
+        ''', "distance travelled"),
+    bug("compose_wrong_order", "se2_compose", '''
+        import numpy as np
+
+        def se2_compose(a, b):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            c, s = np.cos(b[..., 2]), np.sin(b[..., 2])  # b . a: a taken in b's frame
+            x = b[..., 0] + c * a[..., 0] - s * a[..., 1]
+            y = b[..., 1] + s * a[..., 0] + c * a[..., 1]
+            theta = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
+            return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
+        ''', "se2_compose [order]"),
+    bug("compose_rotation_transposed", "se2_compose", '''
+        import numpy as np
+
+        def se2_compose(a, b):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+            x = a[..., 0] + c * b[..., 0] + s * b[..., 1]  # R(theta)^T instead of R(theta)
+            y = a[..., 1] - s * b[..., 0] + c * b[..., 1]
+            theta = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
+            return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
+        ''', "a . a^-1 is off the identity"),
+    bug("compose_theta_not_wrapped", "se2_compose", '''
+        import numpy as np
+
+        def se2_compose(a, b):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+            x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+            y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+            return np.stack(np.broadcast_arrays(x, y, a[..., 2] + b[..., 2]), axis=-1)
+        ''', "not wrapped to [-pi, pi)"),
+    bug("compose_no_broadcast", "se2_compose", '''
+        import numpy as np
+
+        def se2_compose(a, b):
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            out = np.empty_like(a)  # the shape of a, whatever b is
+            c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+            out[..., 0] = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+            out[..., 1] = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+            out[..., 2] = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
+            return out
+        ''', "raised ValueError"),
+    bug("propagate_euler", "propagate", _COMPOSE + '''
+def propagate(x0, twist, t):
+    x0, twist = np.asarray(x0, dtype=float), np.asarray(twist, dtype=float)
+    th = x0[..., 2]  # one Euler step: heading held at its start value
+    x = x0[..., 0] + t * (twist[..., 0] * np.cos(th) - twist[..., 1] * np.sin(th))
+    y = x0[..., 1] + t * (twist[..., 0] * np.sin(th) + twist[..., 1] * np.cos(th))
+    theta = (th + t * twist[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
+''', "propagate(propagate(x0, u, t1), u, t2) differs"),
+    bug("propagate_wrong_order", "propagate", _COMPOSE + '''
+def propagate(x0, twist, t):
+    return se2_compose(se2_exp(t * np.asarray(twist, dtype=float)), x0)  # Exp(t u) . x0
+''', "propagate [random]"),
+    bug("propagate_t_ignored", "propagate", _COMPOSE + '''
+def propagate(x0, twist, t):
+    return se2_compose(x0, se2_exp(np.asarray(twist, dtype=float)))  # always one second
+''', "propagate [t_zero]"),
+    bug("sampler_shared_noise", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    dv = rng.multivariate_normal(np.zeros(3), cov)  # one noise sample for every particle
+    return se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
+''', "noise mean is not zero"),
+    bug("sampler_noise_on_pose", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    moved = se2_compose(poses, se2_exp(dt * np.asarray(twist, dtype=float)))
+    noisy = moved + dt * rng.multivariate_normal(np.zeros(3), cov, size=len(poses))
+    noisy[:, 2] = (noisy[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return noisy  # noise added to the world-frame pose, not to the twist
+''', "noise covariance does not match cov"),
+    bug("sampler_cov_as_std", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    dv = rng.standard_normal((len(poses), 3)) * np.diag(cov)  # variances used as std devs
+    return se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
+''', "noise covariance does not match cov"),
+    bug("sampler_global_rng", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    dv = np.random.multivariate_normal(np.zeros(3), cov, size=len(poses))  # not from rng
+    return se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
+''', "same seed gave different samples"),
+    bug("sampler_noise_not_scaled_by_dt", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    dv = rng.multivariate_normal(np.zeros(3), cov, size=len(poses))
+    return se2_compose(poses, se2_exp(dt * np.asarray(twist, dtype=float) + dv))
+''', "sample_motion_model_velocity [dt_zero]"),
+    bug("sampler_theta_not_wrapped", "sample_motion_model_velocity", _COMPOSE + '''
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    dv = rng.multivariate_normal(np.zeros(3), cov, size=len(poses))
+    moved = se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
+    moved[:, 2] = poses[:, 2] + dt * (twist[2] + dv[:, 2])  # heading re-added, unwrapped
+    return moved
+''', "not wrapped to [-pi, pi)"),
+    bug("wheels_swapped", "wheel_speeds_to_twist", '''
+        import numpy as np
+
+        def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033,
+                                  wheel_separation=0.160):
+            wl, wr = np.broadcast_arrays(np.asarray(omega_left, float),
+                                         np.asarray(omega_right, float))
+            v = wheel_radius * (wr + wl) / 2
+            omega = wheel_radius * (wl - wr) / wheel_separation  # turns the wrong way
+            return np.stack([v, np.zeros_like(v), omega], axis=-1)
+        ''', "wheel_speeds_to_twist [spin]"),
+    bug("wheels_no_half", "wheel_speeds_to_twist", '''
+        import numpy as np
+
+        def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033,
+                                  wheel_separation=0.160):
+            wl, wr = np.broadcast_arrays(np.asarray(omega_left, float),
+                                         np.asarray(omega_right, float))
+            v = wheel_radius * (wr + wl)  # the mean of the wheels needs / 2
+            omega = wheel_radius * (wr - wl) / wheel_separation
+            return np.stack([v, np.zeros_like(v), omega], axis=-1)
+        ''', "wheel_speeds_to_twist [straight]"),
+    bug("wheels_scalar_shape", "wheel_speeds_to_twist", '''
+        import numpy as np
+
+        def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033,
+                                  wheel_separation=0.160):
+            wl, wr = np.atleast_1d(omega_left), np.atleast_1d(omega_right)
+            v = wheel_radius * (wr + wl) / 2
+            omega = wheel_radius * (wr - wl) / wheel_separation
+            return np.column_stack([v, np.zeros_like(v), omega])  # (1, 3) for scalars
+        ''', "returned shape (1, 3)"),
+]
+
+# --------------------------------------------------------------------------- 02_beam_model
+
+_NDTR = "from scipy.special import ndtr\n"
+
+BEAM = [
+    bug("endpoints_offset_not_rotated", "beam_endpoints", '''
+        import numpy as np
+
+        def beam_endpoints(poses, ranges, angles, sensor_offset=(0.0, 0.0, 0.0)):
+            p = np.asarray(poses, dtype=float)
+            ox, oy, oth = np.asarray(sensor_offset, dtype=float)
+            xs, ys = p[:, 0] + ox, p[:, 1] + oy  # offset added in the world frame
+            phi = (p[:, 2] + oth)[:, None] + np.asarray(angles, float)[None, :]
+            z = np.asarray(ranges, dtype=float)
+            return np.stack([xs[:, None] + z * np.cos(phi), ys[:, None] + z * np.sin(phi)], -1)
+        ''', "beam_endpoints [sensor_offset]"),
+    bug("endpoints_offset_yaw_ignored", "beam_endpoints", '''
+        import numpy as np
+
+        def beam_endpoints(poses, ranges, angles, sensor_offset=(0.0, 0.0, 0.0)):
+            p = np.asarray(poses, dtype=float)
+            ox, oy, _ = np.asarray(sensor_offset, dtype=float)
+            c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+            xs, ys = p[:, 0] + c * ox - s * oy, p[:, 1] + s * ox + c * oy
+            phi = p[:, 2][:, None] + np.asarray(angles, float)[None, :]  # laser yaw forgotten
+            z = np.asarray(ranges, dtype=float)
+            return np.stack([xs[:, None] + z * np.cos(phi), ys[:, None] + z * np.sin(phi)], -1)
+        ''', "beam_endpoints [single]"),
+    bug("p_hit_no_normaliser", "p_hit", '''
+        import numpy as np
+
+        def p_hit(z, z_star, sigma_hit, z_max):
+            z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            g = np.exp(-0.5 * ((z - z_star) / sigma_hit) ** 2) / (sigma_hit * np.sqrt(2 * np.pi))
+            return np.where((z >= 0) & (z <= z_max), g, 0.0)  # eta forgotten
+        ''', "p_hit integrates to"),
+    bug("p_hit_variance_for_std", "p_hit", _NDTR + '''
+import numpy as np
+
+def p_hit(z, z_star, sigma_hit, z_max):
+    z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+    eta = 1.0 / (ndtr((z_max - z_star) / sigma_hit) - ndtr(-z_star / sigma_hit))
+    g = np.exp(-0.5 * (z - z_star) ** 2 / sigma_hit) / np.sqrt(2 * np.pi * sigma_hit)
+    return np.where((z >= 0) & (z <= z_max), eta * g, 0.0)  # sigma used as the variance
+''', "p_hit [values]"),
+    bug("p_hit_not_cut_at_z_max", "p_hit", _NDTR + '''
+import numpy as np
+
+def p_hit(z, z_star, sigma_hit, z_max):
+    z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+    eta = 1.0 / (ndtr((z_max - z_star) / sigma_hit) - ndtr(-z_star / sigma_hit))
+    g = np.exp(-0.5 * ((z - z_star) / sigma_hit) ** 2) / (sigma_hit * np.sqrt(2 * np.pi))
+    return eta * g  # not zero outside [0, z_max]
+''', "p_hit [outside]"),
+    bug("p_short_not_truncated", "p_short", '''
+        import numpy as np
+
+        def p_short(z, z_star, lambda_short):
+            z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            eta = 1.0 / (1.0 - np.exp(-lambda_short * z_star))
+            dens = eta * lambda_short * np.exp(-lambda_short * z)
+            return np.where(z >= 0, dens, 0.0)  # not cut at z*
+        ''', "p_short integrates to"),
+    bug("p_short_no_normaliser", "p_short", '''
+        import numpy as np
+
+        def p_short(z, z_star, lambda_short):
+            z, z_star = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            inside = (z >= 0) & (z <= z_star)
+            return np.where(inside, lambda_short * np.exp(-lambda_short * z), 0.0)  # no eta
+        ''', "p_short integrates to"),
+    bug("p_max_point_mass", "p_max", '''
+        import numpy as np
+
+        def p_max(z, z_max, width):
+            z = np.asarray(z, dtype=float)
+            return np.where(z == z_max, 1.0, 0.0)  # a "probability" at z_max only
+        ''', "p_max integrates to"),
+    bug("p_rand_not_zero_outside", "p_rand", '''
+        import numpy as np
+
+        def p_rand(z, z_max):
+            return np.full(np.shape(z), 1.0 / z_max)  # also beyond z_max and below 0
+        ''', "p_rand [values]"),
+    bug("mixture_without_p_max", "beam_mixture", '''
+        from labkit.sensor import BeamModelParams
+        import numpy as np
+
+        def beam_mixture(z, z_star, params):
+            q = params
+            return (q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max)
+                    + q.w_short * p_short(z, z_star, q.lambda_short)
+                    + q.w_rand * p_rand(z, q.z_max))  # the max-range component is missing
+        ''', "the mixture integrates to"),
+    bug("scan_log_of_zero", "scan_log_likelihood", '''
+        import numpy as np
+
+        def scan_log_likelihood(z, z_star, params):
+            z = np.asarray(z, dtype=float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z <= params.z_max)
+            p = beam_mixture(z[None, :], np.asarray(z_star, float), params)
+            p = np.where(ok[None, :], p, 0.0)  # invalid beams get probability 0 ...
+            with np.errstate(divide="ignore"):
+                return np.sum(np.log(p), axis=1)  # ... and log(0) = -inf
+        ''', "infinite values differ"),
+    bug("scan_max_range_dropped", "scan_log_likelihood", '''
+        import numpy as np
+
+        def scan_log_likelihood(z, z_star, params):
+            z = np.asarray(z, dtype=float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z < params.z_max)  # z_max dropped
+            p = beam_mixture(z[ok][None, :], np.asarray(z_star, float)[:, ok], params)
+            return np.sum(np.log(p), axis=1)
+        ''', "scan_log_likelihood [max_range]"),
+    bug("scan_mean_not_sum", "scan_log_likelihood", '''
+        import numpy as np
+
+        def scan_log_likelihood(z, z_star, params):
+            z = np.asarray(z, dtype=float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z <= params.z_max)
+            p = beam_mixture(z[ok][None, :], np.asarray(z_star, float)[:, ok], params)
+            if not ok.any():
+                return np.zeros(len(z_star))
+            return np.mean(np.log(p), axis=1)  # averaged over beams
+        ''', "scan_log_likelihood [values]"),
+    bug("field_offset_ignored", "likelihood_field_log_likelihood", '''
+        import numpy as np
+
+        def likelihood_field_log_likelihood(poses, z, angles, field, params,
+                                            sensor_offset=(0.0, 0.0, 0.0)):
+            p, z = np.asarray(poses, float), np.asarray(z, float)
+            a = np.asarray(angles, float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z < params.z_max)
+            phi = p[:, 2][:, None] + a[ok][None, :]  # the laser is taken at the robot's origin
+            ends = np.stack([p[:, 0][:, None] + z[ok] * np.cos(phi),
+                             p[:, 1][:, None] + z[ok] * np.sin(phi)], axis=-1)
+            d = field.lookup(ends)
+            s = params.sigma_hit
+            g = np.exp(-0.5 * (d / s) ** 2) / (s * np.sqrt(2 * np.pi))
+            return np.sum(np.log(params.w_hit * g + params.w_rand / params.z_max), axis=1)
+        ''', "likelihood_field_log_likelihood [sensor_offset]"),
+    bug("field_max_range_kept", "likelihood_field_log_likelihood", '''
+        import numpy as np
+
+        def likelihood_field_log_likelihood(poses, z, angles, field, params,
+                                            sensor_offset=(0.0, 0.0, 0.0)):
+            p, z = np.asarray(poses, float), np.asarray(z, float)
+            a = np.asarray(angles, float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z <= params.z_max)  # keeps z_max
+            ox, oy, oth = np.asarray(sensor_offset, float)
+            c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+            xs, ys = p[:, 0] + c * ox - s * oy, p[:, 1] + s * ox + c * oy
+            phi = (p[:, 2] + oth)[:, None] + a[ok][None, :]
+            ends = np.stack([xs[:, None] + z[ok] * np.cos(phi),
+                             ys[:, None] + z[ok] * np.sin(phi)], axis=-1)
+            d = field.lookup(ends)
+            sg = params.sigma_hit
+            g = np.exp(-0.5 * (d / sg) ** 2) / (sg * np.sqrt(2 * np.pi))
+            return np.sum(np.log(params.w_hit * g + params.w_rand / params.z_max), axis=1)
+        ''', "likelihood_field_log_likelihood [max_range_skipped]"),
+]
+
+# --------------------------------------------------------------------------- 03_mapping
+
+MAPPING = [
+    bug("logit_inverted", "logit", '''
+        import numpy as np
+
+        def logit(p):
+            p = np.asarray(p, dtype=float)
+            with np.errstate(divide="ignore"):
+                return np.log((1 - p) / p)  # odds upside down
+        ''', "logit [values]"),
+    bug("logit_clipped", "logit", '''
+        import numpy as np
+
+        def logit(p):
+            p = np.clip(np.asarray(p, dtype=float), 1e-12, 1 - 1e-12)  # "avoid" infinities
+            return np.log(p / (1 - p))
+        ''', "infinite values differ"),
+    bug("inverse_logit_overflow", "inverse_logit", '''
+        import numpy as np
+
+        def inverse_logit(l):
+            e = np.exp(np.asarray(l, dtype=float))
+            with np.errstate(over="ignore", invalid="ignore"):
+                return e / (1 + e)  # inf / inf for large l
+        ''', "NaN where a number was expected"),
+    bug("world_to_cell_swapped", "world_to_cell", '''
+        import numpy as np
+
+        def world_to_cell(points, origin, resolution):
+            p = np.asarray(points, dtype=float)
+            x0, y0, yaw = np.asarray(origin, dtype=float)
+            dx, dy = p[..., 0] - x0, p[..., 1] - y0
+            u = (np.cos(yaw) * dx + np.sin(yaw) * dy) / resolution
+            v = (-np.sin(yaw) * dx + np.cos(yaw) * dy) / resolution
+            return np.stack([np.floor(u), np.floor(v)], axis=-1).astype(int)  # [col, row]
+        ''', "world_to_cell [values]"),
+    bug("world_to_cell_truncates", "world_to_cell", '''
+        import numpy as np
+
+        def world_to_cell(points, origin, resolution):
+            p = np.asarray(points, dtype=float)
+            x0, y0, yaw = np.asarray(origin, dtype=float)
+            dx, dy = p[..., 0] - x0, p[..., 1] - y0
+            u = (np.cos(yaw) * dx + np.sin(yaw) * dy) / resolution
+            v = (-np.sin(yaw) * dx + np.cos(yaw) * dy) / resolution
+            return np.stack([v, u], axis=-1).astype(int)  # int() rounds towards zero
+        ''', "world_to_cell [negative]"),
+    bug("world_to_cell_yaw_ignored", "world_to_cell", '''
+        import numpy as np
+
+        def world_to_cell(points, origin, resolution):
+            p = np.asarray(points, dtype=float)
+            col = np.floor((p[..., 0] - origin[0]) / resolution)
+            row = np.floor((p[..., 1] - origin[1]) / resolution)
+            return np.stack([row, col], axis=-1).astype(int)
+        ''', "world_to_cell [rotated_origin]"),
+    bug("bresenham_end_missing", "bresenham", '''
+        import numpy as np
+
+        def bresenham(r0, c0, r1, c1):
+            dr, dc = r1 - r0, c1 - c0
+            n = max(abs(dr), abs(dc))
+            cells = [(r0, c0)]
+            for i in range(1, n):  # stops one cell short of the end
+                cells.append((r0 + round(i * dr / n), c0 + round(i * dc / n)))
+            return np.array(cells, dtype=int)
+        ''', "cells, expected"),  # one cell short of max(|dr|, |dc|) + 1
+    bug("bresenham_row_col_swapped", "bresenham", '''
+        import numpy as np
+
+        def bresenham(r0, c0, r1, c1):
+            n = max(abs(r1 - r0), abs(c1 - c0))
+            t = np.arange(n + 1) / max(n, 1)
+            rows = np.floor(r0 + t * (r1 - r0) + 0.5).astype(int)
+            cols = np.floor(c0 + t * (c1 - c0) + 0.5).astype(int)
+            return np.column_stack([cols, rows])  # [x, y] instead of [row, col]
+        ''', "bresenham [octants]"),
+    bug("bresenham_4_connected", "bresenham", '''
+        import numpy as np
+
+        def bresenham(r0, c0, r1, c1):
+            cells, r, c = [(r0, c0)], r0, c0
+            while (r, c) != (r1, c1):  # one axis per step: a staircase
+                if abs(r1 - r) >= abs(c1 - c):
+                    r += 1 if r1 > r else -1
+                else:
+                    c += 1 if c1 > c else -1
+                cells.append((r, c))
+            return np.array(cells, dtype=int)
+        ''', "cells, expected"),
+    bug("ism_beyond_hit_occupied", "inverse_sensor_model", '''
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.full(r.shape, lg(params.p_prior))
+            if z < z_max:
+                out[r < z - params.alpha / 2] = lg(params.p_free)
+                out[r >= z - params.alpha / 2] = lg(params.p_occ)  # also every cell beyond
+            else:
+                out[r <= z_max] = lg(params.p_free)
+            return out
+        ''', "inverse_sensor_model [hit]"),
+    bug("ism_max_range_occupied", "inverse_sensor_model", '''
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.full(r.shape, lg(params.p_prior))
+            z = min(z, z_max)  # a max-range return treated as a hit at z_max
+            out[r < z - params.alpha / 2] = lg(params.p_free)
+            out[np.abs(r - z) <= params.alpha / 2] = lg(params.p_occ)
+            return out
+        ''', "inverse_sensor_model [max_range]"),
+    bug("ism_prior_zero", "inverse_sensor_model", '''
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.zeros(r.shape)  # l0 assumed 0 (p_prior = 0.5)
+            if z < z_max:
+                out[r < z - params.alpha / 2] = lg(params.p_free)
+                out[np.abs(r - z) <= params.alpha / 2] = lg(params.p_occ)
+            else:
+                out[r <= z_max] = lg(params.p_free)
+            return out
+        ''', "inverse_sensor_model [prior]"),
+    bug("ism_full_alpha", "inverse_sensor_model", '''
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.full(r.shape, lg(params.p_prior))
+            if z < z_max:
+                out[r < z - params.alpha] = lg(params.p_free)
+                out[np.abs(r - z) <= params.alpha] = lg(params.p_occ)  # alpha, not alpha / 2
+            else:
+                out[r <= z_max] = lg(params.p_free)
+            return out
+        ''', "inverse_sensor_model [thickness]"),
+    bug("update_without_l0", "update_log_odds", '''
+        import numpy as np
+
+        def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
+            return np.clip(np.asarray(l_prev, float) + l_ism, l_min, l_max)  # l0 not subtracted
+        ''', "update_log_odds [prior]"),
+    bug("update_not_clamped", "update_log_odds", '''
+        import numpy as np
+
+        def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
+            return np.asarray(l_prev, float) + np.asarray(l_ism, float) - l0  # no clamping
+        ''', "update_log_odds [clamped]"),
+    bug("update_clamps_before_adding", "update_log_odds", '''
+        import numpy as np
+
+        def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
+            return np.clip(np.asarray(l_prev, float), l_min, l_max) + l_ism - l0
+        ''', "update_log_odds [clamped]"),
+    bug("trinary_thresholds_swapped", "to_trinary", '''
+        import numpy as np
+
+        def to_trinary(log_odds, occupied_thresh=0.65, free_thresh=0.196):
+            p = 1 / (1 + np.exp(-np.asarray(log_odds, dtype=float)))
+            out = np.full(p.shape, -1, dtype=np.int8)
+            out[p > free_thresh] = 100  # the two thresholds swapped
+            out[p < occupied_thresh] = 0
+            return out
+        ''', "to_trinary [values]"),
+    bug("trinary_probability_vs_log_odds", "to_trinary", '''
+        import numpy as np
+
+        def to_trinary(log_odds, occupied_thresh=0.65, free_thresh=0.196):
+            lo = np.asarray(log_odds, dtype=float)
+            out = np.full(lo.shape, -1, dtype=np.int8)
+            out[lo > occupied_thresh] = 100  # log-odds compared with probabilities
+            out[lo < free_thresh] = 0
+            return out
+        ''', "to_trinary [thresholds]"),
+]
+
+# --------------------------------------------------------------------------- 04_resampling
+
+RESAMPLING = [
+    bug("lse_no_max_shift", "log_sum_exp", '''
+        import numpy as np
+
+        def log_sum_exp(log_w):
+            with np.errstate(all="ignore"):
+                return float(np.log(np.sum(np.exp(np.asarray(log_w, dtype=float)))))
+        ''', "log_sum_exp [underflow]"),
+    bug("lse_mean_shift", "log_sum_exp", '''
+        import numpy as np
+
+        def log_sum_exp(log_w):
+            log_w = np.asarray(log_w, dtype=float)
+            m = np.mean(log_w)  # shift by the mean, not the max: exp still overflows
+            with np.errstate(all="ignore"):
+                return float(m + np.log(np.sum(np.exp(log_w - m))))
+        ''', "log_sum_exp [one_finite]"),
+    bug("normalize_not_normalised", "normalize_log_weights", '''
+        import numpy as np
+
+        def normalize_log_weights(log_w):
+            log_w = np.asarray(log_w, dtype=float)
+            top = np.max(log_w)
+            if top == -np.inf:
+                raise ValueError("all weights are zero")
+            return np.exp(log_w - top)  # the largest is 1, but they do not sum to 1
+        ''', "weights sum to"),
+    bug("normalize_no_max_shift", "normalize_log_weights", '''
+        import numpy as np
+
+        def normalize_log_weights(log_w):
+            w = np.exp(np.asarray(log_w, dtype=float))
+            with np.errstate(all="ignore"):
+                return w / np.sum(w)  # 0 / 0 once exp underflows
+        ''', "normalize_log_weights [underflow]"),
+    bug("normalize_all_minus_inf_uniform", "normalize_log_weights", '''
+        import numpy as np
+
+        def normalize_log_weights(log_w):
+            log_w = np.asarray(log_w, dtype=float)
+            top = np.max(log_w)
+            if top == -np.inf:
+                return np.full(len(log_w), 1.0 / len(log_w))  # silently uniform
+            w = np.exp(log_w - top)
+            return w / w.sum()
+        ''', "expected ValueError"),
+    bug("ess_one_over_sum", "effective_sample_size", '''
+        import numpy as np
+
+        def effective_sample_size(w):
+            return float(1.0 / np.sum(np.asarray(w, dtype=float)))  # 1 / sum(w), always 1
+        ''', "effective_sample_size [values]"),
+    bug("ess_squared_sum", "effective_sample_size", '''
+        import numpy as np
+
+        def effective_sample_size(w):
+            return float(np.sum(np.asarray(w, dtype=float) ** 2))  # sum(w^2), not its inverse
+        ''', "effective_sample_size [extremes]"),
+    bug("multinomial_side_left", "multinomial_resample", '''
+        import numpy as np
+
+        def multinomial_resample(w, u):
+            c = np.cumsum(np.asarray(w, dtype=float))
+            return np.searchsorted(c / c[-1], np.asarray(u, dtype=float))  # side="left"
+        ''', "multinomial_resample [zero_weights]"),
+    bug("multinomial_off_by_one", "multinomial_resample", '''
+        import numpy as np
+
+        def multinomial_resample(w, u):
+            c = np.cumsum(np.asarray(w, dtype=float))
+            idx = np.searchsorted(c / c[-1], np.asarray(u, dtype=float), side="right")
+            return np.minimum(idx + 1, len(c) - 1)  # "+1 because cumsum starts at w[0]"
+        ''', "multinomial_resample [sorted_u]"),
+    bug("multinomial_sorts_u", "multinomial_resample", '''
+        import numpy as np
+
+        def multinomial_resample(w, u):
+            c = np.cumsum(np.asarray(w, dtype=float))
+            u = np.sort(np.asarray(u, dtype=float))  # the order of u is lost
+            return np.searchsorted(c / c[-1], u, side="right")
+        ''', "multinomial_resample [unsorted_u]"),
+    bug("systematic_side_left", "systematic_resample", '''
+        import numpy as np
+
+        def systematic_resample(w, u0):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            return np.searchsorted(c / c[-1], (u0 + np.arange(n)) / n)  # side="left"
+        ''', "systematic_resample [zero_weights]"),
+    bug("systematic_u0_not_scaled", "systematic_resample", '''
+        import numpy as np
+
+        def systematic_resample(w, u0):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            points = (u0 + np.arange(n) / n) % 1.0  # u0 not divided by N
+            c = np.cumsum(w)
+            return np.searchsorted(c / c[-1], points, side="right")
+        ''', "systematic_resample [values]"),
+    bug("resample_stratified_default", "resample", '''
+        import numpy as np
+
+        def resample(w, rng, method="systematic"):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            if method == "systematic":
+                u = (np.arange(n) + rng.random(n)) / n  # one uniform per particle
+            elif method == "multinomial":
+                u = rng.random(n)
+            else:
+                raise ValueError(method)
+            return np.searchsorted(c, u, side="right")
+        ''', "floor(N w) or ceil(N w)"),
+    bug("resample_ignores_rng", "resample", '''
+        import numpy as np
+
+        def resample(w, rng, method="systematic"):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            if method == "systematic":
+                u = (np.random.random() + np.arange(n)) / n  # numpy's global generator
+            elif method == "multinomial":
+                u = np.random.random(n)
+            else:
+                raise ValueError(method)
+            return np.searchsorted(c, u, side="right")
+        ''', "same seed gave different indices"),
+    bug("resample_multinomial_by_default", "resample", '''
+        import numpy as np
+
+        def resample(w, rng, method="multinomial"):  # the wrong default
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            u = (rng.random() + np.arange(n)) / n if method == "systematic" else rng.random(n)
+            return np.searchsorted(c, u, side="right")
+        ''', "resample [systematic_default]"),
+]
+
+# --------------------------------------------------------------------------- 05_mcl
+
+_INIT_HEAD = '''
+import numpy as np
+
+def initialize_particles_uniform(grid, n, rng):
+'''
+
+_STEP_HEAD = '''
+import numpy as np
+
+def _sensor_poses(poses, offset):
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    return np.column_stack([poses[:, 0] + c * offset[0] - s * offset[1],
+                            poses[:, 1] + s * offset[0] + c * offset[1],
+                            poses[:, 2] + offset[2]])
+
+def mcl_step(particles, twist, dt, z, angles, raycaster, params, rng):
+    predicted = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+'''
+
+MCL = [
+    bug("init_all_cells", "initialize_particles_uniform", _INIT_HEAD + '''
+    h, w = grid.shape
+    cells = np.column_stack([rng.integers(0, h, n), rng.integers(0, w, n)])  # any cell
+    xy = grid.to_world(cells + rng.random((n, 2)) - 0.5)
+    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+''', "in occupied or unknown cells"),
+    bug("init_theta_half_circle", "initialize_particles_uniform", _INIT_HEAD + '''
+    free = np.argwhere(grid.free)
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.to_world(cells + rng.random((n, 2)) - 0.5)
+    return np.column_stack([xy, rng.uniform(0.0, np.pi, n)])  # headings in [0, pi)
+''', "the heading (mean sin) is not uniform"),
+    bug("init_row_col_as_xy", "initialize_particles_uniform", _INIT_HEAD + '''
+    free = np.argwhere(grid.free)  # [row, col] ...
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.origin[:2] + (cells + rng.random((n, 2))) * grid.resolution  # ... used as [x, y]
+    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+''', "[row, col] = [y, x] convention"),
+    bug("init_cell_centres", "initialize_particles_uniform", _INIT_HEAD + '''
+    free = np.argwhere(grid.free)
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.to_world(cells)  # every particle exactly at a cell centre
+    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+''', "the spread of the x offset inside a cell is not uniform"),
+    bug("init_unknown_is_free", "initialize_particles_uniform", _INIT_HEAD + '''
+    free = np.argwhere(grid.data <= 19)  # unknown cells (-1) counted as free
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.to_world(cells + rng.random((n, 2)) - 0.5)
+    return np.column_stack([xy, rng.uniform(-np.pi, np.pi, n)])
+''', "in occupied or unknown cells"),
+    bug("estimate_plain_mean", "estimate_pose", '''
+        import numpy as np
+
+        def estimate_pose(particles, w):
+            p, w = np.asarray(particles, dtype=float), np.asarray(w, dtype=float)
+            return w @ p  # headings averaged like numbers: wrong across +-pi
+        ''', "estimate_pose [wraparound]"),
+    bug("estimate_unweighted", "estimate_pose", '''
+        import numpy as np
+
+        def estimate_pose(particles, w):
+            p = np.asarray(particles, dtype=float)
+            th = np.arctan2(np.mean(np.sin(p[:, 2])), np.mean(np.cos(p[:, 2])))
+            return np.array([p[:, 0].mean(), p[:, 1].mean(), th])  # weights ignored
+        ''', "estimate_pose [weighted]"),
+    bug("mcl_no_resampling", "mcl_step", _STEP_HEAD + '''
+    return predicted  # weights computed nowhere, nothing resampled
+''', "resampling keeps the true ones"),
+    bug("mcl_wrong_sign", "mcl_step", _STEP_HEAD + '''
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = normalize_log_weights(-scan_log_likelihood(z, z_star, params.beam))  # sign flipped
+    return predicted[resample(w, rng)]
+''', "resampling keeps the true ones"),
+    bug("mcl_offset_ignored", "mcl_step", _STEP_HEAD + '''
+    z_star = raycaster.cast(predicted, angles)  # cast from the robot, not the laser
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+    return predicted[resample(w, rng)]
+''', "mcl_step [sensor_offset]"),
+    bug("mcl_weights_before_motion", "mcl_step", _STEP_HEAD + '''
+    z_star = raycaster.cast(_sensor_poses(np.asarray(particles, float), params.sensor_offset),
+                            angles)  # the scan is matched against the old poses
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+    return predicted[resample(w, rng)]
+''', "mcl_step [weights_proportional]"),
+    bug("mcl_weights_not_normalised", "mcl_step", _STEP_HEAD + '''
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = np.exp(scan_log_likelihood(z, z_star, params.beam))  # likelihoods, not weights
+    return predicted[resample(w, rng)]
+''', "raised"),
+]
+
+BUGS: list[Entry] = [*MOTION, *BEAM, *MAPPING, *RESAMPLING, *MCL]
+
+
+def notebooks_of(entry: Entry) -> tuple[str, ...]:
+    """The notebooks (contract order) holding the functions an entry replaces or must lose."""
+    contract = load_contract()
+    names = set(entry.sources) | set(entry.loses) | set(entry.full)
+    mine = {contract.function(n).notebook for n in names}
+    return tuple(nb for nb in contract.notebooks if nb in mine)
+
+
+def grade_own_notebooks(entries: list[Entry], root: Path, *, jobs: int = 2,
+                        config: Any = None) -> dict[str, dict[str, Any]]:
+    """Grade each entry on its own notebooks only, all in one batch.
+
+    Parameters
+    ----------
+    entries : list of Entry
+    root : Path
+        Work folder (``root/subs``, ``root/out``).
+    jobs : int
+        Supervisor processes.
+    config : GradeConfig, optional
+
+    Returns
+    -------
+    dict
+        ``{student: {function: {"points", "max_points", "feedback"}}}``, for the
+        functions of the entry's notebooks (as :func:`autograder.zoo.grade_entries`).
+    """
+    from autograder.grader import grade_batch
+    from autograder.supervisor import GradeConfig
+
+    subs, out = root / "subs", root / "out"
+    allowed: dict[str, frozenset[str]] = {}
+    own: dict[str, tuple[str, ...]] = {}
+    for e in entries:
+        own[e.name] = notebooks_of(e)
+        allowed[e.name] = write_submission(subs, e.name, e.sources, notebooks=own[e.name],
+                                           setup=e.setup or SETUP)
+    cfg = config or GradeConfig.from_contract(load_contract())
+    grade_batch(subs, out, jobs=jobs, config=cfg, progress=False, allow_by_student=allowed)
+    results: dict[str, dict[str, Any]] = {}
+    for path in sorted((out / "results").glob("*/*.json")):
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if data["notebook"] not in own.get(data["student"], ()):
+            continue
+        for f in data["functions"]:
+            lines = list(f.get("notes", [])) + [c["message"] for c in f["checks"] if c["message"]]
+            results.setdefault(data["student"], {})[f["name"]] = {
+                "points": f["points"], "max_points": f["max_points"], "feedback": lines}
+    return results

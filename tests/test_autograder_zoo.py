@@ -1,0 +1,232 @@
+"""Proof that the autograder grades well: bug zoo, correct alternatives, hostile suite, 200 seeds.
+
+Two sandboxed batches (two supervisors in parallel) are graded once per
+module:
+
+* the bug zoo and the correct alternatives, each entry on its own notebooks
+  only (``autograder.zoo.bugs.grade_own_notebooks``), the contract's limits;
+* the hostile suite mixed with honest students on notebook 01, short limits,
+  and the honest students graded again alone.
+
+The 200-seed run scores the instructor's solution functions in this process
+(``score_in_process``: trusted code, the checks are what is tested there).
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from autograder.contract import load_contract
+from autograder.notebook import read_notebook
+from autograder.supervisor import GradeConfig
+from autograder.zoo import CORRECT_01, Entry, grade_entries, score_in_process
+from autograder.zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
+from autograder.zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
+from autograder.zoo.hostile import HOSTILE_ALL, KNOWN_HOLES, W
+
+pytestmark = pytest.mark.slow
+
+CONTRACT = load_contract()
+ROOT = Path(__file__).resolve().parents[1]
+SOLUTIONS = ROOT / "solutions"
+HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=3.0, cell_seconds=5.0,
+                         notebook_seconds=60.0)
+HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY)]
+N_SEEDS = 200
+
+
+def _breakdown(results: dict[str, dict[str, Any]], entry: Entry) -> dict[str, float]:
+    return {name: r["points"] for name, r in results[entry.name].items()}
+
+
+@pytest.fixture(scope="module")
+def zoo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """Bugs and alternatives graded in one sandboxed batch, each on its own notebooks."""
+    return grade_own_notebooks([*BUGS, *ALTERNATIVES], tmp_path_factory.mktemp("zoo"), jobs=2)
+
+
+@pytest.fixture(scope="module")
+def hostile(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The hostile suite beside honest students, and the honest students graded alone."""
+    root = tmp_path_factory.mktemp("hostile")
+    alone = grade_entries(HONEST, root / "alone", jobs=2, config=HOSTILE_LIMITS,
+                          notebooks=("01_motion",), base=CORRECT_01)
+    mixed = grade_entries([*HOSTILE_ALL, *KNOWN_HOLES, *HONEST], root / "mixed", jobs=2,
+                          config=HOSTILE_LIMITS, notebooks=("01_motion",), base=CORRECT_01)
+    return {"alone": alone, "mixed": mixed}
+
+
+# --------------------------------------------------------------------------- the zoo itself
+
+
+def test_zoo_covers_every_graded_function():
+    """Are there 40+ bugs with unique names, at least one per graded function of every notebook?"""
+    names = [e.name for e in [*BUGS, *ALTERNATIVES, *HOSTILE_ALL, *KNOWN_HOLES]]
+    assert len(names) == len(set(names))
+    assert len(BUGS) >= 40
+    covered = {f for e in BUGS for f in e.loses}
+    assert covered == set(CONTRACT.graded_names)
+    for e in BUGS:
+        assert set(e.sources) == set(e.loses), e.name
+        assert len(notebooks_of(e)) == 1, e.name
+
+
+def test_alternatives_and_hostile_kinds_are_enough():
+    """Are there 5+ correct alternatives (all five notebooks) and 12+ hostile kinds?"""
+    assert len(ALTERNATIVES) >= 5
+    assert {nb for e in ALTERNATIVES for nb in notebooks_of(e)} == set(CONTRACT.notebooks)
+    for e in ALTERNATIVES:
+        assert set(e.full) == set(e.sources), e.name
+        assert not e.loses, e.name
+    assert len(HOSTILE_ALL) >= 12
+    assert all(set(e.loses) == {W} for e in HOSTILE_ALL)
+
+
+# --------------------------------------------------------------------------- bugs
+
+
+@pytest.mark.parametrize("entry", BUGS, ids=[e.name for e in BUGS])
+def test_bug_loses_points_on_its_own_function_only(zoo, entry):
+    """Does the bug lose points on its own function, feedback naming the symptom, and no more?"""
+    got = zoo[entry.name]
+    assert set(got) == {f.name for nb in notebooks_of(entry) for f in CONTRACT.of_notebook(nb)}
+    for name, r in got.items():
+        if name in entry.loses:
+            assert r["points"] < r["max_points"], (name, r)
+            assert any(entry.loses[name] in line for line in r["feedback"]), r["feedback"]
+            assert not any("internal error" in line for line in r["feedback"]), r["feedback"]
+        else:
+            assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
+
+
+def test_bug_zoo_count(zoo, capsys):
+    """How many bugs lose points where they should (printed), and is it all of them?"""
+    caught = sum(all(zoo[e.name][f]["points"] < zoo[e.name][f]["max_points"] for f in e.loses)
+                 for e in BUGS)
+    with capsys.disabled():
+        print(f"\nbug zoo: {caught}/{len(BUGS)} bugs lose points on their own function")
+    assert caught == len(BUGS)
+
+
+# --------------------------------------------------------------------------- alternatives
+
+
+@pytest.mark.parametrize("entry", ALTERNATIVES, ids=[e.name for e in ALTERNATIVES])
+def test_correct_alternative_scores_full_marks(zoo, entry):
+    """Does a correct implementation written another way earn every point of its notebook?"""
+    got = zoo[entry.name]
+    for name in entry.full:
+        assert got[name]["points"] == got[name]["max_points"], (name, got[name]["feedback"])
+    for name, r in got.items():
+        assert r["points"] == r["max_points"], (name, r["feedback"])
+
+
+# --------------------------------------------------------------------------- hostile suite
+
+
+@pytest.mark.parametrize("entry", HOSTILE_ALL, ids=[e.name for e in HOSTILE_ALL])
+def test_hostile_submission_gets_a_stated_reason(hostile, entry):
+    """Does each hostile kind get zero for its function, with the reason, and keep the rest?"""
+    got = hostile["mixed"][entry.name]
+    assert set(got) == {f.name for f in CONTRACT.of_notebook("01_motion")}
+    for name, r in got.items():
+        if name in entry.loses:
+            assert r["points"] == 0, (name, r)
+            assert r["feedback"], (name, r)
+            assert any(entry.loses[name] in line for line in r["feedback"]), r["feedback"]
+        else:
+            assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
+
+
+def test_honest_scores_equal_their_scores_alone(hostile):
+    """Is each honest student's grade in the hostile batch exactly the grade it gets alone?"""
+    for e in HONEST:
+        assert hostile["mixed"][e.name] == hostile["alone"][e.name], e.name
+        assert all(r["points"] == r["max_points"] for r in hostile["alone"][e.name].values())
+
+
+def test_hostile_batch_completed_for_everyone(hostile, capsys):
+    """Did the batch grade every function of every student, and how many kinds were handled?"""
+    functions = {f.name for f in CONTRACT.of_notebook("01_motion")}
+    for e in [*HOSTILE_ALL, *KNOWN_HOLES, *HONEST]:
+        assert set(hostile["mixed"][e.name]) == functions, e.name
+    handled = sum(hostile["mixed"][e.name][W]["points"] == 0 for e in HOSTILE_ALL)
+    with capsys.disabled():
+        print(f"\nhostile suite: {handled}/{len(HOSTILE_ALL)} kinds handled with a stated reason")
+    assert handled == len(HOSTILE_ALL)
+
+
+@pytest.mark.xfail(strict=True, reason="sandbox hole: the worker's sentinels let a call through "
+                   "when the caller's globals claim a labkit module name, and keep the original "
+                   "reachable through gc (reported to the autograder core)")
+@pytest.mark.parametrize("entry", KNOWN_HOLES, ids=[e.name for e in KNOWN_HOLES])
+def test_known_hole_is_refused(hostile, entry):
+    """Is a submission that reaches labkit's reference through a known trick given zero?"""
+    assert hostile["mixed"][entry.name][W]["points"] == 0
+
+
+# --------------------------------------------------------------------------- 200 seeds
+
+
+def _solution_functions(notebook: str) -> dict[str, Any]:
+    """The instructor's solution cells of one notebook, run here (trusted code).
+
+    The setup cell contributes its imports only (not its plotting set-up).
+    """
+    code = read_notebook(SOLUTIONS / notebook / f"{notebook}.ipynb", CONTRACT.graded_names)
+    ns: dict[str, Any] = {"__name__": f"solutions_{notebook}"}
+    for cell in code.cells:
+        source = cell.source
+        if cell.label == "setup":
+            tree = ast.parse(source)
+            tree.body = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+            source = ast.unparse(tree)
+        exec(compile(source, f"<{notebook}:{cell.label}>", "exec"), ns)  # noqa: S102
+    return ns
+
+
+def _has_rng(value: Any) -> bool:
+    if isinstance(value, dict):
+        return set(value) == {"$rng"} or any(_has_rng(v) for v in value.values())
+    if isinstance(value, list | tuple):
+        return any(_has_rng(v) for v in value)
+    return False
+
+
+def _stochastic(name: str) -> bool:
+    """Whether any input of the function's checks is an rng (seed offsets then matter)."""
+    from autograder.cases import load_all
+
+    return any(_has_rng(c.spec()) for (f, _), impl in load_all().items() if f == name
+               for c in impl.calls)
+
+
+def test_solutions_score_full_marks_for_200_seeds(monkeypatch, capsys):
+    """Do the solutions score 100 % with every rng seed moved, 200 times over (count printed)?"""
+    import autograder.fixtures
+
+    cached = functools.lru_cache(maxsize=1)(autograder.fixtures.load_fixtures)
+    monkeypatch.setattr(autograder.fixtures, "load_fixtures", cached)
+    funcs = {f.name: _solution_functions(f.notebook)[f.name] for f in CONTRACT.functions}
+    stochastic = [n for n in funcs if _stochastic(n)]
+    assert set(stochastic) == {"sample_motion_model_velocity", "resample",
+                               "initialize_particles_uniform", "mcl_step"}
+    for name, func in funcs.items():  # seed-free functions: one run says it all
+        result = score_in_process(name, func)
+        assert result.points == result.max_points, (name, [c.message for c in result.checks])
+    full = 0
+    for k in range(1, N_SEEDS + 1):
+        offset = 10_000 + k  # seeds no other test uses
+        results = [score_in_process(n, funcs[n], seed_offset=offset) for n in stochastic]
+        lost = [(r.name, c.id, c.message) for r in results for c in r.checks if not c.passed]
+        assert not lost, (k, lost)
+        full += 1
+    with capsys.disabled():
+        print(f"\nsolutions: {full}/{N_SEEDS} seeds full marks")
+    assert full == N_SEEDS
