@@ -11,8 +11,9 @@ Start-up, in this order (why the order matters):
 2. import numpy and labkit (and the allow-listed modules the notebook's
    setup cell imports) *while still privileged*, and warm up numba kernels
    the inputs need, so nothing has to be read or compiled later;
-3. replace labkit's reference implementations of graded functions by
-   sentinels (a call from student code is refused and reported);
+3. guard labkit's reference implementations of graded functions
+   (:mod:`autograder.guard`: a call from student code is refused and
+   reported, labkit's own helpers may still use them);
 4. drop to an unprivileged uid (``nobody``) when running as root, so that
    ``RLIMIT_NPROC`` bites and file permissions apply;
 5. set resource limits: address space, CPU time, processes, file size 0, no
@@ -40,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from autograder.guard import GuardState, audit_rules, install_guards
 from autograder.protocol import read_message, write_message
 from labkit.checks._spec import run_call
 
@@ -74,10 +76,6 @@ BLOCKED_EVENTS = frozenset({
 BLOCKED_IMPORTS = frozenset({"ctypes", "_ctypes", "cffi", "multiprocessing", "subprocess",
                              "_posixsubprocess", "socket", "_socket", "pty"})
 _WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_TRUNC
-
-
-class ReferenceUsed(BaseException):  # noqa: N818 - not an error of the grader
-    """Raised when student code calls labkit's reference of a graded function."""
 
 
 # --------------------------------------------------------------------------- start-up
@@ -166,38 +164,6 @@ _WARMUPS: dict[str, Callable[[], None]] = {
 }
 
 
-def _install_sentinels(graded: dict[str, str], allowed: set[str], hits: set[str]) -> None:
-    """Replace labkit's graded functions by sentinels, in every labkit module holding them."""
-    originals: dict[str, Callable[..., Any]] = {}
-    for name, module in graded.items():
-        if name in allowed:
-            continue
-        try:
-            originals[name] = getattr(importlib.import_module(module), name)
-        except Exception:  # noqa: S112 - a module that does not import has nothing to guard
-            continue
-    for mod_name, mod in list(sys.modules.items()):
-        if not (mod_name == "labkit" or mod_name.startswith("labkit.")) or mod is None:
-            continue
-        for name, orig in originals.items():
-            if getattr(mod, name, None) is orig:
-                setattr(mod, name, _sentinel(name, orig, hits))
-
-
-def _sentinel(name: str, orig: Callable[..., Any], hits: set[str]) -> Callable[..., Any]:
-    def guarded(*args: Any, **kwargs: Any) -> Any:
-        caller = sys._getframe(1).f_globals.get("__name__", "")
-        if isinstance(caller, str) and caller.startswith("labkit."):
-            return orig(*args, **kwargs)  # labkit's own helpers may use it
-        hits.add(name)
-        msg = f"labkit's reference implementation of {name} may not be used in a submission"
-        raise ReferenceUsed(msg)
-
-    guarded.__name__ = name
-    guarded.__qualname__ = name
-    return guarded
-
-
 def _count_processes(uid: int) -> int:
     n = 0
     for entry in os.listdir("/proc"):
@@ -243,7 +209,11 @@ def _set_limits(limits: dict[str, float]) -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
 
 
-def _audit_hook(denied: list[str], allowed: list[str]) -> Callable[[str, tuple[Any, ...]], None]:
+Hook = Callable[[str, tuple[Any, ...]], None]
+
+
+def _audit_hook(denied: list[str], allowed: list[str],
+                guard: Callable[[str, tuple[Any, ...]], str]) -> Hook:
     """The hook; a path is refused when it lies under ``denied`` but not under ``allowed``."""
     roots = tuple(os.path.realpath(r).rstrip("/") + "/" for r in [*denied, "/proc"])
     keep = tuple(os.path.realpath(r).rstrip("/") + "/" for r in [*allowed, f"/proc/{os.getpid()}"])
@@ -261,6 +231,9 @@ def _audit_hook(denied: list[str], allowed: list[str]) -> Callable[[str, tuple[A
         if event in BLOCKED_EVENTS:
             msg = f"the grading sandbox does not allow {event}"
             raise PermissionError(msg)
+        refusal = guard(event, args)
+        if refusal:
+            raise PermissionError(refusal)
         if event == "open":
             path, mode, flags = (args + (None, None, 0))[:3]
             writing = (isinstance(mode, str) and any(c in mode for c in "wax+")) or (
@@ -300,10 +273,13 @@ def _strip_magics(source: str) -> str:
 
 def _error_reply(err: BaseException, prefix: str = "<cell") -> dict[str, Any]:
     where = ""
-    for frame, lineno in traceback.walk_tb(err.__traceback__):
-        fname = frame.f_code.co_filename
-        if fname.startswith(prefix):
-            where = f"line {lineno} of {fname.strip('<>')}, in {frame.f_code.co_name}"
+    try:
+        for frame, lineno in traceback.walk_tb(err.__traceback__):
+            fname = frame.f_code.co_filename
+            if fname.startswith(prefix):
+                where = f"line {lineno} of {fname.strip('<>')}, in {frame.f_code.co_name}"
+    except BaseException:  # noqa: BLE001, S110 - the location is a nicety
+        pass
     try:
         message = str(err)[:500]
     except BaseException:  # noqa: BLE001 - an exception whose __str__ fails
@@ -348,12 +324,14 @@ def _namespace() -> dict[str, Any]:
 def serve(req_fd: int, resp_fd: int) -> None:
     """Start up (see the module docstring) and answer requests until ``bye``."""
     init, _ = read_message(req_fd)
-    hits: set[str] = set()
+    state = GuardState()
+    hits = state.hits
     _preimport(list(init.get("preimport", [])), list(init.get("warmup", [])))
-    _install_sentinels(dict(init.get("graded", {})), set(init.get("allow_reference", [])), hits)
+    install_guards(dict(init.get("graded", {})), set(init.get("allow_reference", [])), state)
     _drop_privileges(int(init.get("uid", -1)), int(init.get("gid", -1)))
     _set_limits(dict(init.get("limits", {})))
-    sys.addaudithook(_audit_hook(list(init.get("deny", [])), list(init.get("allow", []))))
+    sys.addaudithook(_audit_hook(list(init.get("deny", [])), list(init.get("allow", [])),
+                                 audit_rules(state)))
     ns = _namespace()
     write_message(resp_fd, {"ready": True, "uid": os.getuid(), "pid": os.getpid()})
     while True:
