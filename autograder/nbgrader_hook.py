@@ -90,6 +90,9 @@ def _sentinels(contract: Contract, hits: set[str]) -> Iterator[None]:
             originals[f.name] = getattr(importlib.import_module(f.reference), f.name)
         except Exception:  # noqa: S112 - not importable: nothing to guard
             continue
+    from autograder.guard import labkit_code_objects
+
+    codes = labkit_code_objects()
     replaced: list[tuple[Any, str, Any]] = []
     for mod_name, mod in list(sys.modules.items()):
         if mod is None or not (mod_name == "labkit" or mod_name.startswith("labkit.")):
@@ -97,7 +100,7 @@ def _sentinels(contract: Contract, hits: set[str]) -> Iterator[None]:
         for name, orig in originals.items():
             if getattr(mod, name, None) is orig:
                 replaced.append((mod, name, orig))
-                setattr(mod, name, _guard(name, orig, hits))
+                setattr(mod, name, _guard(name, orig, hits, codes))
     try:
         yield
     finally:
@@ -105,10 +108,10 @@ def _sentinels(contract: Contract, hits: set[str]) -> Iterator[None]:
             setattr(mod, name, orig)
 
 
-def _guard(name: str, orig: Callable[..., Any], hits: set[str]) -> Callable[..., Any]:
+def _guard(name: str, orig: Callable[..., Any], hits: set[str],
+           codes: frozenset[Any]) -> Callable[..., Any]:
     def guarded(*args: Any, **kwargs: Any) -> Any:
-        caller = sys._getframe(1).f_globals.get("__name__", "")
-        if isinstance(caller, str) and caller.startswith("labkit."):
+        if sys._getframe(1).f_code in codes:  # labkit's own code may use it
             return orig(*args, **kwargs)
         hits.add(name)
         raise _ReferenceUsed(name)
