@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -202,6 +203,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("labkit: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # a bug of labkit's: one line, the traceback on request
+        if os.environ.get("LABKIT_DEBUG"):
+            raise
+        print(
+            f"labkit: internal error: {type(err).__name__}: {err} "
+            "(set LABKIT_DEBUG=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 3
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -224,7 +224,15 @@ def scan_fit(
 
 def _motion_kind(recording: Recording, motion: str) -> str:
     if motion == "auto":
-        return "odometry" if recording.odom is not None and len(recording.odom) > 1 else "velocity"
+        if recording.odom is not None and len(recording.odom) > 1:
+            return "odometry"
+        if recording.cmd is not None and len(recording.cmd) > 0:
+            return "velocity"
+        msg = (
+            f"{recording.source}: the recording has neither odometry nor commanded twists "
+            "(cmd_vel): nothing to predict the motion from (see --odom-topic, --cmd-topic)"
+        )
+        raise InputError(msg)
     if motion == "odometry" and (recording.odom is None or len(recording.odom) < 2):
         msg = f"{recording.source}: --motion odometry needs odometry, and the recording has none"
         raise InputError(msg)

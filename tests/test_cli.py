@@ -114,3 +114,43 @@ def test_datasets_info_unknown_name():
     """Does `labkit datasets info` of an unknown name exit 2 with one line?"""
     proc = _run("datasets", "info", "no_such_dataset")
     _assert_one_line_error(proc, "no_such_dataset")
+
+
+def test_truncated_map_image_is_one_line(tmp_path: Path, good_bag: Path):
+    """Does a truncated pgm give one line (no OpenCV log line) naming the image and exit 2?"""
+    from labkit.datasets import dataset_path
+
+    yaml = dataset_path("arena_map")
+    (tmp_path / yaml.name).write_text(yaml.read_text())
+    pgm = yaml.with_suffix(".pgm")
+    (tmp_path / pgm.name).write_bytes(pgm.read_bytes()[:100])
+    proc = _run(
+        "demo",
+        "localize",
+        "--bag",
+        str(good_bag),
+        "--map",
+        str(tmp_path / yaml.name),
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+    )
+    _assert_one_line_error(proc, "arena_map.pgm")
+
+
+@pytest.mark.real_data
+def test_scan_only_bag_is_one_line(tmp_path: Path, shared_datasets: Path):
+    """Does a bag with only /scan (the odd-index Hokuyo bag) say what is missing and exit 2?"""
+    bag = shared_datasets / "odd-bags" / "laser_scan_matcher_demo.bag"
+    proc = _run(
+        "demo",
+        "localize",
+        "--bag",
+        str(bag),
+        "--map",
+        "arena_map",
+        "--out",
+        str(tmp_path / "o"),
+        "--no-progress",
+    )
+    _assert_one_line_error(proc, "neither odometry nor commanded twists")

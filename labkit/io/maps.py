@@ -422,7 +422,7 @@ def _read_image(meta: MapMetadata) -> NDArray[Any]:
         msg = f"{where} not found"
         raise MapFormatError(msg)
     try:
-        image = cv2.imread(str(meta.image_path), cv2.IMREAD_UNCHANGED)
+        image = _imread_quietly(meta.image_path)
     except cv2.error as err:
         msg = f"{where} cannot be read: {err}"
         raise MapFormatError(msg) from err
@@ -543,3 +543,19 @@ def _write_image(path: Path, pixels: NDArray[np.uint8]) -> None:
     except (OSError, cv2.error) as err:
         msg = f"cannot write map image {str(path)!r}: {err}"
         raise MapFormatError(msg) from err
+
+
+def _imread_quietly(path: Path) -> Any:
+    """``cv2.imread(path, IMREAD_UNCHANGED)`` without OpenCV's own log line on a bad file.
+
+    OpenCV logs decoding errors to stderr itself; labkit reports them once,
+    as a :class:`MapFormatError` naming the file, so its log is silenced for
+    the call and restored after.
+    """
+    log = cv2.utils.logging
+    level = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    finally:
+        log.setLogLevel(level)
