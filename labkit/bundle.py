@@ -211,6 +211,7 @@ def generate_notebooks(
     names: Sequence[str] | None = None,
     source: Path | str | None = None,
     db_url: str | None = None,
+    use_db: bool = True,
 ) -> list[Path]:
     """Generate the student notebooks with ``nbgrader generate_assignment``.
 
@@ -225,6 +226,9 @@ def generate_notebooks(
         Source folder (default ``solutions/``).
     db_url : str, optional
         Gradebook database (default: the one of ``nbgrader_config.py``).
+    use_db : bool
+        Record the assignments in the gradebook (nbgrader's default); False
+        runs nbgrader with ``--no-db``, which writes the same notebooks faster.
 
     Returns
     -------
@@ -245,6 +249,7 @@ def generate_notebooks(
             sys.executable, "-m", "nbgrader", "generate_assignment", name, "--force",
             f"--CourseDirectory.source_directory={src.resolve()}",
             f"--CourseDirectory.release_directory={release.resolve()}",
+            *([] if use_db else ["--no-db"]),
         ]  # fmt: skip
         run = subprocess.run(
             cmd, cwd=REPO, env=_nbgrader_env(db_url), capture_output=True, text=True, check=False

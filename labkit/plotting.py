@@ -209,7 +209,8 @@ def plot_particles(
 ) -> PathCollection:
     """Draw a particle cloud ``(N, 3)`` on a map, with optional truth and estimate.
 
-    Particles are dots (darker = heavier when ``weights`` ``(N,)`` is given),
+    Particles are dots (darker and larger = heavier when ``weights`` ``(N,)`` is
+    given; they are then drawn in order of weight, the heaviest on top),
     with short heading ticks when there are at most 400 of them; at most
     ``max_particles`` are drawn (evenly subsampled). Returns the scatter.
     """
@@ -219,10 +220,15 @@ def plot_particles(
     if grid is not None:
         plot_map(ax, grid)
     colors: Any = COLORS["particles"]
-    if weights is not None:
+    sizes: Any = 6.0
+    if weights is not None:  # heavier = darker and larger, drawn last (on top)
         w = as_vector(weights, "weights")[keep]
-        colors = mpl.colormaps["Blues"](0.35 + 0.65 * w / max(float(w.max()), 1e-300))
-    dots = ax.scatter(p[:, 0], p[:, 1], s=6, c=colors, linewidths=0, zorder=3, label="particles")
+        order = np.argsort(w, kind="stable")
+        p, rel = p[order], w[order] / max(float(w.max()), 1e-300)
+        colors = mpl.colormaps["Blues"](0.35 + 0.65 * rel)
+        sizes = 6.0 + 54.0 * rel
+    dots = ax.scatter(p[:, 0], p[:, 1], s=sizes, c=colors, linewidths=0, zorder=3,
+                      label="particles")  # fmt: skip
     if 0 < len(p) <= 400:
         tick = 0.15
         ends = p[:, :2] + tick * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
@@ -252,14 +258,26 @@ def plot_trajectories(
     title: str | None = None,
     arrows: bool = True,
 ) -> None:
-    """Draw labelled trajectories ``(T, 3)`` [m, m, rad], with a heading arrow at each end."""
+    """Draw labelled trajectories ``(T, 3)`` [m, m, rad], with a heading arrow at each end.
+
+    A label starting with a key of :data:`COLORS` ("truth", "odometry", ...)
+    gets that colour; the others get distinct unused ones. Line styles
+    alternate, so that trajectories lying on top of each other stay visible.
+    """
     if grid is not None:
         plot_map(ax, grid)
-    palette = list(COLORS.values())
+    named = {
+        n: COLORS[n.split()[0].lower()] for n in trajectories if n.split()[0].lower() in COLORS
+    }
+    spare = iter(
+        [c for c in [*COLORS.values(), "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+         if c not in named.values()]
+    )  # fmt: skip
+    styles = ["-", "--", "-.", ":"]
     for i, (name, traj) in enumerate(trajectories.items()):
         t = as_batch(traj, f"trajectories[{name!r}]", 3)
-        color = COLORS.get(name.split()[0].lower(), palette[i % len(palette)])
-        ax.plot(t[:, 0], t[:, 1], "-", color=color, label=name, lw=1.8)
+        color = named.get(name) or next(spare, "k")
+        ax.plot(t[:, 0], t[:, 1], styles[i % 4], color=color, label=name, lw=1.8)
         if arrows and len(t):
             plot_pose(ax, t[-1], color=color, length=0.12)
     if grid is None:
@@ -304,6 +322,15 @@ def _as_points(x: Any, name: str) -> FloatArray:
         msg = f"{name} must have shape (K, 2), got {arr.shape}"
         raise InputError(msg)
     return arr
+
+
+def _legend(ax: Axes, **kwargs: Any) -> None:
+    """Add a legend in which the (tiny) scatter dots are drawn at a readable size."""
+    legend = ax.legend(**kwargs)
+    for handle in legend.legend_handles:
+        if isinstance(handle, PathCollection):
+            handle.set_sizes([30.0])
+            handle.set_alpha(1.0)
 
 
 def plot_pose_errors(ax: Axes, times: Any, pos_err: Any, head_err: Any) -> Axes:
@@ -523,7 +550,7 @@ def fig_samples(
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(loc="best", markerscale=3)
+    _legend(ax, loc="best")
     if title is not None:
         ax.set_title(title)
     return fig
@@ -730,7 +757,7 @@ def fig_inverse_sensor_model(
 
     One panel per case (``log_odds`` maps a label to ``(M,)`` values over
     ``cell_ranges`` ``(M,)`` [m]), stacked with a shared range axis; the hit
-    band ``z +- alpha / 2`` and ``z_max`` are marked in every panel.
+    band ``z +- alpha / 2`` is marked where a case has occupied cells, ``z_max`` everywhere.
     """
     r = as_vector(cell_ranges, "cell_ranges")
     n = max(len(log_odds), 1)
@@ -738,13 +765,21 @@ def fig_inverse_sensor_model(
     for ax, (name, lo) in zip(axes, log_odds.items(), strict=False):
         values = as_vector(lo, f"log_odds[{name!r}]")
         ax.step(r, values, where="mid", color="tab:blue", lw=1.8)
-        ax.axvspan(z - alpha / 2, z + alpha / 2, color="0.85", label=f"z +- alpha/2 (z = {z} m)")
+        if np.any(values > 0):  # a hit: mark the occupied band (a max-range return has none)
+            ax.axvspan(
+                z - alpha / 2, z + alpha / 2, color="0.85", label=f"z +- alpha/2 (z = {z} m)"
+            )
         ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {z_max} m")
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_ylabel("log-odds")
         ax.set_title(name, loc="left", fontsize=10)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("range of the cell along the beam r [m]")
+    every = np.concatenate([np.zeros(1)] + [as_vector(v, "log_odds") for v in log_odds.values()])
+    low, high = min(float(every.min()), 0.0), max(float(every.max()), 0.0)
+    pad = 0.1 * max(high - low, 1e-3)
+    for ax in axes:
+        ax.set_ylim(low - pad, high + pad)  # the same scale in every panel
     for ax in axes[:-1]:
         ax.sharex(axes[-1])
         ax.tick_params(labelbottom=False)
@@ -892,7 +927,7 @@ def fig_particles(
     """One particle cloud on a map."""
     fig, (ax,) = new_figure(figsize=(6.0, 5.5))
     plot_particles(ax, grid, particles, weights, true_pose, estimate, title)
-    ax.legend(loc="upper right", markerscale=2)
+    _legend(ax, loc="upper right")
     return fig
 
 
@@ -932,7 +967,7 @@ def fig_particle_snapshots(
                        max_particles=1500)  # fmt: skip
         if pose is not None:
             _zoom(ax, pose, zoom)
-    axes[0].legend(loc="upper right", fontsize=7, markerscale=2)
+    _legend(axes[0], loc="upper right", fontsize=7)
     return fig
 
 

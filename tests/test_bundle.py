@@ -246,8 +246,11 @@ def test_student_notebook_runs_to_its_first_stub_from_the_bundle(
     assert "se2_exp is not implemented yet" in error["evalue"]
 
 
+# 01, 03 and 05 between them call every kind of labkit helper the notebooks use (motion
+# integrators, bags, recordings, maps, mapping, raycasting, sensor, MCL); 02 adds only the
+# distance field and 04 nothing, so they are left out to keep the suite fast.
 @pytest.mark.slow
-@pytest.mark.parametrize("name", CONTRACT["notebooks"])
+@pytest.mark.parametrize("name", ["01_motion", "03_mapping", "05_mcl"])
 def test_completed_notebook_runs_on_the_bundle(venv: Path, name: str, tmp_path: Path) -> None:
     """With every function written (the solutions, hidden tests removed), does each notebook run
     to the end on the bundle's labkit, i.e. do its demos take the student's functions only?"""

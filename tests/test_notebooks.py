@@ -110,7 +110,7 @@ def test_student_notebooks_contain_no_solution(name: str) -> None:
 def test_student_notebooks_are_in_sync_with_the_solutions(tmp_path: Path) -> None:
     """Does regenerating notebooks/ from solutions/ with nbgrader give the committed files?"""
     out = tmp_path / "release"
-    generate_notebooks(out, db_url=f"sqlite:///{tmp_path / 'gradebook.db'}")
+    generate_notebooks(out, use_db=False)
     stale = []
     for name in NAMES:
         fresh = json.loads((out / name / f"{name}.ipynb").read_text(encoding="utf-8"))

@@ -49,13 +49,16 @@ def test_plot_particles_draws_every_particle_position(grid: OccupancyGrid, rng) 
     dots = plotting.plot_particles(
         ax, grid, particles, w, true_pose=[0, 3, 0], estimate=[0.1, 3, 0]
     )
-    assert_allclose(dots.get_offsets(), particles[:, :2], atol=1e-12)
+    # drawn in order of weight, the heaviest last (on top), larger and darker
+    order = np.argsort(w, kind="stable")
+    assert_allclose(dots.get_offsets(), particles[order, :2], atol=1e-12)
+    assert np.argmax(dots.get_sizes()) == len(w) - 1
     labels = [line.get_label() for line in ax.get_lines()]
     assert "truth" in labels
     assert "estimate" in labels
     # heavier particles are darker: the colour of the heaviest has the lowest luminance
     rgba = dots.get_facecolors()
-    assert np.argmin(rgba[:, :3].sum(axis=1)) == np.argmax(w)
+    assert np.argmin(rgba[:, :3].sum(axis=1)) == len(w) - 1
 
 
 def test_plot_particles_subsamples_large_clouds(grid: OccupancyGrid, rng) -> None:
