@@ -301,6 +301,16 @@ def _as_int(value: Any, name: str) -> int:
 # --------------------------------------------------------------------------- sensor model
 
 
+def _log_odds(p: float) -> float:
+    """``log(p / (1 - p))`` of a probability strictly inside (0, 1).
+
+    The parameters' own arithmetic, kept apart from the graded :func:`logit`
+    so that the student bundle (where :func:`logit` is the student's to
+    write) can still build an :class:`InverseSensorModel`.
+    """
+    return math.log(p / (1.0 - p))
+
+
 @dataclass(frozen=True)
 class InverseSensorModel:
     """Parameters of the inverse range-sensor model (PR Table 9.2).
@@ -342,17 +352,17 @@ class InverseSensorModel:
     @property
     def l_occ(self) -> float:
         """Log-odds of an occupied cell, ``logit(p_occ)``."""
-        return float(logit(self.p_occ))
+        return _log_odds(self.p_occ)
 
     @property
     def l_free(self) -> float:
         """Log-odds of a free cell, ``logit(p_free)``."""
-        return float(logit(self.p_free))
+        return _log_odds(self.p_free)
 
     @property
     def l0(self) -> float:
         """Prior log-odds ``l_0 = logit(p_prior)``."""
-        return float(logit(self.p_prior))
+        return _log_odds(self.p_prior)
 
 
 _DEFAULT_ISM = InverseSensorModel()
