@@ -967,7 +967,7 @@ def fig_particle_snapshots(
                        max_particles=1500)  # fmt: skip
         if pose is not None:
             _zoom(ax, pose, zoom)
-    _legend(axes[0], loc="upper right", fontsize=7)
+    _legend(axes[len(frames) - 1], loc="upper right", fontsize=7)  # the last has all the marks
     return fig
 
 
