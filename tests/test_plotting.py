@@ -244,3 +244,23 @@ def test_plotting_does_not_use_pyplot() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["4", "False"]
+
+
+@pytest.mark.real_data
+def test_plot_map_and_particles_on_a_real_map(shared_datasets: Path, rng) -> None:
+    """On the real turtlebot3_world map, are the extent and the shades those of the grid?"""
+    from labkit.io.maps import load_map
+
+    grid = load_map(shared_datasets / "maps" / "turtlebot3_world" / "noetic" / "map.yaml")
+    fig, (ax,) = plotting.new_figure()
+    image = plotting.plot_map(ax, grid)
+    assert_allclose(image.get_extent(), grid.extent)
+    shade = np.asarray(image.get_array())
+    assert shade.shape == grid.shape
+    assert np.count_nonzero(shade == 0.0) == np.count_nonzero(grid.data == 100)
+    assert np.count_nonzero(np.isclose(shade, 0.78)) == np.count_nonzero(grid.unknown)
+    free = np.argwhere(grid.free)[rng.integers(0, np.count_nonzero(grid.free), 50)]
+    poses = np.column_stack([grid.to_world(free), rng.uniform(-np.pi, np.pi, 50)])
+    dots = plotting.plot_particles(ax, None, poses)
+    assert_allclose(dots.get_offsets(), poses[:, :2])
+    assert plotting.figure_to_png(fig, dpi=30).startswith(b"\x89PNG")
