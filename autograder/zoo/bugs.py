@@ -135,7 +135,7 @@ MOTION = [
             y = b[..., 1] + s * a[..., 0] + c * a[..., 1]
             theta = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
             return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
-        ''', "se2_compose [order]"),
+        ''', "[order] a . b differs from b . a (first a, then b in a's frame)"),
     bug("compose_rotation_transposed", "se2_compose", '''
         import numpy as np
 
@@ -181,11 +181,11 @@ def propagate(x0, twist, t):
     bug("propagate_wrong_order", "propagate", _COMPOSE + '''
 def propagate(x0, twist, t):
     return se2_compose(se2_exp(t * np.asarray(twist, dtype=float)), x0)  # Exp(t u) . x0
-''', "propagate [random]"),
+''', "[random] 10 start poses with 10 twists, t = 0.7 s"),
     bug("propagate_t_ignored", "propagate", _COMPOSE + '''
 def propagate(x0, twist, t):
     return se2_compose(x0, se2_exp(np.asarray(twist, dtype=float)))  # always one second
-''', "propagate [t_zero]"),
+''', "[t_zero] t = 0 returns x0"),
     bug("sampler_shared_noise", "sample_motion_model_velocity", _COMPOSE + '''
 def sample_motion_model_velocity(poses, twist, dt, cov, rng):
     dv = rng.multivariate_normal(np.zeros(3), cov)  # one noise sample for every particle
@@ -216,7 +216,7 @@ def sample_motion_model_velocity(poses, twist, dt, cov, rng):
     poses = np.asarray(poses, dtype=float)
     dv = rng.multivariate_normal(np.zeros(3), cov, size=len(poses))
     return se2_compose(poses, se2_exp(dt * np.asarray(twist, dtype=float) + dv))
-''', "sample_motion_model_velocity [dt_zero]"),
+''', "[dt_zero] dt = 0 leaves every pose where it was"),
     bug("sampler_theta_not_wrapped", "sample_motion_model_velocity", _COMPOSE + '''
 def sample_motion_model_velocity(poses, twist, dt, cov, rng):
     poses = np.asarray(poses, dtype=float)
@@ -235,7 +235,7 @@ def sample_motion_model_velocity(poses, twist, dt, cov, rng):
             v = wheel_radius * (wr + wl) / 2
             omega = wheel_radius * (wl - wr) / wheel_separation  # turns the wrong way
             return np.stack([v, np.zeros_like(v), omega], axis=-1)
-        ''', "wheel_speeds_to_twist [spin]"),
+        ''', "[spin] opposite wheel speeds: v = 0 (turning on the spot)"),
     bug("wheels_no_half", "wheel_speeds_to_twist", '''
         import numpy as np
 
@@ -246,7 +246,7 @@ def sample_motion_model_velocity(poses, twist, dt, cov, rng):
             v = wheel_radius * (wr + wl)  # the mean of the wheels needs / 2
             omega = wheel_radius * (wr - wl) / wheel_separation
             return np.stack([v, np.zeros_like(v), omega], axis=-1)
-        ''', "wheel_speeds_to_twist [straight]"),
+        ''', "[straight] equal wheel speeds: omega = 0"),
     bug("wheels_scalar_shape", "wheel_speeds_to_twist", '''
         import numpy as np
 
@@ -274,7 +274,7 @@ BEAM = [
             phi = (p[:, 2] + oth)[:, None] + np.asarray(angles, float)[None, :]
             z = np.asarray(ranges, dtype=float)
             return np.stack([xs[:, None] + z * np.cos(phi), ys[:, None] + z * np.sin(phi)], -1)
-        ''', "beam_endpoints [sensor_offset]"),
+        ''', "[sensor_offset] laser mounted off-centre and rotated by pi/2"),
     bug("endpoints_offset_yaw_ignored", "beam_endpoints", '''
         import numpy as np
 
@@ -286,7 +286,7 @@ BEAM = [
             phi = p[:, 2][:, None] + np.asarray(angles, float)[None, :]  # laser yaw forgotten
             z = np.asarray(ranges, dtype=float)
             return np.stack([xs[:, None] + z * np.cos(phi), ys[:, None] + z * np.sin(phi)], -1)
-        ''', "beam_endpoints [single]"),
+        ''', "[single] one pose, one beam, laser rotated by pi"),
     bug("p_hit_no_normaliser", "p_hit", '''
         import numpy as np
 
@@ -303,7 +303,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
     eta = 1.0 / (ndtr((z_max - z_star) / sigma_hit) - ndtr(-z_star / sigma_hit))
     g = np.exp(-0.5 * (z - z_star) ** 2 / sigma_hit) / np.sqrt(2 * np.pi * sigma_hit)
     return np.where((z >= 0) & (z <= z_max), eta * g, 0.0)  # sigma used as the variance
-''', "p_hit [values]"),
+''', "[values] densities on a grid of ranges, two z* and sigma"),
     bug("p_hit_not_cut_at_z_max", "p_hit", _NDTR + '''
 import numpy as np
 
@@ -312,7 +312,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
     eta = 1.0 / (ndtr((z_max - z_star) / sigma_hit) - ndtr(-z_star / sigma_hit))
     g = np.exp(-0.5 * ((z - z_star) / sigma_hit) ** 2) / (sigma_hit * np.sqrt(2 * np.pi))
     return eta * g  # not zero outside [0, z_max]
-''', "p_hit [outside]"),
+''', "[outside] zero for z < 0 and z > z_max"),
     bug("p_short_not_truncated", "p_short", '''
         import numpy as np
 
@@ -342,7 +342,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
 
         def p_rand(z, z_max):
             return np.full(np.shape(z), 1.0 / z_max)  # also beyond z_max and below 0
-        ''', "p_rand [values]"),
+        ''', "[values] 1/z_max inside [0, z_max), zero outside"),
     bug("mixture_without_p_max", "beam_mixture", '''
         from labkit.sensor import BeamModelParams
         import numpy as np
@@ -372,7 +372,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
             ok = np.isfinite(z) & (z >= params.range_min) & (z < params.z_max)  # z_max dropped
             p = beam_mixture(z[ok][None, :], np.asarray(z_star, float)[:, ok], params)
             return np.sum(np.log(p), axis=1)
-        ''', "scan_log_likelihood [max_range]"),
+        ''', "[max_range] beams exactly at z_max are valid (p_max)"),
     bug("scan_mean_not_sum", "scan_log_likelihood", '''
         import numpy as np
 
@@ -383,7 +383,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
             if not ok.any():
                 return np.zeros(len(z_star))
             return np.mean(np.log(p), axis=1)  # averaged over beams
-        ''', "scan_log_likelihood [values]"),
+        ''', "[values] 24 valid beams, 5 particles"),
     bug("field_offset_ignored", "likelihood_field_log_likelihood", '''
         import numpy as np
 
@@ -399,7 +399,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
             s = params.sigma_hit
             g = np.exp(-0.5 * (d / s) ** 2) / (s * np.sqrt(2 * np.pi))
             return np.sum(np.log(params.w_hit * g + params.w_rand / params.z_max), axis=1)
-        ''', "likelihood_field_log_likelihood [sensor_offset]"),
+        ''', "[sensor_offset] laser mounted off-centre and rotated"),
     bug("field_max_range_kept", "likelihood_field_log_likelihood", '''
         import numpy as np
 
@@ -418,7 +418,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
             sg = params.sigma_hit
             g = np.exp(-0.5 * (d / sg) ** 2) / (sg * np.sqrt(2 * np.pi))
             return np.sum(np.log(params.w_hit * g + params.w_rand / params.z_max), axis=1)
-        ''', "likelihood_field_log_likelihood [max_range_skipped]"),
+        ''', "[max_range_skipped] max-range, NaN and zero beams are skipped"),
 ]
 
 # --------------------------------------------------------------------------- 03_mapping
@@ -431,7 +431,7 @@ MAPPING = [
             p = np.asarray(p, dtype=float)
             with np.errstate(divide="ignore"):
                 return np.log((1 - p) / p)  # odds upside down
-        ''', "logit [values]"),
+        ''', "[values] probabilities in (0, 1), 1-D and 2-D"),
     bug("logit_clipped", "logit", '''
         import numpy as np
 
@@ -457,7 +457,7 @@ MAPPING = [
             u = (np.cos(yaw) * dx + np.sin(yaw) * dy) / resolution
             v = (-np.sin(yaw) * dx + np.cos(yaw) * dy) / resolution
             return np.stack([np.floor(u), np.floor(v)], axis=-1).astype(int)  # [col, row]
-        ''', "world_to_cell [values]"),
+        ''', "[values] 10 points, origin at zero, 0.1 m cells"),
     bug("world_to_cell_truncates", "world_to_cell", '''
         import numpy as np
 
@@ -468,7 +468,7 @@ MAPPING = [
             u = (np.cos(yaw) * dx + np.sin(yaw) * dy) / resolution
             v = (-np.sin(yaw) * dx + np.cos(yaw) * dy) / resolution
             return np.stack([v, u], axis=-1).astype(int)  # int() rounds towards zero
-        ''', "world_to_cell [negative]"),
+        ''', "[negative] negative coordinates round down (floor), not towards zero"),
     bug("world_to_cell_yaw_ignored", "world_to_cell", '''
         import numpy as np
 
@@ -477,7 +477,7 @@ MAPPING = [
             col = np.floor((p[..., 0] - origin[0]) / resolution)
             row = np.floor((p[..., 1] - origin[1]) / resolution)
             return np.stack([row, col], axis=-1).astype(int)
-        ''', "world_to_cell [rotated_origin]"),
+        ''', "[rotated_origin] an origin with non-zero yaw"),
     bug("bresenham_end_missing", "bresenham", '''
         import numpy as np
 
@@ -498,7 +498,7 @@ MAPPING = [
             rows = np.floor(r0 + t * (r1 - r0) + 0.5).astype(int)
             cols = np.floor(c0 + t * (c1 - c0) + 0.5).astype(int)
             return np.column_stack([cols, rows])  # [x, y] instead of [row, col]
-        ''', "bresenham [octants]"),
+        ''', "[octants] 10 lines in all octants (no rounding ties), endpoints included"),
     bug("bresenham_4_connected", "bresenham", '''
         import numpy as np
 
@@ -525,7 +525,7 @@ MAPPING = [
             else:
                 out[r <= z_max] = lg(params.p_free)
             return out
-        ''', "inverse_sensor_model [hit]"),
+        ''', "[hit] a hit: free before, occupied within alpha/2, prior beyond"),
     bug("ism_max_range_occupied", "inverse_sensor_model", '''
         import numpy as np
 
@@ -537,7 +537,7 @@ MAPPING = [
             out[r < z - params.alpha / 2] = lg(params.p_free)
             out[np.abs(r - z) <= params.alpha / 2] = lg(params.p_occ)
             return out
-        ''', "inverse_sensor_model [max_range]"),
+        ''', "[max_range] z = z_max, z = inf and z > z_max only clear cells up to z_max"),
     bug("ism_prior_zero", "inverse_sensor_model", '''
         import numpy as np
 
@@ -551,7 +551,7 @@ MAPPING = [
             else:
                 out[r <= z_max] = lg(params.p_free)
             return out
-        ''', "inverse_sensor_model [prior]"),
+        ''', "[prior] p_prior other than 0.5: cells beyond the hit keep l0"),
     bug("ism_full_alpha", "inverse_sensor_model", '''
         import numpy as np
 
@@ -565,25 +565,25 @@ MAPPING = [
             else:
                 out[r <= z_max] = lg(params.p_free)
             return out
-        ''', "inverse_sensor_model [thickness]"),
+        ''', "[thickness] cells just inside and just outside alpha/2 of the hit"),
     bug("update_without_l0", "update_log_odds", '''
         import numpy as np
 
         def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
             return np.clip(np.asarray(l_prev, float) + l_ism, l_min, l_max)  # l0 not subtracted
-        ''', "update_log_odds [prior]"),
+        ''', "[prior] a prior l0 other than zero is subtracted"),
     bug("update_not_clamped", "update_log_odds", '''
         import numpy as np
 
         def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
             return np.asarray(l_prev, float) + np.asarray(l_ism, float) - l0  # no clamping
-        ''', "update_log_odds [clamped]"),
+        ''', "[clamped] results beyond the limits are clamped (default and custom limits)"),
     bug("update_clamps_before_adding", "update_log_odds", '''
         import numpy as np
 
         def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
             return np.clip(np.asarray(l_prev, float), l_min, l_max) + l_ism - l0
-        ''', "update_log_odds [clamped]"),
+        ''', "[clamped] results beyond the limits are clamped (default and custom limits)"),
     bug("trinary_thresholds_swapped", "to_trinary", '''
         import numpy as np
 
@@ -593,7 +593,7 @@ MAPPING = [
             out[p > free_thresh] = 100  # the two thresholds swapped
             out[p < occupied_thresh] = 0
             return out
-        ''', "to_trinary [values]"),
+        ''', "[values] a (6, 7) map of log-odds to 100 / 0 / -1"),
     bug("trinary_probability_vs_log_odds", "to_trinary", '''
         import numpy as np
 
@@ -603,7 +603,7 @@ MAPPING = [
             out[lo > occupied_thresh] = 100  # log-odds compared with probabilities
             out[lo < free_thresh] = 0
             return out
-        ''', "to_trinary [thresholds]"),
+        ''', "[thresholds] log-odds 1e-6 either side of logit(0.65) and logit(0.196)"),
 ]
 
 # --------------------------------------------------------------------------- 04_resampling
@@ -615,7 +615,7 @@ RESAMPLING = [
         def log_sum_exp(log_w):
             with np.errstate(all="ignore"):
                 return float(np.log(np.sum(np.exp(np.asarray(log_w, dtype=float)))))
-        ''', "log_sum_exp [underflow]"),
+        ''', "[underflow] log-weights around -1e4 and +1e3 (exp underflows / overflows)"),
     bug("lse_mean_shift", "log_sum_exp", '''
         import numpy as np
 
@@ -624,7 +624,7 @@ RESAMPLING = [
             m = np.mean(log_w)  # shift by the mean, not the max: exp still overflows
             with np.errstate(all="ignore"):
                 return float(m + np.log(np.sum(np.exp(log_w - m))))
-        ''', "log_sum_exp [one_finite]"),
+        ''', "[one_finite] all -inf but one; a single entry"),
     bug("normalize_not_normalised", "normalize_log_weights", '''
         import numpy as np
 
@@ -642,7 +642,7 @@ RESAMPLING = [
             w = np.exp(np.asarray(log_w, dtype=float))
             with np.errstate(all="ignore"):
                 return w / np.sum(w)  # 0 / 0 once exp underflows
-        ''', "normalize_log_weights [underflow]"),
+        ''', "[underflow] log-weights around -1e4 and below -745 (exp underflows)"),
     bug("normalize_all_minus_inf_uniform", "normalize_log_weights", '''
         import numpy as np
 
@@ -659,20 +659,20 @@ RESAMPLING = [
 
         def effective_sample_size(w):
             return float(1.0 / np.sum(np.asarray(w, dtype=float)))  # 1 / sum(w), always 1
-        ''', "effective_sample_size [values]"),
+        ''', "[values] 1 / sum(w^2) for uneven weights"),
     bug("ess_squared_sum", "effective_sample_size", '''
         import numpy as np
 
         def effective_sample_size(w):
             return float(np.sum(np.asarray(w, dtype=float) ** 2))  # sum(w^2), not its inverse
-        ''', "effective_sample_size [extremes]"),
+        ''', "[extremes] uniform weights give N, one-hot weights give 1"),
     bug("multinomial_side_left", "multinomial_resample", '''
         import numpy as np
 
         def multinomial_resample(w, u):
             c = np.cumsum(np.asarray(w, dtype=float))
             return np.searchsorted(c / c[-1], np.asarray(u, dtype=float))  # side="left"
-        ''', "multinomial_resample [zero_weights]"),
+        ''', "[zero_weights] particles of weight zero are never drawn"),
     bug("multinomial_off_by_one", "multinomial_resample", '''
         import numpy as np
 
@@ -680,7 +680,7 @@ RESAMPLING = [
             c = np.cumsum(np.asarray(w, dtype=float))
             idx = np.searchsorted(c / c[-1], np.asarray(u, dtype=float), side="right")
             return np.minimum(idx + 1, len(c) - 1)  # "+1 because cumsum starts at w[0]"
-        ''', "multinomial_resample [sorted_u]"),
+        ''', "[sorted_u] 12 particles, sorted uniforms"),
     bug("multinomial_sorts_u", "multinomial_resample", '''
         import numpy as np
 
@@ -688,7 +688,7 @@ RESAMPLING = [
             c = np.cumsum(np.asarray(w, dtype=float))
             u = np.sort(np.asarray(u, dtype=float))  # the order of u is lost
             return np.searchsorted(c / c[-1], u, side="right")
-        ''', "multinomial_resample [unsorted_u]"),
+        ''', "[unsorted_u] 20 unsorted uniforms (M != N), output in the order of u"),
     bug("systematic_side_left", "systematic_resample", '''
         import numpy as np
 
@@ -697,7 +697,7 @@ RESAMPLING = [
             n = len(w)
             c = np.cumsum(w)
             return np.searchsorted(c / c[-1], (u0 + np.arange(n)) / n)  # side="left"
-        ''', "systematic_resample [zero_weights]"),
+        ''', "[zero_weights] particles of weight zero are never drawn"),
     bug("systematic_u0_not_scaled", "systematic_resample", '''
         import numpy as np
 
@@ -707,7 +707,7 @@ RESAMPLING = [
             points = (u0 + np.arange(n) / n) % 1.0  # u0 not divided by N
             c = np.cumsum(w)
             return np.searchsorted(c / c[-1], points, side="right")
-        ''', "systematic_resample [values]"),
+        ''', "[values] points (k + u0) / N on the cumulative weights"),
     bug("resample_stratified_default", "resample", '''
         import numpy as np
 
@@ -750,7 +750,7 @@ RESAMPLING = [
             c = c / c[-1]
             u = (rng.random() + np.arange(n)) / n if method == "systematic" else rng.random(n)
             return np.searchsorted(c, u, side="right")
-        ''', "resample [systematic_default]"),
+        ''', "[systematic_default] the default method is systematic"),
 ]
 
 # --------------------------------------------------------------------------- 05_mcl
@@ -811,7 +811,7 @@ MCL = [
         def estimate_pose(particles, w):
             p, w = np.asarray(particles, dtype=float), np.asarray(w, dtype=float)
             return w @ p  # headings averaged like numbers: wrong across +-pi
-        ''', "estimate_pose [wraparound]"),
+        ''', "[wraparound] headings on both sides of +-pi (circular mean, not the plain mean)"),
     bug("estimate_unweighted", "estimate_pose", '''
         import numpy as np
 
@@ -819,7 +819,7 @@ MCL = [
             p = np.asarray(particles, dtype=float)
             th = np.arctan2(np.mean(np.sin(p[:, 2])), np.mean(np.cos(p[:, 2])))
             return np.array([p[:, 0].mean(), p[:, 1].mean(), th])  # weights ignored
-        ''', "estimate_pose [weighted]"),
+        ''', "[weighted] weights decide the mean; a one-hot weight picks one particle"),
     bug("mcl_no_resampling", "mcl_step", _STEP_HEAD + '''
     return predicted  # weights computed nowhere, nothing resampled
 ''', "resampling keeps the true ones"),
@@ -832,13 +832,13 @@ MCL = [
     z_star = raycaster.cast(predicted, angles)  # cast from the robot, not the laser
     w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
     return predicted[resample(w, rng)]
-''', "mcl_step [sensor_offset]"),
+''', "z* is cast from the laser pose"),
     bug("mcl_weights_before_motion", "mcl_step", _STEP_HEAD + '''
     z_star = raycaster.cast(_sensor_poses(np.asarray(particles, float), params.sensor_offset),
                             angles)  # the scan is matched against the old poses
     w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
     return predicted[resample(w, rng)]
-''', "mcl_step [weights_proportional]"),
+''', "resampled in proportion to its likelihood"),
     bug("mcl_weights_not_normalised", "mcl_step", _STEP_HEAD + '''
     z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
     w = np.exp(scan_log_likelihood(z, z_star, params.beam))  # likelihoods, not weights

@@ -1,0 +1,196 @@
+"""Speed of the autograder, measured end to end: ``python -m autograder.zoo.measure``.
+
+Prints
+
+1. one full five-notebook submission (the instructor's solutions) graded by
+   ``python -m autograder grade`` in a fresh process, twice (the first run
+   may fill the grader's numba cache), with its points;
+2. a batch of ``--students`` (default 20) such submissions with ``--jobs 1``
+   and with ``--jobs 2``, and the speed-up, beside the speed-up that two plain
+   busy loops get at the same moment (how much of the second core is free);
+3. ``nbgrader autograde`` of the same submission, one assignment at a time,
+   in a temporary course directory (the repository's ``nbgrader_config.py``,
+   as ``tests/test_autograder_nbgrader.py`` runs it).
+
+Every run grades into a fresh output folder (nothing is skipped as already
+graded). The machine's load is printed with the figures: they are wall-clock
+times and depend on what else runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+SOLUTIONS = ROOT / "solutions"
+NOTEBOOKS = ("01_motion", "02_beam_model", "03_mapping", "04_resampling", "05_mcl")
+
+
+def _write_students(subs: Path, n: int) -> None:
+    """``n`` student folders, each holding the five solution notebooks."""
+    for k in range(n):
+        folder = subs / f"student_{k:02d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for nb in NOTEBOOKS:
+            shutil.copy(SOLUTIONS / nb / f"{nb}.ipynb", folder / f"{nb}.ipynb")
+
+
+def _points(csv_path: Path) -> tuple[float, float]:
+    rows = list(csv.DictReader(csv_path.read_text(encoding="utf-8").splitlines()))
+    return sum(float(r["points"]) for r in rows), sum(float(r["max_points"]) for r in rows)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One ``python -m autograder grade`` run."""
+
+    seconds: float  # wall clock, end to end
+    cpu: float  # CPU seconds of the grader and all its (waited-for) descendants
+    unit_seconds: float  # sum of the per-notebook grading times the results record
+    points: float
+    max_points: float
+
+    def text(self) -> str:
+        """One line of figures."""
+        return (f"{self.seconds:.1f} s wall, {self.cpu:.1f} s CPU, notebooks "
+                f"{self.unit_seconds:.1f} s in all ({self.points:g}/{self.max_points:g} points)")
+
+
+def time_grade(subs: Path, out: Path, jobs: int) -> Run:
+    """Time ``python -m autograder grade SUBS --out OUT --jobs N`` in a fresh process."""
+    cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
+           "--jobs", str(jobs), "--no-progress"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if run.returncode != 0:
+        msg = f"{' '.join(cmd)} failed:\n{run.stdout}{run.stderr}"
+        raise RuntimeError(msg)
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    units = sum(json.loads(p.read_text(encoding="utf-8"))["seconds"]
+                for p in (out / "results").glob("*/*.json"))
+    return Run(seconds, cpu, units, *_points(out / "grades.csv"))
+
+
+def _nbgrader(course: Path, *args: str) -> None:
+    env = {**os.environ, "LABKIT_NBGRADER_DB": f"sqlite:///{course / 'gradebook.db'}",
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    run = subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=course, env=env,
+                         capture_output=True, text=True, check=False)
+    if run.returncode != 0:
+        msg = f"nbgrader {' '.join(args)} failed:\n{run.stdout[-2000:]}{run.stderr[-2000:]}"
+        raise RuntimeError(msg)
+
+
+def _submit(release: Path, source: Path, dest: Path) -> None:
+    """The released notebook with its solution cells taken from the instructor's source."""
+    def cells(nb: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        return {c["metadata"]["nbgrader"]["grade_id"]: c for c in nb["cells"]
+                if c.get("metadata", {}).get("nbgrader", {}).get("grade_id")}
+
+    released = json.loads(release.read_text(encoding="utf-8"))
+    solution = cells(json.loads(source.read_text(encoding="utf-8")))
+    for gid, cell in cells(released).items():
+        if cell["metadata"]["nbgrader"].get("solution") and gid in solution:
+            cell["source"] = solution[gid]["source"]
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_text(json.dumps(released), encoding="utf-8")
+
+
+def time_nbgrader(work: Path) -> dict[str, float]:
+    """Seconds of ``nbgrader autograde`` per assignment, the solutions submitted by one student."""
+    course = work / "course"
+    course.mkdir()
+    shutil.copy(ROOT / "nbgrader_config.py", course / "nbgrader_config.py")
+    _nbgrader(course, "db", "student", "add", "alice")
+    seconds: dict[str, float] = {}
+    for nb in NOTEBOOKS:
+        shutil.copytree(SOLUTIONS / nb, course / "solutions" / nb)
+        _nbgrader(course, "db", "assignment", "add", nb)
+        _nbgrader(course, "generate_assignment", nb, "--force")
+        _submit(course / "notebooks" / nb / f"{nb}.ipynb", SOLUTIONS / nb / f"{nb}.ipynb",
+                course / "submitted" / "alice" / nb / f"{nb}.ipynb")
+        start = time.perf_counter()
+        _nbgrader(course, "autograde", nb, "--force")
+        seconds[nb] = time.perf_counter() - start
+    return seconds
+
+
+def machine_speedup(seconds: float = 2.0) -> float:
+    """Speed-up two busy processes get over one on this machine now (2.0 on an idle 2-core box).
+
+    Each process counts for ``seconds`` of CPU-bound Python; the ratio of the
+    work done by two in parallel to the work of one in the same wall time shows
+    how much of a second core other users leave to a ``--jobs 2`` run.
+    """
+    code = (f"import time\nn, end = 0, time.perf_counter() + {seconds}\n"
+            "while time.perf_counter() < end:\n    n += 1\nprint(n)")
+
+    def spin(k: int) -> int:
+        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+                 for _ in range(k)]
+        return sum(int(p.communicate()[0]) for p in procs)
+
+    return spin(2) / spin(1)
+
+
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} cores"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Measure and print; returns 0, or 1 if a target is missed."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--students", type=int, default=20, help="batch size (default 20)")
+    p.add_argument("--no-batch", action="store_true", help="skip the --jobs 1 / 2 batch")
+    p.add_argument("--no-nbgrader", action="store_true", help="skip nbgrader autograde")
+    args = p.parse_args(argv)
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="labkit-measure-") as tmp:
+        work = Path(tmp)
+        _write_students(work / "one", 1)
+        print(f"machine: {_load()}", flush=True)
+        for k in (1, 2):
+            one = time_grade(work / "one", work / f"one_out_{k}", jobs=1)
+            print(f"one five-notebook submission, run {k}: {one.text()}; target < 60 s",
+                  flush=True)
+            ok &= one.seconds < 60 and one.points == one.max_points
+        if not args.no_batch:
+            _write_students(work / "batch", args.students)
+            t: dict[int, Run] = {}
+            for jobs in (1, 2):
+                t[jobs] = time_grade(work / "batch", work / f"batch_out_{jobs}", jobs)
+                print(f"batch of {args.students} submissions, --jobs {jobs}: {t[jobs].text()}",
+                      flush=True)
+            speedup = t[1].seconds / t[2].seconds
+            print(f"two busy processes get {machine_speedup():.2f}x the work of one on this "
+                  f"machine right now (2.00x when the second core is free)", flush=True)
+            print(f"speed-up of --jobs 2 over --jobs 1: {speedup:.2f}x (target >= 1.7x); "
+                  f"CPU used per wall second: {t[1].cpu / t[1].seconds:.2f} (--jobs 1), "
+                  f"{t[2].cpu / t[2].seconds:.2f} (--jobs 2); {_load()}", flush=True)
+            ok &= speedup >= 1.7
+        if not args.no_nbgrader and (ROOT / "nbgrader_config.py").exists():
+            per = time_nbgrader(work)
+            parts = ", ".join(f"{nb} {s:.1f} s" for nb, s in per.items())
+            print(f"nbgrader autograde of the same submission: {sum(per.values()):.1f} s "
+                  f"in all ({parts})", flush=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
