@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean-venv
+.PHONY: demo test lint bench notebooks bundle clean-venv
 
 # numpy's BLAS threads only fight each other on a small machine; the kernels are single-threaded.
 export OPENBLAS_NUM_THREADS ?= 1
@@ -26,6 +26,12 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check labkit tests autograder
 	$(BIN)/mypy
+
+notebooks: $(STAMP)
+	$(BIN)/python -m labkit.bundle notebooks
+
+bundle: $(STAMP)
+	$(BIN)/labkit bundle --out dist
 
 bench: $(STAMP)
 	$(BIN)/labkit bench

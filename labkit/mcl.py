@@ -238,6 +238,7 @@ class MCLFunctions:
     effective_sample_size: Callable[..., Any] = effective_sample_size
     resample: Callable[..., Any] = resample
     estimate_pose: Callable[..., Any] = estimate_pose
+    se2_compose: Callable[..., Any] = se2_compose
 
     @classmethod
     def from_namespace(cls, namespace: Mapping[str, Any]) -> MCLFunctions:
@@ -451,7 +452,7 @@ class ParticleFilter:
         if idx.size == 0:
             return np.zeros(len(self.particles))
         if self.config.measurement == "beam":
-            sensor = se2_compose(self.particles, self.laser_pose)
+            sensor = self.fn.se2_compose(self.particles, self.laser_pose)
             z_star = self.raycaster.cast(sensor, ang[idx])
             ll = self.fn.scan_log_likelihood(ranges[idx], z_star, self.beam_params)
         else:

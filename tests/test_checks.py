@@ -53,7 +53,7 @@ def test_check_stub_says_not_implemented(capsys):
     def se2_exp(xi):
         raise NotImplementedError(todo())
 
-    with pytest.raises(AssertionError, match="se2_exp is not implemented yet"):
+    with pytest.raises(NotImplementedError, match="se2_exp is not implemented yet"):
         check("se2_exp", se2_exp)
     out = capsys.readouterr().out
     assert out.startswith("[todo] se2_exp is not implemented yet")

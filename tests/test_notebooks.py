@@ -152,10 +152,5 @@ def test_student_notebook_stops_at_its_first_stub(name: str, tmp_path: Path) -> 
     assert error is not None, f"{name} ran to the end although nothing is implemented"
     assert error["grade_id"] == f"check_{first}", f"{name} stopped elsewhere: {error}"
     message = f"{first} is not implemented yet"
-    if error["ename"] == "NotImplementedError":
-        assert message in error["evalue"]
-    else:
-        # labkit.checks.check reports a stub on stdout and raises AssertionError naming it
-        assert error["ename"] == "AssertionError", error
-        assert message in error["evalue"]
-        assert f"[todo] {message}" in error["stdout"]
+    assert error["ename"] == "NotImplementedError", error
+    assert message in error["evalue"]

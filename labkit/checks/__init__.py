@@ -133,6 +133,8 @@ def check(name: str, func: Callable[..., Any]) -> None:
 
     Raises
     ------
+    NotImplementedError
+        If ``func`` is still the stub (its message names the function).
     AssertionError
         If a case failed (after printing all of them).
     KeyError
@@ -148,9 +150,9 @@ def check(name: str, func: Callable[..., Any]) -> None:
         try:
             ok, detail = _run_case(func, case, arrays)
         except NotImplementedError as err:
-            print(f"[todo] {err or f'{name} is not implemented yet'}")
-            msg = f"{name} is not implemented yet"
-            raise AssertionError(msg) from None
+            msg = str(err) or f"{name} is not implemented yet"
+            print(f"[todo] {msg}")
+            raise NotImplementedError(msg) from None
         if ok:
             print(f"[pass] {name}: {case['description']}")
         else:
