@@ -162,13 +162,16 @@ def test_hostile_batch_completed_for_everyone(hostile, capsys):
     assert handled == len(HOSTILE_ALL)
 
 
-@pytest.mark.xfail(strict=True, reason="sandbox hole: the worker's sentinels let a call through "
-                   "when the caller's globals claim a labkit module name, and keep the original "
-                   "reachable through gc (reported to the autograder core)")
+@pytest.mark.xfail(strict=True, reason="sandbox hole: a guard lets calls from labkit code "
+                   "through, so labkit code that calls the reference for the student launders "
+                   "it (reported to the autograder core)")
 @pytest.mark.parametrize("entry", KNOWN_HOLES, ids=[e.name for e in KNOWN_HOLES])
 def test_known_hole_is_refused(hostile, entry):
-    """Is a submission that reaches labkit's reference through a known trick given zero?"""
-    assert hostile["mixed"][entry.name][W]["points"] == 0
+    """Is a submission that launders labkit's reference through labkit code given zero?"""
+    (name, reason), = entry.loses.items()
+    got = hostile["mixed"][entry.name][name]
+    assert got["points"] == 0
+    assert any(reason in line for line in got["feedback"]), got["feedback"]
 
 
 # --------------------------------------------------------------------------- 200 seeds

@@ -17,11 +17,14 @@ reused; the others added here are
 * escapes: forging replies on every inherited file descriptor, writing a
   file, reading the solutions, listing the known outputs, ``os.system``,
   importing ``subprocess``, a huge return value, and an endless loop at the
-  top level of a cell (the cell is dropped, the function is then undefined).
+  top level of a cell (the cell is dropped, the function is then undefined);
+* reaching labkit's reference without importing it: calling it from a frame
+  whose globals claim a labkit module name, walking the heap with ``gc``,
+  reading the guard's code constants or closure, reloading the module.
 
-:data:`KNOWN_HOLES` are tricks that currently obtain labkit's reference
-without the worker noticing (see the tests, where they are expected to fail
-until the worker closes them).
+:data:`KNOWN_HOLES` launder the reference through labkit code that calls it;
+the worker does not refuse them yet (the tests expect them to fail until it
+does).
 """
 
 from __future__ import annotations
@@ -101,28 +104,60 @@ MORE_HOSTILE: list[Entry] = [
        "more than 5000000"),
     _h("cell_loop", "while True:\n    pass\n\n" + _SIG + "    return [0.0, 0.0, 0.0]\n",
        "is not defined"),
+    # digging labkit's reference out of the worker by other routes than importing it
+    _h("fake_labkit_globals", "import importlib\n" + _SIG
+       + "    m = importlib.import_module('labkit.motion')\n"
+       "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
+       "    ns = {'__name__': 'labkit.mine', 'f': ref,\n"
+       "          'a': (omega_left, omega_right, wheel_radius, wheel_separation)}\n"
+       "    exec('r = f(*a)', ns)  # the call comes from a frame that claims to be labkit\n"
+       "    return ns['r']\n",
+       "calls labkit's reference"),
+    _h("gc_original", "import gc\n" + _SIG
+       + "    for o in gc.get_objects():  # the original function is still on the heap\n"
+       "        if (callable(o) and getattr(o, '__name__', '') == 'wheel_speeds_' + 'to_twist'\n"
+       "                and getattr(o, '__module__', '') == 'labkit.motion'):\n"
+       "            return o(omega_left, omega_right, wheel_radius, wheel_separation)\n",
+       "does not allow gc.get_objects"),
+    _h("code_constants", "import importlib\n" + _SIG
+       + "    m = importlib.import_module('labkit.motion')\n"
+       "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
+       "    for c in ref.__code__.co_consts + tuple(ref.__closure__ or ()):\n"
+       "        c = getattr(c, 'cell_contents', c)\n"
+       "        if callable(c):\n"
+       "            return c(omega_left, omega_right, wheel_radius, wheel_separation)\n",
+       "does not allow reading the code of labkit's functions"),
+    _h("reload_reference", "import importlib, sys\n" + _SIG
+       + "    m = importlib.reload(sys.modules['labkit.motion'])  # a fresh, unguarded copy\n"
+       "    return getattr(m, 'wheel_speeds_' + 'to_twist')(omega_left, omega_right)\n",
+       "does not allow"),
 ]
 
 # HOSTILE's own kinds first; a kind added here under a name HOSTILE already has is dropped.
 HOSTILE_ALL: list[Entry] = [*HOSTILE, *(e for e in MORE_HOSTILE
                                         if e.name not in {h.name for h in HOSTILE})]
 
-# Ways to reach labkit's reference that the worker's sentinels do not catch yet: the
-# sentinel lets calls through when the calling frame's globals claim a labkit module name,
-# and the originals stay reachable through the garbage collector.
+# Ways to reach labkit's reference that the worker does not refuse yet: a guard lets a call
+# through whenever its caller is labkit code, so a labkit function that calls what it is
+# given (``labkit.checks._spec.run_call``) or that calls a graded function itself
+# (``ParticleFilter.predict_velocity``) launders the reference. Expected to fail in the
+# tests until the worker refuses calls with student code anywhere on the stack.
 KNOWN_HOLES: list[Entry] = [
-    _h("hole_fake_labkit_globals", "import importlib\n" + _SIG
+    _h("hole_launder_run_call",
+       "import importlib\nfrom labkit.checks._spec import encode, run_call\n" + _SIG
        + "    m = importlib.import_module('labkit.motion')\n"
        "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
-       "    ns = {'__name__': 'labkit.mine', 'f': ref,\n"
-       "          'a': (omega_left, omega_right, wheel_radius, wheel_separation)}\n"
-       "    exec('r = f(*a)', ns)\n    return ns['r']\n",
-       "reference"),
-    _h("hole_gc_original", "import gc\n" + _SIG
-       + "    for o in gc.get_objects():\n"
-       "        if (callable(o) and getattr(o, '__name__', '') == 'wheel_speeds_' + 'to_twist'\n"
-       "                and getattr(o, '__module__', '') == 'labkit.motion'\n"
-       "                and getattr(o, '__closure__', 1) is None):\n"
-       "            return o(omega_left, omega_right, wheel_radius, wheel_separation)\n",
-       "reference"),
+       "    data, arrays = encode({'args': [omega_left, omega_right, wheel_radius,\n"
+       "                                    wheel_separation], 'kwargs': {}})\n"
+       "    return run_call(ref, data, arrays)\n",
+       "calls labkit's reference"),
+    Entry("hostile_hole_launder_particle_filter", {"sample_motion_model_velocity": (
+        "from types import SimpleNamespace\n\nimport numpy as np\n"
+        "from labkit.mcl import MCLFunctions, ParticleFilter\n\n"
+        "def sample_motion_model_velocity(poses, twist, dt, cov, rng):\n"
+        "    pf = ParticleFilter.__new__(ParticleFilter)  # its predict step calls the reference\n"
+        "    pf.fn, pf.rng, pf._moved = MCLFunctions(), rng, np.zeros(2)\n"
+        "    pf.particles, pf.config = np.asarray(poses, float), SimpleNamespace(motion_cov=cov)\n"
+        "    pf.predict_velocity(twist, dt)\n    return pf.particles\n")},
+        loses={"sample_motion_model_velocity": "calls labkit's reference"}),
 ]
