@@ -49,3 +49,11 @@ c.LockCells.lock_solution_cells = False
 
 # Executing a notebook while grading: generous per-cell timeout (MCL on a recorded drive).
 c.Execute.timeout = 300
+
+# Returned feedback shows the graded notebooks; clear the hidden regions there too, so a student
+# never sees even the (value-free) hook call of the hidden tests.
+c.GenerateFeedback.preprocessors = [
+    "nbgrader.preprocessors.GetGrades",
+    "nbgrader.preprocessors.ClearHiddenTests",
+    "nbconvert.preprocessors.CSSHTMLHeaderPreprocessor",
+]

@@ -115,3 +115,4 @@ def test_feedback_reveals_no_known_outputs(course):
     feedback = next((course["course"] / "feedback" / "bob" / NB).glob("*.html")).read_text()
     assert "not implemented yet" in feedback
     assert "fixtures" not in feedback
+    assert "nbgrader_hook" not in feedback  # hidden regions are cleared in feedback too
