@@ -50,7 +50,6 @@ def bug(name: str, function: str, source: str, symptom: str) -> Entry:
     return Entry(f"bug_{name}", {function: text}, loses={function: symptom})
 
 
-
 # --------------------------------------------------------------------------- 01_motion
 
 _EXP_BODY = """
