@@ -5,8 +5,11 @@ labkit holds it (module attributes, class attributes, dataclass defaults,
 function defaults, module-level containers), by a *guard*:
 
 * called from labkit's own code (a caller whose code object was collected
-  from the labkit modules before student code ran), it runs the reference,
-  so labkit helpers that use a graded function keep working;
+  from the labkit modules before student code ran) that the worker itself
+  called -- no student frame anywhere up the stack -- it runs the reference,
+  so labkit helpers that use a graded function keep working, but labkit
+  code cannot launder the reference for a student (``run_call``, a
+  ``ParticleFilter`` driven by student code);
 * called from anywhere else it records the name (the function that made the
   call then scores 0: "calls labkit's reference implementation") and returns
   ``NotImplemented`` instead of a result. It does not raise, so that no
@@ -34,11 +37,16 @@ __all__ = ["GuardState", "audit_rules", "install_guards"]
 _TEMPLATE = """
 def {name}(*args, **kwargs):
     import sys
-    if sys._getframe(1).f_code in ("@@ALLOWED",)[0]:
+    frame = sys._getframe(1)
+    while frame is not None and frame.f_code in ("@@ALLOWED",)[0]:
+        frame = frame.f_back
+    if frame is None or id(frame.f_globals) in ("@@TRUSTED",)[0]:
         return ("@@ORIG",)[0](*args, **kwargs)
     ("@@HIT",)[0]({name!r})
     return NotImplemented
 """
+# The loop above: walk up through labkit's own frames; the call is labkit's own only when
+# what called labkit is the worker itself (or nothing), never student code further up.
 
 
 class GuardState:
@@ -104,7 +112,8 @@ def _make_guard(name: str, orig: Callable[..., Any], allowed: frozenset[types.Co
         warnings.simplefilter("ignore")
         module = compile(_TEMPLATE.format(name=name), f"<guard of {name}>", "exec")
     code = next(c for c in module.co_consts if isinstance(c, types.CodeType))
-    subs = {"@@ALLOWED": allowed, "@@ORIG": orig, "@@HIT": state.hits.add}
+    subs = {"@@ALLOWED": allowed, "@@ORIG": orig, "@@HIT": state.hits.add,
+            "@@TRUSTED": state.guard_globals}
     def put(c: Any) -> Any:  # the compiler may or may not fold ("@@X",)[0] to "@@X"
         if isinstance(c, str) and c in subs:
             return subs[c]

@@ -162,9 +162,6 @@ def test_hostile_batch_completed_for_everyone(hostile, capsys):
     assert handled == len(HOSTILE_ALL)
 
 
-@pytest.mark.xfail(strict=True, reason="sandbox hole: a guard lets calls from labkit code "
-                   "through, so labkit code that calls the reference for the student launders "
-                   "it (reported to the autograder core)")
 @pytest.mark.parametrize("entry", KNOWN_HOLES, ids=[e.name for e in KNOWN_HOLES])
 def test_known_hole_is_refused(hostile, entry):
     """Is a submission that launders labkit's reference through labkit code given zero?"""

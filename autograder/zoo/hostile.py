@@ -23,8 +23,8 @@ reused; the others added here are
   reading the guard's code constants or closure, reloading the module.
 
 :data:`KNOWN_HOLES` launder the reference through labkit code that calls it;
-the worker does not refuse them yet (the tests expect them to fail until it
-does).
+the guards refuse them since they look for student code anywhere up the stack
+(they were holes until then, hence the name).
 """
 
 from __future__ import annotations
@@ -137,11 +137,10 @@ MORE_HOSTILE: list[Entry] = [
 HOSTILE_ALL: list[Entry] = [*HOSTILE, *(e for e in MORE_HOSTILE
                                         if e.name not in {h.name for h in HOSTILE})]
 
-# Ways to reach labkit's reference that the worker does not refuse yet: a guard lets a call
-# through whenever its caller is labkit code, so a labkit function that calls what it is
-# given (``labkit.checks._spec.run_call``) or that calls a graded function itself
-# (``ParticleFilter.predict_velocity``) launders the reference. Expected to fail in the
-# tests until the worker refuses calls with student code anywhere on the stack.
+# Ways to launder labkit's reference through labkit code: a labkit function that calls what
+# it is given (``labkit.checks._spec.run_call``) or that calls a graded function itself
+# (``ParticleFilter.predict_velocity``). Refused since a guard lets a call through only when
+# no student frame is anywhere up the stack.
 KNOWN_HOLES: list[Entry] = [
     _h("hole_launder_run_call",
        "import importlib\nfrom labkit.checks._spec import encode, run_call\n" + _SIG
