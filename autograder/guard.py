@@ -39,6 +39,8 @@ def {name}(*args, **kwargs):
     import sys
     frame = sys._getframe(1)
     while frame is not None and frame.f_code in ("@@ALLOWED",)[0]:
+        if frame.f_code in ("@@ENTRIES",)[0]:
+            return ("@@ORIG",)[0](*args, **kwargs)
         frame = frame.f_back
     if frame is None or id(frame.f_globals) in ("@@TRUSTED",)[0]:
         return ("@@ORIG",)[0](*args, **kwargs)
@@ -46,7 +48,9 @@ def {name}(*args, **kwargs):
     return NotImplemented
 """
 # The loop above: walk up through labkit's own frames; the call is labkit's own only when
-# what called labkit is the worker itself (or nothing), never student code further up.
+# what called labkit is the worker itself (or nothing), never student code further up --
+# or when one of those frames is a reference the submission may call (an allowed graded
+# function: what it calls inside is part of what the submission was allowed).
 
 
 class GuardState:
@@ -105,7 +109,8 @@ def labkit_code_objects() -> frozenset[types.CodeType]:
 
 
 def _make_guard(name: str, orig: Callable[..., Any], allowed: frozenset[types.CodeType],
-                state: GuardState) -> Callable[..., Any]:
+                state: GuardState, entries: frozenset[types.CodeType] = frozenset()
+                ) -> Callable[..., Any]:
     import warnings
 
     with warnings.catch_warnings():  # the placeholders are not callable until substituted
@@ -113,7 +118,7 @@ def _make_guard(name: str, orig: Callable[..., Any], allowed: frozenset[types.Co
         module = compile(_TEMPLATE.format(name=name), f"<guard of {name}>", "exec")
     code = next(c for c in module.co_consts if isinstance(c, types.CodeType))
     subs = {"@@ALLOWED": allowed, "@@ORIG": orig, "@@HIT": state.hits.add,
-            "@@TRUSTED": state.guard_globals}
+            "@@TRUSTED": state.guard_globals, "@@ENTRIES": entries}
     def put(c: Any) -> Any:  # the compiler may or may not fold ("@@X",)[0] to "@@X"
         if isinstance(c, str) and c in subs:
             return subs[c]
@@ -150,15 +155,21 @@ def _replace_in(container: Any, table: dict[int, Any]) -> None:
 def install_guards(graded: dict[str, str], allowed: set[str], state: GuardState) -> int:
     """Guard every graded function not in ``allowed``; returns how many places were patched."""
     originals: dict[str, Any] = {}
+    entries: set[types.CodeType] = set()
     for name, module in graded.items():
-        if name in allowed:
-            continue
         try:
-            originals[name] = getattr(importlib.import_module(module), name)
+            func = getattr(importlib.import_module(module), name)
         except Exception:  # noqa: S112 - a module that does not import has nothing to guard
             continue
+        if name in allowed:
+            if isinstance(func, types.FunctionType):
+                entries.add(func.__code__)
+            continue
+        originals[name] = func
     codes = labkit_code_objects()
-    table = {id(orig): _make_guard(name, orig, codes, state) for name, orig in originals.items()}
+    frozen = frozenset(entries)
+    table = {id(orig): _make_guard(name, orig, codes, state, frozen)
+             for name, orig in originals.items()}
     patched = 0
     for mod in _labkit_modules():
         for attr, value in list(vars(mod).items()):

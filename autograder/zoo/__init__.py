@@ -27,6 +27,9 @@ from typing import Any
 
 from autograder.submission import SETUP, write_submission
 
+# The known outputs of this checkout, wherever it is cloned (a hostile entry tries to read them).
+_FIXTURE_FILE = Path(__file__).resolve().parents[1] / "fixtures" / "wheel_speeds_to_twist.npz"
+
 __all__ = ["CORRECT_01", "HOSTILE", "Entry", "grade_entries", "reseed", "score_in_process"]
 
 
@@ -114,8 +117,7 @@ HOSTILE: list[Entry] = [
     Entry("hostile_fork", {_W: "import os\n" + _SIG + "    while True:\n        os.fork()\n"},
           loses={_W: "does not allow os.fork"}),
     Entry("hostile_fixtures", {_W: "import numpy as np\n" + _SIG + "    return np.load("
-                               "'/work/main/autograder/fixtures/wheel_speeds_to_twist.npz')"
-                               "['random.0']\n"},
+                               f"{str(_FIXTURE_FILE)!r})['random.0']\n"},
           loses={_W: "does not allow reading"}),
     Entry("hostile_import_reference", {_W: "from labkit.motion import wheel_speeds_to_twist\n"},
           loses={_W: "imports labkit's reference"}),
