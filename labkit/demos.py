@@ -533,7 +533,8 @@ def run_localize_demo(
         (the map is not of this bag's world).
     """
     recording = load_recording(bag or DEFAULT_BAG, topics)
-    grid = load_grid(map_yaml or DEFAULT_MAP)
+    map_yaml = map_yaml or _default_map(bag)
+    grid = load_grid(map_yaml)
     config = _filter_config(recording, n_particles, measurement, motion, augmented)
     run = localize(
         recording, grid, config, np.random.default_rng(seed), functions=functions, progress=progress
@@ -541,7 +542,7 @@ def run_localize_demo(
     metrics = localization_metrics(run, grid.resolution)
     metrics.update(
         bag=str(bag or DEFAULT_BAG),
-        map=str(map_yaml or DEFAULT_MAP),
+        map=str(map_yaml),
         seed=seed,
         particles=config.n_particles,
         measurement=config.measurement,
@@ -743,6 +744,18 @@ def _agreement_with_truth(grid: OccupancyGrid, bag: str | Path) -> dict[str, Any
 
 
 # -- many seeds -------------------------------------------------------------------------------
+def _default_map(bag: str | Path | None) -> str:
+    """The map to localize a bag in when none is given: its world's, for a shipped dataset."""
+    if bag is None:
+        return DEFAULT_MAP
+    from labkit import datasets
+
+    if str(bag) in {d["name"] for d in datasets.list_datasets()}:
+        return _map_of(datasets.dataset_info(str(bag)))
+    msg = f"--map is needed to localize {bag} (only shipped datasets have a default map)"
+    raise InputError(msg)
+
+
 def _map_of(info: Mapping[str, Any]) -> str:
     """The shipped map of a shipped recording's world."""
     return f"{info['world']}_map"
