@@ -223,3 +223,31 @@ def test_underflow_bug():
     assert "underflow" in lost
     assert "all_minus_inf" in lost
     assert "values" not in lost
+
+
+def test_secretly_systematic_multinomial_loses_the_spread_check():
+    """Does method='multinomial' done with one systematic comb lose 'spread_multinomial' only?"""
+    ref = _ref("resample")
+
+    def comb(w, rng, method="systematic"):
+        return ref(w, rng, "systematic")
+
+    lost = _lost("resample", comb)
+    assert set(lost) == {"spread_multinomial"}, lost
+    assert "vary far less than multinomial draws" in lost["spread_multinomial"]
+
+
+def test_spread_floor_is_below_multinomial_and_above_systematic():
+    """Is the spread floor well below multinomial spreads and its mean the sample mean?"""
+    from autograder.cases._util import upper_spread, upper_spread_floor
+    from autograder.cases.resampling import _spread_weights
+
+    w = _spread_weights()
+    n = len(w)
+    floor, mean = upper_spread_floor(n, w, 1e-7)
+    rng = np.random.default_rng(7)
+    spreads = np.array([upper_spread(rng.multinomial(n, w), n, w) for _ in range(2000)])
+    assert abs(spreads.mean() - mean) < 4 * spreads.std() / np.sqrt(len(spreads))
+    assert floor < spreads.min()
+    assert floor > 0.4 * mean  # a low-variance resampler (spread 0) is far below it
+    assert upper_spread(np.round(n * w), n, w) < 1e-9

@@ -11,7 +11,9 @@ Each statistical check spends a false-alarm budget of ``ALPHA = 1e-7``
 implementation fails a given check with probability below 1e-7 and the whole
 contract (fewer than ten statistical checks) below 1e-6. All bounds are
 exact (chi-square of Gaussian sums of squares, binomial quantiles,
-Hoeffding), none relies on a normal approximation.
+Hoeffding, a Chernoff bound with exact binomial moment generating
+functions), none relies on a normal approximation. They are computed with
+``scipy.special`` (``scipy.stats`` costs a supervisor half a second to import).
 """
 
 from __future__ import annotations
@@ -74,18 +76,91 @@ def pose_error(got: Any, expected: Any) -> float:
 
 def chi2_interval(df: int, alpha: float) -> tuple[float, float]:
     """Two-sided interval holding a chi-square(df) variable with probability ``1 - alpha``."""
-    from scipy import stats  # slow to import: only statistical checks need it
+    return chi2_ppf(alpha / 2, df), chi2_isf(alpha / 2, df)
 
-    return float(stats.chi2.ppf(alpha / 2, df)), float(stats.chi2.isf(alpha / 2, df))
+
+def chi2_ppf(q: float, df: int) -> float:
+    """Chi-square(df) quantile: ``P(X <= x) = q`` (``scipy.stats.chi2.ppf``)."""
+    from scipy import special
+
+    return float(2.0 * special.gammaincinv(df / 2.0, q))
+
+
+def chi2_isf(q: float, df: int) -> float:
+    """Chi-square(df) upper quantile: ``P(X > x) = q`` (``scipy.stats.chi2.isf``)."""
+    from scipy import special
+
+    return float(special.chdtri(df, q))
 
 
 def binom_interval(n: int, p: Any, alpha: float) -> tuple[FloatArray, FloatArray]:
-    """Two-sided binomial(n, p) count interval, probability >= ``1 - alpha`` per entry."""
-    from scipy import stats
+    """Two-sided binomial(n, p) count interval, probability >= ``1 - alpha`` per entry.
 
-    lo = stats.binom.ppf(alpha / 2, n, p)
-    hi = stats.binom.isf(alpha / 2, n, p)
-    return np.asarray(lo - 1, float), np.asarray(hi + 1, float)
+    ``lo`` is one below the ``alpha / 2`` quantile (the smallest ``k`` with
+    ``P(X <= k) >= alpha / 2``), ``hi`` one above the upper one (the smallest
+    ``k`` with ``P(X > k) <= alpha / 2``), so ``P(X < lo) + P(X > hi) <= alpha``.
+    """
+    from scipy import special
+
+    shape = np.shape(p)
+    p = np.reshape(np.asarray(p, dtype=float), -1)
+    k = np.arange(n + 1.0)
+    cdf = special.bdtr(k[None, :], n, p[:, None])
+    sf = special.bdtrc(k[None, :], n, p[:, None])
+    lo = np.argmax(cdf >= alpha / 2, axis=1).astype(float)
+    hi = np.argmax(sf <= alpha / 2, axis=1).astype(float)
+    return np.reshape(lo - 1, shape), np.reshape(hi + 1, shape)
+
+
+def binom_pmf(n: int, p: float) -> FloatArray:
+    """``P(X = k)`` for ``k = 0 .. n``, ``X ~ binomial(n, p)``, ``0 < p < 1``."""
+    from scipy import special
+
+    k = np.arange(n + 1.0)
+    log_pmf = (special.gammaln(n + 1.0) - special.gammaln(k + 1.0) - special.gammaln(n - k + 1.0)
+               + k * np.log(p) + (n - k) * np.log1p(-p))
+    return np.asarray(np.exp(log_pmf))
+
+
+def upper_spread(counts: Any, n: int, p: Any) -> float:
+    """``sum_i (c_i - n p_i)_+^2 / (n p_i (1 - p_i))`` over the entries with ``0 < p_i < 1``.
+
+    The upper semi-variance of copy counts, each in units of its binomial
+    variance: the statistic of :func:`upper_spread_floor`.
+    """
+    c, p = np.asarray(counts, dtype=float), np.asarray(p, dtype=float)
+    keep = (p > 0) & (p < 1)
+    c, p = c[keep], p[keep]
+    return float(np.sum(np.maximum(c - n * p, 0.0) ** 2 / (n * p * (1 - p))))
+
+
+def upper_spread_floor(n: int, p: Any, alpha: float) -> tuple[float, float]:
+    """Lower bound and mean of :func:`upper_spread` under multinomial sampling.
+
+    Returns ``(floor, mean)`` with ``P(S <= floor) <= alpha`` for
+    ``S = upper_spread(c, n, p)``, ``c ~ multinomial(n, p)``; ``p`` may
+    concatenate several independent draws (one ``n`` each).
+
+    Why it holds: multinomial counts are negatively associated (Joag-Dev and
+    Proschan 1983), and ``exp(-lam (c_i - n p_i)_+^2 / v_i)`` are nonnegative
+    nonincreasing functions of one count each, so the expectation of their
+    product is at most the product of their expectations. With ``S`` a sum of
+    such terms, Chernoff gives, for every ``lam > 0``,
+    ``P(S <= a) <= exp(lam a) prod_i E exp(-lam z_i)``, each factor an exact
+    sum over the binomial(n, p_i) pmf. The floor is the largest ``a`` that keeps
+    this below ``alpha`` for some ``lam`` on a grid (any ``lam`` is valid).
+    """
+    lam = np.geomspace(1e-3, 1e2, 300)
+    p = np.asarray(p, dtype=float)
+    values, repeats = np.unique(p[(p > 0) & (p < 1)], return_counts=True)
+    mean, log_mgf = 0.0, np.zeros_like(lam)
+    for q, m in zip(values, repeats, strict=True):
+        pmf = binom_pmf(n, float(q))
+        z = np.maximum(np.arange(n + 1.0) - n * q, 0.0) ** 2 / (n * q * (1 - q))
+        mean += m * float(pmf @ z)
+        log_mgf += m * np.log(np.exp(-np.outer(lam, z)) @ pmf)
+    floor = float(np.max(-(np.log(1.0 / alpha) + log_mgf) / lam))
+    return max(floor, 0.0), float(mean)
 
 
 def hoeffding(n: int, width: float, alpha: float) -> float:
@@ -102,14 +177,12 @@ def gaussian_noise_verdict(dv: FloatArray, cov: FloatArray, alpha: float) -> Ver
     and the independence of consecutive rows (``(y_2i + y_2i+1) / sqrt 2``
     per axis, ``chi2(n / 2)``) are tested, ``alpha`` split evenly.
     """
-    from scipy import stats
-
     n = dv.shape[0]
     y = np.linalg.solve(np.linalg.cholesky(cov), dv.T).T
     n_tests = 1 + 9 + 3
     a = alpha / n_tests
     mean_stat = n * float(np.sum(y.mean(axis=0) ** 2))
-    if mean_stat > stats.chi2.isf(a, 3):
+    if mean_stat > chi2_isf(a, 3):
         m = dv.mean(axis=0)
         return Verdict(False, f"noise mean is not zero: mean of the twist noise {np.round(m, 4)}")
     dirs = [np.eye(3)[k] for k in range(3)]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
-from autograder.cases._util import ALPHA, binom_interval
+from autograder.cases._util import ALPHA, binom_interval, upper_spread, upper_spread_floor
 from labkit.checks._compare import Verdict
 from labkit.checks._spec import rng
 
@@ -211,6 +213,50 @@ def _res_default() -> list[Call]:
 @case("resample", "counts_multinomial", store=False, score=_binomial_counts)
 def _res_multinomial() -> list[Call]:
     return [Call((_stat_weights(), rng(910 + k), "multinomial")) for k in range(3)]
+
+
+def _spread_weights() -> np.ndarray:
+    """Weights with integer ``N w``: 20, 3 and 1 copies, and dead particles (N = 1000)."""
+    copies = np.concatenate([np.full(10, 20), np.full(100, 3), np.full(500, 1), np.zeros(390)])
+    return np.asarray(copies / copies.sum())
+
+
+@functools.lru_cache(maxsize=4)
+def _spread_floor(calls: int) -> tuple[float, float]:
+    """``(floor, mean)`` of the summed statistic over ``calls`` draws (once per process)."""
+    return upper_spread_floor(1000, np.tile(_spread_weights(), calls), ALPHA)
+
+
+def _binomial_spread(ctx: Context) -> Verdict:
+    """Copy counts vary like multinomial draws, not like low-variance resampling.
+
+    Every ``N w_i`` is an integer, so systematic, stratified or residual
+    resampling copies each particle (almost) exactly ``N w_i`` times, while
+    multinomial copies vary with the binomial variance ``N w_i (1 - w_i)``.
+    The statistic is the upper semi-variance of the counts in units of that
+    variance, summed over particles and calls; it fails below the exact
+    Chernoff floor of :func:`upper_spread_floor` (false alarm ``ALPHA``).
+    """
+    w = _spread_weights()
+    n = w.shape[0]
+    total = 0.0
+    for k, out in enumerate(ctx.outputs):
+        if out.shape != (n,) or out.dtype.kind not in "iu" or np.any((out < 0) | (out >= n)):
+            return Verdict(False, f"call {k + 1}: expected {n} integer indices in [0, {n}), got "
+                                  f"shape {out.shape} dtype {out.dtype}")
+        total += upper_spread(np.bincount(out, minlength=n), n, w)
+    floor, mean = _spread_floor(len(ctx.outputs))
+    if total > floor:
+        return Verdict(True)
+    return Verdict(False, f"copy counts vary far less than multinomial draws make them vary: "
+                          f"their spread above N w is {total / mean:.2f} times the binomial "
+                          f"one (N w (1 - w)), at least {floor / mean:.2f} expected; "
+                          "is this low-variance (systematic) resampling?")
+
+
+@case("resample", "spread_multinomial", store=False, score=_binomial_spread)
+def _res_spread() -> list[Call]:
+    return [Call((_spread_weights(), rng(950 + k), "multinomial")) for k in range(2)]
 
 
 def _same_seed(ctx: Context) -> Verdict:

@@ -750,6 +750,19 @@ RESAMPLING = [
             u = (rng.random() + np.arange(n)) / n if method == "systematic" else rng.random(n)
             return np.searchsorted(c, u, side="right")
         ''', "[systematic_default] the default method is systematic"),
+    bug("resample_multinomial_secretly_systematic", "resample", '''
+        import numpy as np
+
+        def resample(w, rng, method="systematic"):
+            if method not in ("systematic", "multinomial"):
+                raise ValueError(method)
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            u = (rng.random() + np.arange(n)) / n  # one comb for both methods
+            return np.searchsorted(c, u, side="right")
+        ''', "copy counts vary far less than multinomial draws"),
 ]
 
 # --------------------------------------------------------------------------- 05_mcl
