@@ -123,7 +123,7 @@ class OccupancyGrid:
         return np.stack([np.floor(v), np.floor(u)], axis=-1).astype(np.intp)
 
     def to_world(self, cells: Any) -> FloatArray:
-        """World coordinates ``(..., 2)`` [m] of the centres of cells ``(..., 2)`` ``[row, col]``."""
+        """World coordinates ``(..., 2)`` [m] of the centres of cells ``(..., 2)`` [row, col]."""
         rc = as_last_dim(cells, "cells", 2)
         u = (rc[..., 1] + 0.5) * self.resolution
         v = (rc[..., 0] + 0.5) * self.resolution

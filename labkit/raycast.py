@@ -75,8 +75,9 @@ __all__ = [
 
 _SNAP = 1e-12  # direction components below this are exactly 0
 _MARGIN = 1e-3  # [cells] taken off every clearance, so float32 rounding never overshoots
-_MAX_DISCS = 64  # free discs remembered from one beam for the next
-_JUMP = 0.5  # [cells] clearances are 0 or >= 1 - _MARGIN: jump on any positive one
+_CODE_MAX = 254  # [half cells] longest jump a one-byte code holds
+_UNKNOWN = 255  # a cone-table entry not computed yet
+_BIN_SLACK = 1e-9  # [rad] widens each direction bin against rounding of the ray's angle
 
 
 # --------------------------------------------------------------------------- inputs
@@ -316,14 +317,14 @@ def clearance_field(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
     return np.where(occ, np.float32(-1.0), safe).astype(np.float32)
 
 
-@njit(cache=True)
-def _boundary_nb(p: float, cell: int, d: float, inv: float) -> float:  # pragma: no cover
-    """As :func:`_next_boundary`, same arithmetic (so the same rounding)."""
-    if d > 0.0:
-        return (cell + 1 - p) * inv
-    if d < 0.0:
-        return (cell - p) * inv
-    return np.inf
+def _step_codes(field: NDArray[np.float32]) -> NDArray[np.uint8]:
+    """The clearance field as one byte per cell: 0 occupied, 1 no step, else the step in half cells.
+
+    A code ``q >= 2`` promises ``q / 2 <= clearance`` (floor, capped at 254),
+    so it is a safe sphere-tracing step from any point of the cell.
+    """
+    half = np.minimum(np.floor(2.0 * np.maximum(field, 0.0)), _CODE_MAX)
+    return np.where(field < 0.0, 0, np.maximum(half, 1)).astype(np.uint8)
 
 
 @njit(cache=True)
@@ -347,141 +348,169 @@ def _clip_nb(u: float, v: float, dx: float, dy: float, ix: float, iy: float,
 
 
 @njit(cache=True)
-def _reuse_discs_nb(discs: FloatArray, n: int, dx: float, dy: float, t: float
-                    ) -> tuple[float, int]:  # pragma: no cover
-    """Advance ``t`` along the ray through the chain of free discs of the previous beam.
+def _cone_code_nb(field: NDArray[np.float32], row: int, col: int, b: int, n_bins: int,
+                  cap: float) -> int:  # pragma: no cover
+    """Code of the free length of every ray that starts in cell ``(row, col)`` within bin ``b``.
 
-    Disc ``j`` has centre ``discs[j, :2]`` (the centre of a cell the
-    previous beam jumped from, relative to the sensor) and squared radius
-    ``r^2 = discs[j, 2]`` (the cell's clearance plus half a cell); nothing
-    occupied lies inside it.
-    Where the ray passes at distance ``e < r`` from the centre, it crosses
-    the disc on ``along +- sqrt(r^2 - e^2)`` (the exact chord: one square
-    root costs less than the sphere-tracing steps a shorter chord leaves;
-    its rounding is far inside the 1e-3 cell margin of the clearances).
-    Returns the new ``t`` and how many leading discs were used (they stay
-    valid for the next beam).
+    Bin ``b`` holds the directions ``[b, b + 1) * 2 pi / n_bins``. A ray from a
+    point of the cell whose direction is within ``delta / 2`` of the bin's
+    centre ``u_b`` stays, after a length ``tau``, within ``k tau`` (``k = 2
+    sin(delta / 4)``, the chord) of the cell's square translated by ``tau
+    u_b``. That square lies in the (at most 2 x 2) cells it overlaps, whose
+    smallest clearance ``m`` is its distance to anything occupied; so the
+    length ``tau`` grows by ``(m - k tau) / (1 + k)`` per step (sphere tracing
+    of the widening square) until the step falls below 1/8 cell or the
+    square leaves the map. Returns ``floor(2 tau)`` (``>= 2``: a safe jump of
+    ``code / 2`` cells), 1 when no jump of a cell is safe, 0 for an occupied cell.
     """
-    m = 0
-    while m < n:
-        along = discs[m, 0] * dx + discs[m, 1] * dy
-        across = discs[m, 0] * dy - discs[m, 1] * dx
-        e2 = across * across
-        if e2 >= discs[m, 2]:
+    h, w = field.shape
+    if field[row, col] < 0.0:
+        return 0
+    delta = 2.0 * math.pi / n_bins
+    k = 2.0 * math.sin(delta / 4.0 + _BIN_SLACK)
+    phi = (b + 0.5) * delta
+    ux, uy = math.cos(phi), math.sin(phi)
+    tau = 0.0
+    while tau < cap:
+        ox, oy = tau * ux, tau * uy
+        fx, fy = math.floor(ox), math.floor(oy)
+        c0, r0 = col + int(fx), row + int(fy)
+        c1 = c0 + 1 if ox > fx else c0
+        r1 = r0 + 1 if oy > fy else r0
+        if c0 < 0 or r0 < 0 or c1 >= w or r1 >= h:
             break
-        half = math.sqrt(discs[m, 2] - e2)
-        if along - half > t:  # a gap: the chain of free space ends
+        m = min(min(field[r0, c0], field[r0, c1]), min(field[r1, c0], field[r1, c1]))
+        step = (m - k * tau) / (1.0 + k)
+        if step < 0.125:
             break
-        t = max(t, along + half)
-        m += 1
-    return t, m
+        tau += step
+    return max(1, int(math.floor(2.0 * min(tau, cap))))
 
 
 @njit(cache=True)
-def _traverse_nb(field: NDArray[np.float32], u: float, v: float, dx: float, dy: float,
+def _traverse_nb(codes: NDArray[np.uint8], u: float, v: float, dx: float, dy: float,
                  ix: float, iy: float, t: float, t1: float,
                  row: int, col: int) -> tuple[float, int]:  # pragma: no cover
-    """Exact traversal (as :func:`_exact_one`) from cell ``(row, col)`` at ``t``.
+    """Exact traversal (as :func:`_exact_one`, same arithmetic) from cell ``(row, col)`` at ``t``.
 
     Returns ``(t, status)``: status 1 = entered an occupied cell at ``t``;
-    0 = reached ``t1`` without a hit; 2 = entered a cell of clearance
-    ``s > 0``, and ``t`` is already advanced by ``s`` (sphere tracing
-    resumes from there, which also guarantees progress).
+    0 = reached ``t1`` without a hit; 2 = entered a cell with a step code
+    ``q >= 2`` (:func:`_step_codes`), and ``t`` is already advanced by
+    ``q / 2`` (the cone jumps resume from there, which also guarantees progress).
     """
     step_c = 1 if dx > 0.0 else (-1 if dx < 0.0 else 0)
     step_r = 1 if dy > 0.0 else (-1 if dy < 0.0 else 0)
-    t_col, t_row = _boundary_nb(u, col, dx, ix), _boundary_nb(v, row, dy, iy)
+    off_c = 1 if dx > 0.0 else 0
+    off_r = 1 if dy > 0.0 else 0
+    t_col = (col + off_c - u) * ix if dx != 0.0 else np.inf
+    t_row = (row + off_r - v) * iy if dy != 0.0 else np.inf
     while True:
         if t_col <= t_row:  # x first on a corner tie, as the oracle
             t, col = max(t, t_col), col + step_c
-            t_col = _boundary_nb(u, col, dx, ix)
+            t_col = (col + off_c - u) * ix
         else:
             t, row = max(t, t_row), row + step_r
-            t_row = _boundary_nb(v, row, dy, iy)
+            t_row = (row + off_r - v) * iy
         if t >= t1:
             return t, 0
-        s = field[row, col]
-        if s < 0.0:
+        q = codes[row, col]
+        if q == 0:
             return t, 1
-        if s >= _JUMP:
-            return t + s, 2
+        if q >= 2:
+            return t + 0.5 * q, 2
 
 
 @njit(cache=True)
-def _cast_pose_nb(field: NDArray[np.float32], u: float, v: float, cp: float, sp: float,
-                  ca: FloatArray, sa: FloatArray, t_max: float, discs: FloatArray,
-                  out: FloatArray) -> None:  # pragma: no cover
+def _cast_pose_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
+                  cones: NDArray[np.uint8], u: float, v: float, cp: float, sp: float,
+                  heading: float, ca: FloatArray, sa: FloatArray, angles: FloatArray,
+                  t_max: float, out: FloatArray) -> None:  # pragma: no cover
     """Ranges [cells] of every beam of one sensor pose into ``out`` (K,); -1.0 for no hit.
 
     Per beam, the straightforward loop it implements::
 
-        t = where the ray enters the map, advanced through the previous
-            beam's free discs
+        t = where the ray enters the map;  b = bin of the ray's direction
         while t < t1:
-            s = field[cell(t)]           # no occupied point within s of cell(t)
-            if s < 0:  return t          # inside an occupied cell
-            if s > 0:  t += s            # sphere tracing (remember the disc)
-            else:      exact traversal, cell by cell, until a hit or s > 0
+            q = cones[cell(t), b]        # filled on first use (_cone_code_nb)
+            if q >= 2:  t += q / 2       # nothing occupied within q / 2 along the ray
+            elif q == 0: return t        # the sensor is inside an occupied cell
+            else:        exact traversal, cell by cell, until a hit or a free cell
     """
-    h, w = field.shape
-    inside = u >= 0.0 and u < w and v >= 0.0 and v < h  # discs are relative to the sensor
-    n_discs = 0
+    h, w = codes.shape
+    n_bins = cones.shape[2]
+    per_rad = n_bins / (2.0 * math.pi)
+    cap = min(t_max, _CODE_MAX / 2.0)
+    # far from the edges no ray of length t_max can leave the map: skip the clipping
+    far = u > t_max + 1.0 and u < w - t_max - 1.0 and v > t_max + 1.0 and v < h - t_max - 1.0
     for k in range(ca.shape[0]):
+        phi = heading + angles[k]
+        phi -= 2.0 * math.pi * math.floor(phi / (2.0 * math.pi))
+        b = min(int(phi * per_rad), n_bins - 1)
         dx = cp * ca[k] - sp * sa[k]
         dy = sp * ca[k] + cp * sa[k]
         dx = 0.0 if abs(dx) < _SNAP else dx
         dy = 0.0 if abs(dy) < _SNAP else dy
         ix = 1.0 / dx if dx != 0.0 else 0.0
         iy = 1.0 / dy if dy != 0.0 else 0.0
-        t, t1 = _clip_nb(u, v, dx, dy, ix, iy, w, h, t_max)
-        m = 0
-        if inside:
-            t, m = _reuse_discs_nb(discs, n_discs, dx, dy, t)
-        record, hit = inside, -1.0
+        if far:
+            t, t1 = 0.0, t_max
+        else:
+            t, t1 = _clip_nb(u, v, dx, dy, ix, iy, w, h, t_max)
+        hit = -1.0
         while t < t1:
-            px, py = t * dx, t * dy
             # int() truncates towards 0, which equals max(floor(.), 0) above -1:
             # every point of [t0, t1] is inside the box, up to rounding
-            col = min(int(u + px), w - 1)
-            row = min(int(v + py), h - 1)
-            s = field[row, col]
-            if s >= _JUMP:
-                if record and m < discs.shape[0]:
-                    # the disc of radius s + 1/2 about the cell centre is free: each
-                    # of its points is within s of a point of the cell
-                    r = s + 0.5
-                    discs[m, 0], discs[m, 1], discs[m, 2] = col + 0.5 - u, row + 0.5 - v, r * r
-                    m += 1
-                t += s
+            col = min(int(u + t * dx), w - 1)
+            row = min(int(v + t * dy), h - 1)
+            q = cones[row, col, b]
+            if q == _UNKNOWN:
+                q = _cone_code_nb(field, row, col, b, n_bins, cap)
+                cones[row, col, b] = q
+            if q >= 2:
+                t += 0.5 * q
                 continue
-            if s < 0.0:
+            if q == 0:
                 hit = t
                 break
-            record = False  # discs past a traversal do not chain from the sensor
-            t, status = _traverse_nb(field, u, v, dx, dy, ix, iy, t, t1, row, col)
+            t, status = _traverse_nb(codes, u, v, dx, dy, ix, iy, t, t1, row, col)
             if status != 2:
                 hit = t if status == 1 else -1.0
                 break
         out[k] = hit
-        n_discs = m
 
 
 @njit(cache=True)
-def _cast_all_nb(field: NDArray[np.float32], u: FloatArray, v: FloatArray,
-                 cp: FloatArray, sp: FloatArray, ca: FloatArray, sa: FloatArray,
-                 res: float, max_range: float, out: FloatArray) -> None:  # pragma: no cover
+def _cast_all_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
+                 cones: NDArray[np.uint8], u: FloatArray, v: FloatArray,
+                 cp: FloatArray, sp: FloatArray, heading: FloatArray,
+                 angles: FloatArray, res: float, max_range: float,
+                 out: FloatArray) -> None:  # pragma: no cover
     """Fill ``out[i, k]`` with the range [m] of pose ``i``, beam ``k``."""
     t_max = max_range / res
-    discs = np.empty((_MAX_DISCS, 3))
-    row = np.empty(ca.shape[0])
+    ca, sa = np.cos(angles), np.sin(angles)
+    row = np.empty(angles.shape[0])
     for i in range(u.shape[0]):
-        _cast_pose_nb(field, u[i], v[i], cp[i], sp[i], ca, sa, t_max, discs, row)
-        for k in range(ca.shape[0]):
+        _cast_pose_nb(field, codes, cones, u[i], v[i], cp[i], sp[i], heading[i], ca, sa,
+                      angles, t_max, row)
+        for k in range(angles.shape[0]):
             out[i, k] = max_range if row[k] < 0.0 else min(row[k] * res, max_range)
 
 
+def cone_bins(shape: tuple[int, int], budget_bytes: int = 64 << 20) -> int:
+    """Number of direction bins of :class:`Raycaster`'s cone table for a map of ``shape`` cells.
+
+    128 (2.8 degrees each) where ``H * W * 128`` bytes fit in ``budget_bytes``;
+    on larger maps the largest power of two that fits, at least 4.
+    """
+    cells = max(1, int(shape[0]) * int(shape[1]))
+    bins = 128
+    while bins > 4 and cells * bins > budget_bytes:
+        bins //= 2
+    return bins
+
+
 class Raycaster:
-    """Fast expected ranges on a fixed grid (sphere tracing + exact traversal, numba).
+    """Fast expected ranges on a fixed grid (cone-bounded jumps + exact traversal, numba).
 
     Parameters
     ----------
@@ -497,25 +526,25 @@ class Raycaster:
 
     Notes
     -----
-    Each ray jumps through free space by the clearance of its current cell
-    (:func:`clearance_field`), then crosses the cells next to obstacles with
-    the oracle's exact traversal, so the ranges equal :func:`raycast_exact`
-    up to rounding. Consecutive beams of one pose share work: the free discs
-    that beam ``k`` jumped through also clear most of beam ``k + 1``, which
-    halves the number of map lookups. Single-threaded; the first call after
+    A ray jumps through free space by a per-cell, per-direction bound: entry
+    ``(row, col, b)`` of the cone table is a length that no ray starting in
+    the cell with a direction in bin ``b`` (``2 pi / n_bins`` wide) can travel
+    before meeting an occupied cell (:func:`_cone_code_nb`; the per-angle
+    bound of CDDT, made safe for the whole cell and the whole bin). Near an
+    obstacle it crosses the cells with the oracle's exact traversal, so the
+    ranges equal :func:`raycast_exact` up to rounding. The table holds one
+    byte per entry (:func:`cone_bins` decides ``n_bins``: 18.9 MB for
+    384 x 384 cells) and is filled lazily: an entry is computed the first
+    time a ray needs it, so construction costs only the clearance field and
+    the first casts fill the table. Single-threaded; the first call after
     installation compiles (then cached on disk).
 
     Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
-    poses x 360 beams, 3.5 m): about 13 M rays/s of CPU time (27 ms per
-    call) on the 2-core development machine (the goal was 20 M), 100 % of
-    rays equal to the oracle; on ROBOTIS' turtlebot3_world map, where most
-    rays end on a nearby wall, about 9 M rays/s. Per ray it checks about 5
-    remembered discs and makes about 2.4 dependent map lookups; the loop is
-    bound by the latency of those lookups and by mispredicted loop exits,
-    not by memory or arithmetic. Tried and measured without gain: a
-    one-byte field (147 kB instead of 590 kB), 2 to 8 rays marched in
-    lockstep, and longer (square-root or cell-box) sphere steps, whose extra
-    latency costs more than the steps they save.
+    poses x 360 beams, 3.5 m): see ``labkit bench``. Per ray it makes about
+    1.8 table lookups and 0.6 traversals of about 3 cells. Tried before
+    this design and measured slower: sphere tracing on the isotropic
+    clearance with reuse of the previous beam's free discs (about 16 M
+    rays/s), a one-byte clearance field, rays marched in lockstep.
 
     Examples
     --------
@@ -532,6 +561,8 @@ class Raycaster:
         self.grid = grid
         self.max_range = positive(max_range, "max_range")
         self._field = np.ascontiguousarray(clearance_field(grid.occupied))
+        self._codes = _step_codes(self._field)
+        self._cones = np.full((*grid.shape, cone_bins(grid.shape)), _UNKNOWN, dtype=np.uint8)
 
     def cast(self, sensor_poses: Any, angles: Any) -> FloatArray:
         """Compute the expected range of every beam from every sensor pose.
@@ -541,7 +572,7 @@ class Raycaster:
         sensor_poses : (N, 3) array_like [m, m, rad]
             Sensor (laser) poses in the world frame.
         angles : (K,) array_like [rad]
-            Beam angles in the sensor frame; ordered beams run fastest.
+            Beam angles in the sensor frame.
 
         Returns
         -------
@@ -559,9 +590,10 @@ class Raycaster:
         """
         poses, beams, _ = _check_inputs(self.grid, sensor_poses, angles, self.max_range)
         u, v, cp, sp = _grid_frame(self.grid, poses)
+        heading = poses[:, 2] - float(self.grid.origin[2])
         out = np.empty((poses.shape[0], beams.shape[0]))
-        _cast_all_nb(self._field, u, v, cp, sp, np.cos(beams), np.sin(beams),
-                     self.grid.resolution, self.max_range, out)
+        _cast_all_nb(self._field, self._codes, self._cones, u, v, cp, sp, heading,
+                     np.ascontiguousarray(beams), self.grid.resolution, self.max_range, out)
         return out
 
 

@@ -286,44 +286,95 @@ def beam_endpoints(
 
 
 @njit(cache=True)
-def _beam_loglik_nb(
-    z: FloatArray, ok: NDArray[np.bool_], z_star: FloatArray, prm: FloatArray
-) -> FloatArray:  # pragma: no cover - numba
-    """Sum over valid beams of log p(z_k | z*_ik): the loop of Table 6.1."""
+def _hit_normaliser_nb(
+    zs: float, z_max: float, r2: float, tail: float
+) -> float:  # pragma: no cover - numba
+    """``Phi((z_max - z*)/s) - Phi(-z*/s)``, the p_hit normaliser of one z*, floored at 1e-300."""
+    lo = 0.5 * math.erfc(zs / r2) if zs < tail else 0.0  # Phi(-z*/s)
+    hi = 1.0 - 0.5 * math.erfc((z_max - zs) / r2) if z_max - zs < tail else 1.0
+    return max(hi - lo, 1e-300)
+
+
+@njit(cache=True)
+def _short_denominator_nb(lz: float) -> float:  # pragma: no cover - numba
+    """``1 - e^{-lz}`` (``lz = lambda z*``), by expm1 only where the subtraction would cancel."""
+    return 1.0 - math.exp(-lz) if lz > 1e-2 else -math.expm1(-lz)
+
+
+@njit(cache=True)
+def _beam_tables_nb(
+    z: FloatArray, ok: NDArray[np.bool_], prm: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:  # pragma: no cover - numba
+    """Per-beam terms of :func:`_beam_loglik_nb`, which do not depend on the particle.
+
+    Returns ``(short_num, const, logs, d2_skip)``: the short numerator
+    ``w_short lambda e^{-lambda z}``; the constant ``w_max p_max + w_rand p_rand``;
+    ``logs[0]`` = log of the constant and ``logs[1]`` = log p for ``z* = z_max``,
+    both valid where the hit term is skipped; and the threshold on ``d^2``
+    (``d = (z - z*) / sigma``) above which ``c_hit e^{-d^2/2} / eta`` is below
+    2^-56 of every beam's constant, so adding it cannot change the double sum.
+    """
     w_hit, w_short, w_max, w_rand, s, lam, z_max, width = (
-        prm[0],
-        prm[1],
-        prm[2],
-        prm[3],
-        prm[4],
-        prm[5],
-        prm[6],
-        prm[7],
-    )
-    n, k_beams = z_star.shape
-    out = np.zeros(n)
-    c_hit = w_hit / (s * math.sqrt(2.0 * math.pi))
-    r2 = s * math.sqrt(2.0)
-    # Per beam, independent of the particle: the short numerator and the max/rand terms.
-    short_num = np.empty(k_beams)
-    const = np.empty(k_beams)
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7])
+    k_beams = z.shape[0]
+    short_num, const = np.empty(k_beams), np.empty(k_beams)
+    logs = np.empty((2, k_beams))
+    den_max = _short_denominator_nb(lam * z_max)
+    const_min = math.inf
     for k in range(k_beams):
         short_num[k] = w_short * lam * math.exp(-lam * z[k])
         const[k] = w_rand / z_max + (w_max / width if z[k] >= z_max - width else 0.0)
-    tail = 9.0 * s  # Phi(-9) ~ 1e-19: below double precision next to 1
-    for i in range(n):
+        p = const[k] + short_num[k] / den_max if z[k] <= z_max else const[k]
+        logs[0, k] = math.log(const[k]) if const[k] > 0.0 else -math.inf
+        logs[1, k] = math.log(p) if p > 0.0 else -math.inf
+        if ok[k]:
+            const_min = min(const_min, const[k])
+    r2, tail = s * math.sqrt(2.0), 9.0 * s
+    c_hit = w_hit / (s * math.sqrt(2.0 * math.pi))
+    eta_min = min(_hit_normaliser_nb(0.0, z_max, r2, tail),  # eta(z*) is concave on [0, z_max]
+                  _hit_normaliser_nb(z_max, z_max, r2, tail))
+    d2_skip = math.inf
+    if const_min > 0.0 and c_hit > 0.0:
+        d2_skip = max(0.0, 2.0 * (math.log(c_hit / (eta_min * const_min)) + 56.0 * math.log(2.0)))
+    return short_num, const, logs, d2_skip
+
+
+@njit(cache=True)
+def _beam_loglik_nb(
+    z: FloatArray, ok: NDArray[np.bool_], z_star: FloatArray, prm: FloatArray
+) -> FloatArray:  # pragma: no cover - numba
+    """Sum over valid beams of log p(z_k | z*_ik): the loop of Table 6.1.
+
+    Per element, ``p = c_hit e^{-d^2/2} / eta(z*) + const + short``. Where
+    ``d^2 > d2_skip`` (:func:`_beam_tables_nb`) the hit term cannot change
+    ``p`` in double precision, so it is not computed, and where moreover the
+    short term is absent or ``z* = z_max`` (a ray that hit nothing), ``log p``
+    comes from the per-beam table: the result is bit-identical to computing
+    every term, and a particle whose beams miss by many sigma costs no exp,
+    erfc or log.
+    """
+    s, lam, z_max = prm[4], prm[5], prm[6]
+    c_hit = prm[0] / (s * math.sqrt(2.0 * math.pi))
+    r2, tail = s * math.sqrt(2.0), 9.0 * s  # Phi(-9) ~ 1e-19: below double precision next to 1
+    short_num, const, logs, d2_skip = _beam_tables_nb(z, ok, prm)
+    eta_max_range = _hit_normaliser_nb(z_max, z_max, r2, tail)
+    beams = np.flatnonzero(ok)
+    out = np.zeros(z_star.shape[0])
+    for i in range(z_star.shape[0]):
         acc = 0.0
-        for k in range(k_beams):
-            if not ok[k]:
-                continue
+        for k in beams:
             zk, zs = z[k], z_star[i, k]
-            lo = 0.5 * math.erfc(zs / r2) if zs < tail else 0.0  # Phi(-z*/s)
-            hi = 1.0 - 0.5 * math.erfc((z_max - zs) / r2) if z_max - zs < tail else 1.0
             d = (zk - zs) / s
-            p = c_hit * math.exp(-0.5 * d * d) / max(hi - lo, 1e-300) + const[k]
+            if d * d > d2_skip and 0.0 <= zs <= z_max:  # hit term below rounding
+                if zk > zs or zs == 0.0 or zs == z_max:  # and p from the table
+                    acc += logs[0, k] if zk > zs or zs == 0.0 else logs[1, k]
+                    continue
+                p = const[k]
+            else:
+                eta = eta_max_range if zs == z_max else _hit_normaliser_nb(zs, z_max, r2, tail)
+                p = c_hit * math.exp(-0.5 * d * d) / eta + const[k]
             if zs > 0.0 and zk <= zs:
-                lz = lam * zs  # 1 - e^{-lz}: expm1 only where the subtraction would cancel
-                p += short_num[k] / (1.0 - math.exp(-lz) if lz > 1e-2 else -math.expm1(-lz))
+                p += short_num[k] / _short_denominator_nb(lam * zs)
             acc += math.log(p)
         out[i] = acc
     return out

@@ -451,3 +451,22 @@ def test_doctests() -> None:
     """Do the examples in the docstrings run as shown?"""
     result = doctest.testmod(sensor, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
+
+
+def test_scan_log_likelihood_in_a_global_localization_step(rng: np.random.Generator) -> None:
+    """With particles spread over a map (most beams off by many sigma, many at max range),
+    where the kernel skips terms below rounding, does it still equal the plain double loop?"""
+    from labkit.raycast import Raycaster, make_benchmark_map, random_free_poses
+
+    grid = make_benchmark_map(2, shape=(128, 128), n_boxes=15)
+    angles = np.arange(90) * (2 * np.pi / 90)
+    caster = Raycaster(grid, 3.5)
+    z_star = caster.cast(random_free_poses(grid, 30, rng), angles)
+    z = caster.cast(random_free_poses(grid, 1, rng), angles)[0]
+    z[::11] = 0.0
+    q = BeamModelParams(z_max=3.5)
+    far = np.abs(z - z_star) > 10 * q.sigma_hit
+    assert far.mean() > 0.5  # the skipped paths are exercised
+    assert np.mean(z_star == 3.5) > 0.05
+    assert_allclose(scan_log_likelihood(z, z_star, q), _log_mixture_loop(z, z_star, q),
+                    rtol=1e-12, atol=1e-9)
