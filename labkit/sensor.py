@@ -309,8 +309,8 @@ def _beam_tables_nb(
 
     Returns ``(short_num, const, logs, d2_skip)``: the short numerator
     ``w_short lambda e^{-lambda z}``; the constant ``w_max p_max + w_rand p_rand``;
-    ``logs[0]`` = log of the constant and ``logs[1]`` = log p for ``z* = z_max``,
-    both valid where the hit term is skipped; and the threshold on ``d^2``
+    ``logs[0]`` = log of the constant (log p where the hit and short terms
+    drop out) and ``logs[1]`` = log p for ``z* = z_max``; and the threshold on ``d^2``
     (``d = (z - z*) / sigma``) above which ``c_hit e^{-d^2/2} / eta`` is below
     2^-56 of every beam's constant, so adding it cannot change the double sum.
     """
@@ -319,18 +319,21 @@ def _beam_tables_nb(
     k_beams = z.shape[0]
     short_num, const = np.empty(k_beams), np.empty(k_beams)
     logs = np.empty((2, k_beams))
+    r2, tail = s * math.sqrt(2.0), 9.0 * s
+    c_hit = w_hit / (s * math.sqrt(2.0 * math.pi))
     den_max = _short_denominator_nb(lam * z_max)
+    eta_max = _hit_normaliser_nb(z_max, z_max, r2, tail)
     const_min = math.inf
     for k in range(k_beams):
         short_num[k] = w_short * lam * math.exp(-lam * z[k])
         const[k] = w_rand / z_max + (w_max / width if z[k] >= z_max - width else 0.0)
-        p = const[k] + short_num[k] / den_max if z[k] <= z_max else const[k]
+        d = (z[k] - z_max) / s  # the element's own arithmetic, for z* = z_max
+        p = c_hit * math.exp(-0.5 * d * d) / eta_max + const[k]
+        p = p + short_num[k] / den_max if z[k] <= z_max else p
         logs[0, k] = math.log(const[k]) if const[k] > 0.0 else -math.inf
         logs[1, k] = math.log(p) if p > 0.0 else -math.inf
         if ok[k]:
             const_min = min(const_min, const[k])
-    r2, tail = s * math.sqrt(2.0), 9.0 * s
-    c_hit = w_hit / (s * math.sqrt(2.0 * math.pi))
     eta_min = min(_hit_normaliser_nb(0.0, z_max, r2, tail),  # eta(z*) is concave on [0, z_max]
                   _hit_normaliser_nb(z_max, z_max, r2, tail))
     d2_skip = math.inf
@@ -348,8 +351,8 @@ def _beam_loglik_nb(
     Per element, ``p = c_hit e^{-d^2/2} / eta(z*) + const + short``. Where
     ``d^2 > d2_skip`` (:func:`_beam_tables_nb`) the hit term cannot change
     ``p`` in double precision, so it is not computed, and where moreover the
-    short term is absent or ``z* = z_max`` (a ray that hit nothing), ``log p``
-    comes from the per-beam table: the result is bit-identical to computing
+    short term is absent, or wherever ``z* = z_max`` (a ray that hit nothing),
+    ``log p`` comes from the per-beam table: the result is bit-identical to computing
     every term, and a particle whose beams miss by many sigma costs no exp,
     erfc or log.
     """
@@ -357,21 +360,23 @@ def _beam_loglik_nb(
     c_hit = prm[0] / (s * math.sqrt(2.0 * math.pi))
     r2, tail = s * math.sqrt(2.0), 9.0 * s  # Phi(-9) ~ 1e-19: below double precision next to 1
     short_num, const, logs, d2_skip = _beam_tables_nb(z, ok, prm)
-    eta_max_range = _hit_normaliser_nb(z_max, z_max, r2, tail)
     beams = np.flatnonzero(ok)
     out = np.zeros(z_star.shape[0])
     for i in range(z_star.shape[0]):
         acc = 0.0
         for k in beams:
             zk, zs = z[k], z_star[i, k]
+            if zs == z_max:  # a ray that hit nothing: p depends on the beam only
+                acc += logs[1, k]
+                continue
             d = (zk - zs) / s
             if d * d > d2_skip and 0.0 <= zs <= z_max:  # hit term below rounding
-                if zk > zs or zs == 0.0 or zs == z_max:  # and p from the table
-                    acc += logs[0, k] if zk > zs or zs == 0.0 else logs[1, k]
+                if zk > zs or zs == 0.0:  # and no short term
+                    acc += logs[0, k]
                     continue
                 p = const[k]
             else:
-                eta = eta_max_range if zs == z_max else _hit_normaliser_nb(zs, z_max, r2, tail)
+                eta = _hit_normaliser_nb(zs, z_max, r2, tail)
                 p = c_hit * math.exp(-0.5 * d * d) / eta + const[k]
             if zs > 0.0 and zk <= zs:
                 p += short_num[k] / _short_denominator_nb(lam * zs)
