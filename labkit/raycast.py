@@ -388,15 +388,16 @@ def _cone_code_nb(field: NDArray[np.float32], row: int, col: int, b: int, n_bins
 
 
 @njit(cache=True)
-def _traverse_nb(codes: NDArray[np.uint8], u: float, v: float, dx: float, dy: float,
-                 ix: float, iy: float, t: float, t1: float,
-                 row: int, col: int) -> tuple[float, int]:  # pragma: no cover
+def _traverse_nb(codes: NDArray[np.uint8], cones: NDArray[np.uint8], b: int,
+                 u: float, v: float, dx: float, dy: float, ix: float, iy: float,
+                 t: float, t1: float, row: int, col: int) -> tuple[float, int]:  # pragma: no cover
     """Exact traversal (as :func:`_exact_one`, same arithmetic) from cell ``(row, col)`` at ``t``.
 
     Returns ``(t, status)``: status 1 = entered an occupied cell at ``t``;
     0 = reached ``t1`` without a hit; 2 = entered a cell with a step code
-    ``q >= 2`` (:func:`_step_codes`), and ``t`` is already advanced by
-    ``q / 2`` (the cone jumps resume from there, which also guarantees progress).
+    ``q >= 2`` (:func:`_step_codes`, any direction) or a cone code ``q >= 2``
+    in the ray's bin ``b``, and ``t`` is already advanced by ``q / 2`` (the
+    cone jumps resume from there, which also guarantees progress).
     """
     step_c = 1 if dx > 0.0 else (-1 if dx < 0.0 else 0)
     step_r = 1 if dy > 0.0 else (-1 if dy < 0.0 else 0)
@@ -417,6 +418,9 @@ def _traverse_nb(codes: NDArray[np.uint8], u: float, v: float, dx: float, dy: fl
         if q == 0:
             return t, 1
         if q >= 2:
+            return t + 0.5 * q, 2
+        q = cones[row, col, b]  # not yet computed (_UNKNOWN): go on cell by cell
+        if q >= 2 and q != _UNKNOWN:
             return t + 0.5 * q, 2
 
 
@@ -472,7 +476,7 @@ def _cast_pose_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
             if q == 0:
                 hit = t
                 break
-            t, status = _traverse_nb(codes, u, v, dx, dy, ix, iy, t, t1, row, col)
+            t, status = _traverse_nb(codes, cones, b, u, v, dx, dy, ix, iy, t, t1, row, col)
             if status != 2:
                 hit = t if status == 1 else -1.0
                 break
@@ -675,7 +679,8 @@ def benchmark_raycast(
         Rays per timed call: ``n_poses * n_beams``, beams evenly spread over 2 pi.
     max_range : float [m]
     repeats : int
-        Best of this many timed calls, after a warm-up call (numba compilation).
+        Best of this many timed calls, after a first call on a fresh caster
+        (timed on its own: it also fills the cone table).
     n_check_poses : int
         The first poses whose rays are also cast with :func:`raycast_exact`,
         to measure agreement (the oracle is slow).
@@ -685,13 +690,16 @@ def benchmark_raycast(
     dict
         ``raycast_mrays_per_s``, ``baseline_raycast_mrays_per_s`` [million rays / s],
         ``raycast_within_one_cell`` (fraction of the checked rays within one
-        resolution of the exact range), ``raycast_max_abs_error_m``.
+        resolution of the exact range), ``raycast_max_abs_error_m``,
+        ``raycast_first_call_ms`` (the first call, which fills the table).
     """
     grid = make_benchmark_map(seed)
     poses = random_free_poses(grid, n_poses, np.random.default_rng(seed + 1))
     angles = np.arange(n_beams) * (2.0 * np.pi / n_beams)
+    Raycaster(grid, max_range).cast(poses[:1], angles)  # numba compiles or loads its cache
     caster = Raycaster(grid, max_range)
-    fast = caster.cast(poses, angles)  # warm-up
+    t_first = best_time(lambda: caster.cast(poses, angles), 1)  # fills the cone table
+    fast = caster.cast(poses, angles)
     t_fast = best_time(lambda: caster.cast(poses, angles), repeats)
     t_base = best_time(lambda: raycast_marching_baseline(grid, poses, angles, max_range), 2)
     check = poses[:n_check_poses]
@@ -702,4 +710,5 @@ def benchmark_raycast(
         "baseline_raycast_mrays_per_s": rays / t_base / 1e6,
         "raycast_within_one_cell": float(np.mean(err <= grid.resolution)),
         "raycast_max_abs_error_m": float(err.max()),
+        "raycast_first_call_ms": 1e3 * t_first,
     }
