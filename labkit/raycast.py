@@ -33,10 +33,10 @@ Three casters
     Fixed-step ray marching vectorised over all rays with numpy: what one
     writes first; accurate to one step.
 :class:`Raycaster`
-    Sphere tracing on a distance transform of the occupied cells, finished
-    by the same exact traversal as the oracle near obstacles, and reusing
-    the free discs found by the previous beam of the same pose (numba,
-    single thread). It returns the oracle's ranges to rounding.
+    Jumps through free space by a per-cell, per-direction bound on the free
+    length (a cone table in the spirit of CDDT, filled lazily), finished by
+    the same exact traversal as the oracle near obstacles (numba, single
+    thread). It returns the oracle's ranges to rounding.
 
 References
 ----------
@@ -544,11 +544,14 @@ class Raycaster:
     installation compiles (then cached on disk).
 
     Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
-    poses x 360 beams, 3.5 m): see ``labkit bench``. Per ray it makes about
-    1.8 table lookups and 0.6 traversals of about 3 cells. Tried before
-    this design and measured slower: sphere tracing on the isotropic
-    clearance with reuse of the previous beam's free discs (about 16 M
-    rays/s), a one-byte clearance field, rays marched in lockstep.
+    poses x 360 beams, 3.5 m, ``labkit bench``): about 21 M rays/s once the
+    table is filled (the first call, which fills it, takes about 65 ms),
+    every ray equal to the oracle. Per ray it makes about 1.8 table lookups
+    and 0.6 exact traversals of about 3 cells. Measured slower on the same
+    map: sphere tracing on the isotropic clearance with reuse of the previous
+    beam's free discs (the previous design, about 16 M rays/s), a one-byte
+    clearance field, rays marched in lockstep, quarter-cell table codes,
+    a traversal with incremental (inexact) boundary updates.
 
     Examples
     --------

@@ -409,3 +409,39 @@ def test_doctests() -> None:
     result = doctest.testmod(rc, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0
     assert result.attempted >= 2
+
+
+# --------------------------------------------------------------------------- cone table
+
+
+@pytest.mark.parametrize("n_bins", [8, 128])
+def test_cone_codes_are_safe_jumps(rng: np.random.Generator, n_bins: int) -> None:
+    """Does every ray from any point of a cell, in any direction of a bin, travel at least the
+    cone code's length before the exact traversal meets an occupied cell?"""
+    grid = make_benchmark_map(4, shape=(80, 80), n_boxes=8)
+    field = clearance_field(grid.occupied)
+    delta = 2 * np.pi / n_bins
+    checked = 0
+    for _ in range(300):
+        row, col = rng.integers(2, 78, size=2)
+        b = int(rng.integers(n_bins))
+        code = rc._cone_code_nb(field, int(row), int(col), b, n_bins, 60.0)
+        assert code == 0 if grid.occupied[row, col] else code >= 1
+        if code < 2:
+            continue
+        cells = np.column_stack([row + rng.random(20), col + rng.random(20)])
+        xy = np.column_stack([cells[:, 1], cells[:, 0]]) * grid.resolution
+        poses = np.column_stack([xy, (b + rng.random(20)) * delta])
+        ranges = raycast_exact(grid, poses, [0.0], 100.0)[:, 0] / grid.resolution  # [cells]
+        assert np.all(ranges >= code / 2 - 1e-9), (row, col, b, code, ranges.min())
+        checked += 1
+    assert checked > 100
+
+
+def test_cone_bins_fit_the_memory_budget() -> None:
+    """Does the cone table get 128 bins on a 384 x 384 map, fewer (>= 4) on huge ones?"""
+    assert rc.cone_bins((384, 384)) == 128
+    assert rc.cone_bins((4000, 4000)) == 4
+    big = rc.cone_bins((1500, 1500))
+    assert 4 <= big < 128
+    assert 1500 * 1500 * big <= 64 << 20
