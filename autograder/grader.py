@@ -14,8 +14,11 @@ and known outputs, unless ``force``. At the end ``OUT/grades.csv`` (student,
 notebook, function, points, max_points) and ``OUT/feedback/<student>.md``
 are rebuilt from all results, also atomically.
 
-Units run in a process pool of supervisors (:mod:`autograder.supervisor`);
-each supervisor starts its own sandboxed workers.
+Units run in this process (``jobs=1``) or in a process pool of supervisors
+(:mod:`autograder.supervisor`). Before the first unit, this process starts
+the fork server the workers are forked from (one for the whole batch: the
+pool's supervisors connect to it) and, while it imports and warms up, builds
+the inputs of the checks; so its start-up is paid once, beside other work.
 """
 
 from __future__ import annotations
@@ -242,13 +245,27 @@ def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> 
 # --------------------------------------------------------------------------- batch
 
 
+def _start_supervisor(python: str, address: str | None, notebooks: list[str]) -> None:
+    """Pool initializer: use the batch's fork server, build the inputs while it warms up."""
+    from autograder import supervisor
+
+    try:
+        if address is not None:
+            supervisor.use_fork_server(python, address)
+        supervisor.prepare(notebooks)
+    except Exception:  # noqa: BLE001, S110 - grading reports what went wrong, per unit
+        pass
+
+
 def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str, Any]],
-              version: str, jobs: int, on_done: Callable[[dict[str, Any]], None]) -> None:
+              version: str, jobs: int, on_done: Callable[[dict[str, Any]], None],
+              start: tuple[str, str | None, list[str]]) -> None:
     pending = list(todo)
     ctx = multiprocessing.get_context("spawn")
     attempts: dict[Unit, int] = {}
     while pending:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_supervisor,
+                                 initargs=start) as pool:
             futures: dict[Future[dict[str, Any]], Unit] = {
                 pool.submit(grade_unit, u, out, config_of(u), version): u for u in pending}
             pending = []
@@ -264,6 +281,20 @@ def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str,
                             pending.append(unit)
                         else:  # the pool itself keeps failing: grade it here instead
                             on_done(grade_unit(unit, out, config_of(unit), version))
+
+
+def _start(config: Any, notebooks: list[str], *, shared: bool) -> str | None:
+    """Start the fork server before the first unit, and build inputs while it warms up.
+
+    Returns the address other supervisor processes connect to (``shared``), or None.
+    """
+    from autograder.supervisor import prepare, start_fork_server
+
+    if not notebooks and not shared:
+        return None
+    server = start_fork_server(config, shared=shared) if config.fork_server else None
+    prepare(notebooks)
+    return server.address if server is not None else None
 
 
 def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
@@ -314,11 +345,14 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
             bar.set_postfix_str(f"{summary['student']}/{summary['notebook']}")
             bar.update(1)
 
+    notebooks = sorted({u.notebook for u in todo if u.path is not None})
     if jobs <= 1:
+        _start(cfg, notebooks, shared=False)
         for unit in todo:
             done(grade_unit(unit, out, config_of(unit), version))
     elif todo:
-        _run_pool(todo, out, config_of, version, jobs, done)
+        address = _start(cfg, [], shared=True)
+        _run_pool(todo, out, config_of, version, jobs, done, (cfg.python, address, notebooks))
     if bar is not None:
         bar.close()
     return write_reports(out, units, notes)

@@ -52,7 +52,8 @@ from autograder.scoring import (
 )
 from labkit.checks._spec import encode
 
-__all__ = ["GradeConfig", "WorkerLost", "grade_code"]
+__all__ = ["GradeConfig", "WorkerLost", "grade_code", "prepare", "start_fork_server",
+           "use_fork_server"]
 
 ROOT = Path(__file__).resolve().parents[1]
 AUTOGRADER_DIR = Path(__file__).resolve().parent
@@ -162,29 +163,79 @@ def _worker_env(home: str) -> dict[str, str]:
 
 
 class Zygote:
-    """A fork server (:func:`autograder.worker.zygote_main`): imports once, forks workers.
+    """Client of a fork server (:func:`autograder.worker.zygote_main`): imports once, forks workers.
 
-    One per supervisor process, started on first use; if it cannot start or
-    dies, workers are started directly (slower: each imports numpy and labkit).
+    :meth:`start` starts one without waiting for it (its first request waits
+    for ``ready``, so the caller can prepare inputs meanwhile); with
+    ``shared=True`` it also listens on a socket in a private directory, so
+    the other supervisor processes of a batch :meth:`connect` to it instead of
+    importing everything once more. A client whose request fails is
+    ``broken`` and not used again (its stream may be out of step).
     """
 
-    def __init__(self, python: str, seconds: float) -> None:
+    def __init__(self, sock: Any, proc: subprocess.Popen[bytes] | None = None,
+                 cwd: str | None = None, address: str | None = None,
+                 ready_by: float | None = None) -> None:
+        self.sock = sock
+        self.proc = proc
+        self.cwd = cwd
+        self.address = address
+        self.ready_by = ready_by
+        self.broken = False
+        self.lock = threading.Lock()
+
+    @classmethod
+    def start(cls, python: str, seconds: float, *, shared: bool = False) -> Zygote:
+        """Start a fork server; ``seconds`` bounds the wait for its ``ready``."""
         import socket
 
-        self.cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
-        os.chmod(self.cwd, 0o755)
-        self.sock, child = socket.socketpair()
+        cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
+        os.chmod(cwd, 0o755)  # the workers' working directory (they may run as nobody)
+        sock, child = socket.socketpair()
+        fds = [child.fileno()]
+        listener, address = None, None
+        if shared:  # in a 0700 directory: only the grader's uid can connect
+            address = os.path.join(tempfile.mkdtemp(dir=cwd), "fork-server.sock")
+            listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            listener.bind(address)
+            listener.listen(64)
+            fds.append(listener.fileno())
         code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
-                f"from autograder.worker import zygote_main; zygote_main({child.fileno()})")
-        self.proc = subprocess.Popen(
-            [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, pass_fds=(child.fileno(),), cwd=self.cwd,
-            env=_worker_env(self.cwd), start_new_session=True)
-        child.close()
-        self.lock = threading.Lock()
-        reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
-        if reply.get("ready") is not True:
-            raise WorkerLost("the fork server did not start")
+                f"from autograder.worker import zygote_main; zygote_main(*{fds!r})")
+        try:
+            proc = subprocess.Popen(
+                [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, pass_fds=fds, cwd=cwd, env=_worker_env(cwd),
+                start_new_session=True)
+        except OSError:
+            sock.close()
+            shutil.rmtree(cwd, ignore_errors=True)
+            raise
+        finally:
+            child.close()
+            if listener is not None:
+                listener.close()
+        return cls(sock, proc, cwd, address, time.monotonic() + seconds)
+
+    @classmethod
+    def connect(cls, address: str) -> Zygote:
+        """A client of the shared fork server listening at ``address``."""
+        import socket
+
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            sock.connect(address)
+        except OSError:
+            sock.close()
+            raise
+        return cls(sock, address=address)
+
+    def _wait_ready(self) -> None:
+        if self.ready_by is not None:
+            reply, _ = read_message(self.sock.fileno(), self.ready_by)
+            self.ready_by = None
+            if reply.get("ready") is not True:
+                raise WorkerLost("the fork server did not start")
 
     def _ask(self, header: dict[str, Any], fds: list[int], seconds: float) -> dict[str, Any]:
         import socket
@@ -192,9 +243,16 @@ class Zygote:
         from autograder.protocol import write_message
 
         with self.lock:
-            socket.send_fds(self.sock, [b"F"], fds)
-            write_message(self.sock.fileno(), header)
-            reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
+            if self.broken:
+                raise WorkerLost("the fork server failed before")
+            try:
+                self._wait_ready()
+                socket.send_fds(self.sock, [b"F"], fds)
+                write_message(self.sock.fileno(), header)
+                reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
+            except BaseException:
+                self.broken = True
+                raise
         return reply
 
     def fork(self, fds: list[int], init: dict[str, Any]) -> int:
@@ -210,27 +268,46 @@ class Zygote:
             raise WorkerLost("the fork server did not fork")
         return pid
 
-    def status(self, pid: int) -> int | None:
-        """Exit status of a worker it forked (None if still running after 5 s)."""
-        code = self._ask({"op": "status", "pid": pid}, [], 30.0).get("status")
-        return code if isinstance(code, int) else None
+    def status(self, pid: int, seconds: float = 5.0) -> int | None:
+        """Exit status of a worker it forked (None if still running after ``seconds``)."""
+        deadline = time.monotonic() + seconds
+        while True:
+            reply = self._ask({"op": "status", "pid": pid}, [], 30.0)
+            code = reply.get("status")
+            if isinstance(code, int) or not reply.get("running") or time.monotonic() > deadline:
+                return code if isinstance(code, int) else None
+            time.sleep(0.01)
 
     def alive(self) -> bool:
-        """The fork server is still running."""
-        return self.proc.poll() is None
+        """The fork server can still be asked (its process runs, no request of ours failed)."""
+        return not self.broken and (self.proc is None or self.proc.poll() is None)
 
     def close(self) -> None:
-        """Stop the fork server."""
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        self.proc.wait(timeout=10)
+        """Stop the fork server if this client started it, else disconnect."""
+        if self.proc is not None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            self.proc.wait(timeout=10)
         self.sock.close()
-        shutil.rmtree(self.cwd, ignore_errors=True)
+        if self.cwd is not None:
+            shutil.rmtree(self.cwd, ignore_errors=True)
 
 
 _ZYGOTE: dict[str, Zygote | None] = {}
+
+
+def _keep(python: str, z: Zygote | None) -> Zygote | None:
+    old = _ZYGOTE.get(python)
+    if old is not None and old is not z:
+        old.close()
+    _ZYGOTE[python] = z
+    if z is not None:
+        import atexit
+
+        atexit.register(z.close)
+    return z
 
 
 def zygote(config: GradeConfig) -> Zygote | None:
@@ -241,15 +318,55 @@ def zygote(config: GradeConfig) -> Zygote | None:
     if config.python in _ZYGOTE and z is None:
         return None  # failed before: do not retry for every notebook
     try:
-        z = Zygote(config.python, config.startup_seconds)
+        z = Zygote.start(config.python, config.startup_seconds)
+    except OSError:
+        return _keep(config.python, None)
+    try:
+        with z.lock:
+            z._wait_ready()
     except (WorkerLost, OSError, Timeout, ProtocolError):
+        z.close()
         z = None
-    _ZYGOTE[config.python] = z
-    if z is not None:
-        import atexit
+    return _keep(config.python, z)
 
-        atexit.register(z.close)
-    return z
+
+def start_fork_server(config: GradeConfig, *, shared: bool = False) -> Zygote | None:
+    """Start this process's fork server now, without waiting for it (None if it cannot start).
+
+    Meant for the start of a batch: the fork server imports and warms up
+    while the caller prepares inputs (:func:`prepare`); ``shared=True`` lets
+    the batch's other supervisor processes :func:`use_fork_server` it. A
+    running one (shareable, if ``shared``) is kept.
+    """
+    z = _ZYGOTE.get(config.python)
+    if z is not None and z.alive() and (z.address is not None or not shared):
+        return z
+    try:
+        z = Zygote.start(config.python, config.startup_seconds, shared=shared)
+    except OSError:
+        return None
+    return _keep(config.python, z)
+
+
+def use_fork_server(python: str, address: str) -> None:
+    """Make the shared fork server at ``address`` this process's (a private one if it fails)."""
+    try:
+        _keep(python, Zygote.connect(address))
+    except OSError:
+        pass
+
+
+def prepare(notebooks: list[str]) -> None:
+    """Build the inputs of every check of these notebooks now (cached for the process)."""
+    contract = load_contract()
+    cases = load_all()
+    for nb in notebooks:
+        for spec in contract.of_notebook(nb):
+            for check in spec.checks:
+                try:
+                    cases[(spec.name, check.id)].calls  # noqa: B018 - cached_property
+                except Exception:  # noqa: BLE001, S112 - reported when the check is graded
+                    continue
 
 
 class Worker:
@@ -301,8 +418,8 @@ class Worker:
                 return None
         assert self.zygote is not None
         try:
-            return self.zygote.status(self.pid)
-        except (OSError, Timeout, ProtocolError):
+            return self.zygote.status(self.pid, seconds)
+        except (OSError, Timeout, ProtocolError, WorkerLost):
             return None
 
     def start(self) -> None:

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from autograder.guard import GuardState, audit_rules, install_guards
-from autograder.protocol import read_message, write_message
+from autograder.protocol import ProtocolError, read_message, write_message
 from labkit.checks._spec import run_call
 
 # Third-party packages a cell may import; with the standard library (but not the modules
@@ -351,8 +351,8 @@ def main(req_fd: int, resp_fd: int) -> None:
     try:
         serve(req_fd, resp_fd)
     except BaseException:  # noqa: BLE001
-        traceback.print_exc()
-        sys.stdout.flush()
+        _report_crash()
+    finally:
         os._exit(3)
 
 
@@ -364,10 +364,11 @@ def main(req_fd: int, resp_fd: int) -> None:
 ZYGOTE_IMPORTS = ("scipy.special",)
 
 
-def _forked_child(req_fd: int, resp_fd: int, out_fd: int, ctl: Any) -> None:
-    """In the child of the fork server: own session and output pipe, then serve."""
+def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any]) -> None:
+    """In the child of the fork server: no server sockets, own session and output pipe, serve."""
     try:
-        ctl.close()
+        for sock in sockets:
+            sock.close()
         os.setsid()
         devnull = os.open(os.devnull, os.O_RDONLY)
         os.dup2(devnull, 0)
@@ -378,41 +379,125 @@ def _forked_child(req_fd: int, resp_fd: int, out_fd: int, ctl: Any) -> None:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         serve(req_fd, resp_fd)
     except BaseException:  # noqa: BLE001
+        _report_crash()
+    finally:  # never back into the fork server's loop, whatever student code broke
+        os._exit(3)
+
+
+def _report_crash() -> None:
+    """Print the worker's own traceback, if student code left enough intact to do it."""
+    try:
         traceback.print_exc()
         sys.stdout.flush()
-    os._exit(3)
+    except BaseException:  # noqa: BLE001, S110 - e.g. builtins patched by the submission
+        pass
 
 
-def _reap(pid: int, seconds: float = 5.0) -> int | None:
-    """Exit status of a child as ``subprocess`` reports it (negative: killed by a signal)."""
-    import time
+class ForkServer:
+    """The fork server's state: its clients, what it has warmed up, its children's exits.
 
-    deadline = time.monotonic() + seconds
-    while True:
+    The *owner* (the connection it was started with) ends the server by
+    closing its end; other supervisors of the same batch may connect to the
+    listening socket (a path in a directory only the grader's uid can enter)
+    and ask for workers too. Requests are served one at a time, none blocks:
+    a status request answers at once (``running`` if the worker has not exited).
+    """
+
+    def __init__(self, owner: Any, listener: Any = None) -> None:
+        self.owner = owner
+        self.listener = listener
+        self.clients = [owner]
+        self.warmed = {"raycast"}
+        self.exited: dict[int, int] = {}
+
+    def sockets(self) -> list[Any]:
+        """Every socket of the server (the children close them all)."""
+        return [*self.clients, *([self.listener] if self.listener is not None else [])]
+
+    def serve_forever(self) -> None:
+        """Accept clients and answer their requests until the owner goes away."""
+        import select
+
+        while True:
+            ready, _, _ = select.select(self.sockets(), [], [])
+            for sock in ready:
+                if sock is self.listener:
+                    self.clients.append(sock.accept()[0])
+                elif not self._handle(sock):
+                    if sock is self.owner:
+                        os._exit(0)
+                    self.clients.remove(sock)
+                    sock.close()
+
+    def _handle(self, sock: Any) -> bool:
+        """Answer one request of ``sock``; False when the client is gone or misbehaved."""
+        import socket
+
+        fds: list[int] = []
+        try:
+            data, fds, _, _ = socket.recv_fds(sock, 1, 3)
+            if not data:
+                return False
+            req, _ = read_message(sock.fileno())
+            if req.get("op") == "fork" and len(fds) == 3:
+                reply: dict[str, Any] = {"pid": self._fork(req, fds)}
+            elif req.get("op") == "status":
+                reply = self._status(int(req["pid"]))
+            else:
+                return False
+            write_message(sock.fileno(), reply)
+        except (OSError, ValueError, KeyError, ProtocolError):
+            return False
+        finally:
+            for fd in fds:
+                os.close(fd)
+        return True
+
+    def _fork(self, req: dict[str, Any], fds: list[int]) -> int:
+        todo = [w for w in req.get("warmup", []) if w in _WARMUPS and w not in self.warmed]
+        _preimport([str(m) for m in req.get("preimport", [])], todo)
+        self.warmed.update(todo)
+        pid = os.fork()
+        if pid == 0:
+            _forked_child(fds[0], fds[1], fds[2], self.sockets())
+        return pid
+
+    def _status(self, pid: int) -> dict[str, Any]:
+        """``{"status": exit code or None, "running": bool}`` of a child, without waiting."""
+        if pid in self.exited:
+            return {"status": self.exited[pid], "running": False}
         try:
             done, status = os.waitpid(pid, os.WNOHANG)
         except ChildProcessError:
-            return None
-        if done:
-            return os.waitstatus_to_exitcode(status)
-        if time.monotonic() > deadline:
-            return None
-        time.sleep(0.01)
+            return {"status": None, "running": False}
+        if not done:
+            return {"status": None, "running": True}
+        self.exited[pid] = os.waitstatus_to_exitcode(status)
+        return {"status": self.exited[pid], "running": False}
 
 
-def zygote_main(ctl_fd: int) -> None:
+def zygote_main(ctl_fd: int, listen_fd: int = -1) -> None:
     """Fork server: import and warm up once, then fork one worker per request.
 
-    Requests on the control socket: ``{"op": "fork"}`` with three file
+    Requests on a client socket: ``{"op": "fork"}`` with three file
     descriptors attached (the worker's request pipe, reply pipe and output
     pipe), answered ``{"pid"}``; ``{"op": "status", "pid"}`` answered with the
-    child's exit status; anything else ends the server. The children run
-    :func:`serve`, so every worker still reads its own ``init`` message and
-    enters its own sandbox; the fork server itself never runs student code.
+    child's exit status (:meth:`ForkServer._status`); anything else ends that
+    client. The children run :func:`serve`, so every worker still reads its
+    own ``init`` message and enters its own sandbox; the fork server itself
+    never runs student code and never sees known outputs.
+
+    Parameters
+    ----------
+    ctl_fd : int
+        The owner's socket: ``ready`` is sent on it, and its closing ends the server.
+    listen_fd : int
+        A listening Unix socket other supervisors connect to (-1: none).
     """
     import socket
 
-    ctl = socket.socket(fileno=ctl_fd)
+    owner = socket.socket(fileno=ctl_fd)
+    listener = socket.socket(fileno=listen_fd) if listen_fd >= 0 else None
     try:
         import cv2
 
@@ -420,26 +505,5 @@ def zygote_main(ctl_fd: int) -> None:
     except Exception:  # noqa: S110
         pass
     _preimport(list(ZYGOTE_IMPORTS), ["raycast"])
-    warmed = {"raycast"}
-    write_message(ctl.fileno(), {"ready": True, "pid": os.getpid()})
-    while True:
-        data, fds, _, _ = socket.recv_fds(ctl, 1, 3)
-        if not data:  # the supervisor is gone
-            os._exit(0)
-        req, _ = read_message(ctl.fileno())
-        if req.get("op") == "fork" and len(fds) == 3:
-            todo = [w for w in req.get("warmup", []) if w in _WARMUPS and w not in warmed]
-            _preimport([str(m) for m in req.get("preimport", [])], todo)
-            warmed.update(todo)
-            pid = os.fork()
-            if pid == 0:
-                _forked_child(fds[0], fds[1], fds[2], ctl)
-            for fd in fds:
-                os.close(fd)
-            write_message(ctl.fileno(), {"pid": pid})
-        elif req.get("op") == "status":
-            for fd in fds:
-                os.close(fd)
-            write_message(ctl.fileno(), {"status": _reap(int(req["pid"]))})
-        else:
-            os._exit(0)
+    write_message(owner.fileno(), {"ready": True, "pid": os.getpid()})
+    ForkServer(owner, listener).serve_forever()

@@ -1,0 +1,132 @@
+"""Tests of the shared fork server: one per batch, several supervisors, sandboxed children.
+
+A ``--jobs N`` batch starts one fork server in the grader process and the
+pool's supervisors connect to it (:func:`autograder.supervisor.use_fork_server`).
+These tests drive it directly, as two supervisors would.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from autograder import supervisor
+from autograder.contract import load_contract
+from autograder.supervisor import GradeConfig, Worker, Zygote
+
+CONFIG = replace(GradeConfig.from_contract(load_contract()), startup_seconds=60.0)
+
+
+def _init() -> dict:
+    uid, gid = supervisor._unprivileged()
+    return {"op": "init", "uid": uid, "gid": gid,
+            "limits": {"memory_mb": 512, "processes": 8, "cpu_seconds": 30},
+            "deny": [str(supervisor.ROOT)], "allow": [sys.prefix, sys.base_prefix],
+            "graded": {}, "allow_reference": [], "preimport": [], "warmup": []}
+
+
+def _parent(pid: int) -> int:
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rpartition(")")[2].split()[1])
+
+
+def _worker_via(client: Zygote, monkeypatch: pytest.MonkeyPatch) -> Worker:
+    monkeypatch.setattr(supervisor, "_ZYGOTE", {CONFIG.python: client})
+    worker = Worker(CONFIG, _init())
+    worker.start()
+    return worker
+
+
+@pytest.fixture(scope="module")
+def server():
+    """A shared fork server, as ``grade_batch(jobs=2)`` starts it."""
+    z = Zygote.start(CONFIG.python, CONFIG.startup_seconds, shared=True)
+    yield z
+    z.close()
+
+
+def test_shared_fork_server_listens_in_a_private_directory(server):
+    """Is the socket other supervisors connect to in a directory only the grader's uid enters?"""
+    assert server.address is not None
+    folder = Path(server.address).parent
+    assert folder.stat().st_mode & 0o777 == 0o700
+    assert folder.stat().st_uid == os.geteuid()
+
+
+def test_two_supervisors_fork_from_one_server(server, monkeypatch):
+    """Do the owner and a connected supervisor both get working workers from one process?"""
+    other = Zygote.connect(server.address)
+    workers = [_worker_via(server, monkeypatch), _worker_via(other, monkeypatch)]
+    try:
+        assert {_parent(w.pid) for w in workers} == {server.proc.pid}
+        for w in workers:
+            cell = "import os\nhere = os.getcwd()"  # the inherited working directory is usable
+            reply, _ = w.request({"op": "exec", "label": "t", "source": cell}, [], 10.0,
+                                 "running a cell")
+            assert reply["ok"] is True
+    finally:
+        for w in workers:
+            w.close()
+        other.close()
+    assert server.alive()
+
+
+def test_worker_holds_no_socket_of_the_fork_server(server, monkeypatch):
+    """Does a forked worker keep none of the server's sockets (no way to ask for forks)?"""
+    other = Zygote.connect(server.address)  # a second client: its socket must not leak either
+    worker = _worker_via(server, monkeypatch)
+    try:
+        links = [os.readlink(f"/proc/{worker.pid}/fd/{fd}")
+                 for fd in os.listdir(f"/proc/{worker.pid}/fd")]
+        assert not [link for link in links if link.startswith("socket:")], links
+    finally:
+        worker.close()
+        other.close()
+
+
+def test_status_of_a_running_worker_does_not_block_the_server(server, monkeypatch):
+    """Does the server answer other requests while a supervisor waits for a worker to exit?"""
+    worker = _worker_via(server, monkeypatch)
+    other = Zygote.connect(server.address)
+    try:
+        start = time.monotonic()
+        assert other.status(worker.pid, seconds=0.3) is None  # still running
+        assert time.monotonic() - start < 2.0
+        second = _worker_via(other, monkeypatch)  # the server still forks
+        second.close()
+    finally:
+        worker.kill()
+        code = server.status(worker.pid, seconds=5.0)
+        worker.close()
+        other.close()
+    assert code == -9
+    assert server.status(worker.pid, seconds=0.0) == -9  # asked again: still known
+
+
+def test_a_client_that_disconnects_does_not_stop_the_server(server, monkeypatch):
+    """Does the server outlive a supervisor that goes away mid-batch?"""
+    gone = Zygote.connect(server.address)
+    gone.close()
+    worker = _worker_via(server, monkeypatch)
+    worker.close()
+    assert server.alive()
+
+
+def test_unreachable_server_falls_back_to_a_private_one(tmp_path, monkeypatch):
+    """Does a supervisor that cannot connect to the batch's fork server start its own?"""
+    monkeypatch.setattr(supervisor, "_ZYGOTE", {})
+    supervisor.use_fork_server(CONFIG.python, str(tmp_path / "missing.sock"))
+    assert CONFIG.python not in supervisor._ZYGOTE
+    z = supervisor.zygote(CONFIG)
+    try:
+        assert z is not None
+        assert z.address is None
+        assert z.alive()
+    finally:
+        if z is not None:
+            z.close()
