@@ -245,21 +245,24 @@ def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> 
 # --------------------------------------------------------------------------- batch
 
 
-def _start_supervisor(python: str, address: str | None, notebooks: list[str]) -> None:
-    """Pool initializer: use the batch's fork server, build the inputs while it warms up."""
+def _start_supervisor(python: str, address: str | None, inputs: dict[Any, Any]) -> None:
+    """Pool initializer: use the batch's fork server and the inputs the grader built."""
+    import atexit
+
     from autograder import supervisor
 
     try:
         if address is not None:
             supervisor.use_fork_server(python, address)
-        supervisor.prepare(notebooks)
+        supervisor.adopt(inputs)
     except Exception:  # noqa: BLE001, S110 - grading reports what went wrong, per unit
         pass
+    atexit.register(os._exit, 0)  # run first at exit: skip tearing down the heap (~0.2 s)
 
 
 def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str, Any]],
               version: str, jobs: int, on_done: Callable[[dict[str, Any]], None],
-              start: tuple[str, str | None, list[str]]) -> None:
+              start: tuple[str, str | None, dict[Any, Any]]) -> None:
     pending = list(todo)
     ctx = multiprocessing.get_context("spawn")
     attempts: dict[Unit, int] = {}
@@ -283,18 +286,40 @@ def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str,
                             on_done(grade_unit(unit, out, config_of(unit), version))
 
 
-def _start(config: Any, notebooks: list[str], *, shared: bool) -> str | None:
-    """Start the fork server before the first unit, and build inputs while it warms up.
+def _imports(todo: list[Unit]) -> list[str]:
+    """What the first notebook of each assignment imports (the fork server imports it at start)."""
+    from autograder.supervisor import notebook_imports
 
-    Returns the address other supervisor processes connect to (``shared``), or None.
+    graded = load_contract().graded_names
+    first = {u.notebook: u.path for u in reversed(todo) if u.path is not None}
+    out: set[str] = set()
+    for path in first.values():
+        try:
+            out.update(notebook_imports(read_notebook(Path(path), graded)))
+        except NotebookFormatError:
+            continue
+    return sorted(out)
+
+
+def _start(config: Any, todo: list[Unit], *,
+           shared: bool) -> tuple[str | None, dict[Any, Any]]:
+    """Start the fork server before the first unit, and build the inputs while it starts.
+
+    The fork server imports what the notebooks import right away, not when a
+    worker asks. Returns the address the pool's supervisors connect to (if
+    ``shared``) and the inputs (the pool's supervisors adopt them instead of
+    each building them again).
     """
     from autograder.supervisor import prepare, start_fork_server
 
-    if not notebooks and not shared:
-        return None
-    server = start_fork_server(config, shared=shared) if config.fork_server else None
-    prepare(notebooks)
-    return server.address if server is not None else None
+    notebooks = sorted({u.notebook for u in todo if u.path is not None})
+    if not notebooks:
+        return None, {}
+    server = None
+    if config.fork_server:
+        server = start_fork_server(config, shared=shared, preimport=_imports(todo))
+    inputs = prepare(notebooks)
+    return (server.address if server is not None else None), inputs
 
 
 def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
@@ -345,14 +370,13 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
             bar.set_postfix_str(f"{summary['student']}/{summary['notebook']}")
             bar.update(1)
 
-    notebooks = sorted({u.notebook for u in todo if u.path is not None})
     if jobs <= 1:
-        _start(cfg, notebooks, shared=False)
+        _start(cfg, todo, shared=False)
         for unit in todo:
             done(grade_unit(unit, out, config_of(unit), version))
     elif todo:
-        address = _start(cfg, [], shared=True)
-        _run_pool(todo, out, config_of, version, jobs, done, (cfg.python, address, notebooks))
+        address, inputs = _start(cfg, todo, shared=True)
+        _run_pool(todo, out, config_of, version, jobs, done, (cfg.python, address, inputs))
     if bar is not None:
         bar.close()
     return write_reports(out, units, notes)

@@ -52,8 +52,8 @@ from autograder.scoring import (
 )
 from labkit.checks._spec import encode
 
-__all__ = ["GradeConfig", "WorkerLost", "grade_code", "prepare", "start_fork_server",
-           "use_fork_server"]
+__all__ = ["GradeConfig", "WorkerLost", "adopt", "grade_code", "notebook_imports", "prepare",
+           "start_fork_server", "use_fork_server"]
 
 ROOT = Path(__file__).resolve().parents[1]
 AUTOGRADER_DIR = Path(__file__).resolve().parent
@@ -185,9 +185,17 @@ class Zygote:
         self.lock = threading.Lock()
 
     @classmethod
-    def start(cls, python: str, seconds: float, *, shared: bool = False) -> Zygote:
-        """Start a fork server; ``seconds`` bounds the wait for its ``ready``."""
+    def start(cls, python: str, seconds: float, *, shared: bool = False,
+              preimport: list[str] | None = None) -> Zygote:
+        """Start a fork server; ``seconds`` bounds the wait for its ``ready``.
+
+        ``preimport``: modules (allow-listed ones only) it imports before
+        ``ready``, e.g. what the batch's notebooks import, so that no worker
+        waits for them later.
+        """
         import socket
+
+        from autograder.protocol import write_message
 
         cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
         os.chmod(cwd, 0o755)  # the workers' working directory (they may run as nobody)
@@ -215,7 +223,13 @@ class Zygote:
             child.close()
             if listener is not None:
                 listener.close()
-        return cls(sock, proc, cwd, address, time.monotonic() + seconds)
+        z = cls(sock, proc, cwd, address, time.monotonic() + seconds)
+        try:
+            write_message(sock.fileno(), {"op": "start", "preimport": list(preimport or [])})
+        except OSError:
+            z.close()
+            raise
+        return z
 
     @classmethod
     def connect(cls, address: str) -> Zygote:
@@ -330,19 +344,22 @@ def zygote(config: GradeConfig) -> Zygote | None:
     return _keep(config.python, z)
 
 
-def start_fork_server(config: GradeConfig, *, shared: bool = False) -> Zygote | None:
+def start_fork_server(config: GradeConfig, *, shared: bool = False,
+                      preimport: list[str] | None = None) -> Zygote | None:
     """Start this process's fork server now, without waiting for it (None if it cannot start).
 
     Meant for the start of a batch: the fork server imports and warms up
     while the caller prepares inputs (:func:`prepare`); ``shared=True`` lets
-    the batch's other supervisor processes :func:`use_fork_server` it. A
-    running one (shareable, if ``shared``) is kept.
+    the batch's other supervisor processes :func:`use_fork_server` it;
+    ``preimport`` as in :meth:`Zygote.start`. A running one (shareable, if
+    ``shared``) is kept.
     """
     z = _ZYGOTE.get(config.python)
     if z is not None and z.alive() and (z.address is not None or not shared):
         return z
     try:
-        z = Zygote.start(config.python, config.startup_seconds, shared=shared)
+        z = Zygote.start(config.python, config.startup_seconds, shared=shared,
+                         preimport=preimport)
     except OSError:
         return None
     return _keep(config.python, z)
@@ -356,17 +373,30 @@ def use_fork_server(python: str, address: str) -> None:
         pass
 
 
-def prepare(notebooks: list[str]) -> None:
-    """Build the inputs of every check of these notebooks now (cached for the process)."""
+def prepare(notebooks: list[str]) -> dict[tuple[str, str], list[Any]]:
+    """Build the inputs of every check of these notebooks now (cached for the process).
+
+    Returns ``{(function, check_id): calls}``, for :func:`adopt` in other processes.
+    """
     contract = load_contract()
     cases = load_all()
+    built: dict[tuple[str, str], list[Any]] = {}
     for nb in notebooks:
         for spec in contract.of_notebook(nb):
             for check in spec.checks:
                 try:
-                    cases[(spec.name, check.id)].calls  # noqa: B018 - cached_property
+                    built[(spec.name, check.id)] = cases[(spec.name, check.id)].calls
                 except Exception:  # noqa: BLE001, S112 - reported when the check is graded
                     continue
+    return built
+
+
+def adopt(inputs: dict[tuple[str, str], list[Any]]) -> None:
+    """Use inputs another process built (:func:`prepare`) instead of building them again."""
+    cases = load_all()
+    for key, calls in inputs.items():
+        if key in cases:
+            cases[key].__dict__["calls"] = calls  # where functools.cached_property keeps it
 
 
 class Worker:
@@ -700,7 +730,7 @@ def _warmups(functions: tuple[FunctionSpec, ...], contract: Contract,
     return out
 
 
-def _preimports(code: NotebookCode) -> list[str]:
+def notebook_imports(code: NotebookCode) -> list[str]:
     """Modules the cells import (the worker imports the allow-listed ones early)."""
     import ast
 
@@ -742,7 +772,7 @@ def grade_code(
         "deny": [str(ROOT)], "allow": [sys.prefix, sys.base_prefix],
         "graded": {f.name: f.reference for f in contract.functions},
         "allow_reference": sorted(config.allow_reference),
-        "preimport": _preimports(code),
+        "preimport": notebook_imports(code),
         "warmup": _warmups(functions, contract, config.allow_reference),
     }
     session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds)

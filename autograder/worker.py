@@ -89,8 +89,17 @@ def _labkit_modules() -> list[str]:
 
     skip = ("labkit.plotting", "labkit.widgets", "labkit.demos", "labkit.cli", "labkit.bench",
             "labkit.bundle", "labkit.sim")
-    names = [m.name for m in pkgutil.walk_packages(labkit.__path__, "labkit.")]
-    return [n for n in names if not n.startswith(skip) and ".__" not in n]
+    names: list[str] = []
+    todo = [(list(labkit.__path__), "labkit.")]
+    while todo:  # pkgutil.walk_packages would import every package, skipped ones too
+        path, prefix = todo.pop()
+        for info in pkgutil.iter_modules(path, prefix):
+            if info.name.startswith(skip) or ".__" in info.name:
+                continue
+            names.append(info.name)
+            if info.ispkg:
+                todo.append((list(importlib.import_module(info.name).__path__), info.name + "."))
+    return sorted(names)
 
 
 def _may_preimport(name: str) -> bool:
@@ -490,7 +499,9 @@ def zygote_main(ctl_fd: int, listen_fd: int = -1) -> None:
     Parameters
     ----------
     ctl_fd : int
-        The owner's socket: ``ready`` is sent on it, and its closing ends the server.
+        The owner's socket: it first sends ``{"op": "start", "preimport"}``
+        (modules to import now), ``ready`` is sent on it, and its closing
+        ends the server.
     listen_fd : int
         A listening Unix socket other supervisors connect to (-1: none).
     """
@@ -498,12 +509,14 @@ def zygote_main(ctl_fd: int, listen_fd: int = -1) -> None:
 
     owner = socket.socket(fileno=ctl_fd)
     listener = socket.socket(fileno=listen_fd) if listen_fd >= 0 else None
+    start, _ = read_message(owner.fileno())
     try:
         import cv2
 
         cv2.setNumThreads(1)  # no thread pool: forking a process with threads is unsafe
     except Exception:  # noqa: S110
         pass
-    _preimport(list(ZYGOTE_IMPORTS), ["raycast"])
+    more = [str(m) for m in start.get("preimport", [])]
+    _preimport([*ZYGOTE_IMPORTS, *more], ["raycast"])
     write_message(owner.fileno(), {"ready": True, "pid": os.getpid()})
     ForkServer(owner, listener).serve_forever()
