@@ -32,7 +32,7 @@ import types
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["GuardState", "audit_rules", "install_guards"]
+__all__ = ["GuardState", "audit_rules", "install_guards", "labkit_snapshot"]
 
 _TEMPLATE = """
 def {name}(*args, **kwargs):
@@ -152,8 +152,32 @@ def _replace_in(container: Any, table: dict[int, Any]) -> None:
                 container[i] = table[id(value)]
 
 
-def install_guards(graded: dict[str, str], allowed: set[str], state: GuardState) -> int:
-    """Guard every graded function not in ``allowed``; returns how many places were patched."""
+Snapshot = tuple[frozenset[str], frozenset[types.CodeType]]
+
+
+def _loaded() -> frozenset[str]:
+    return frozenset(name for name, mod in sys.modules.items()
+                     if mod is not None and (name == "labkit" or name.startswith("labkit.")))
+
+
+def labkit_snapshot(previous: Snapshot | None = None) -> Snapshot:
+    """The loaded labkit modules and their :func:`labkit_code_objects` (``previous`` if current).
+
+    A fork server keeps one for its children (:func:`install_guards`).
+    """
+    if previous is not None and previous[0] == _loaded():
+        return previous
+    return _loaded(), labkit_code_objects()
+
+
+def install_guards(graded: dict[str, str], allowed: set[str], state: GuardState,
+                   snapshot: Snapshot | None = None) -> int:
+    """Guard every graded function not in ``allowed``; returns how many places were patched.
+
+    ``snapshot`` (:func:`labkit_snapshot`, taken by the fork server, which never
+    runs student code) saves collecting labkit's code objects again, when the
+    same labkit modules are loaded.
+    """
     originals: dict[str, Any] = {}
     entries: set[types.CodeType] = set()
     for name, module in graded.items():
@@ -166,7 +190,7 @@ def install_guards(graded: dict[str, str], allowed: set[str], state: GuardState)
                 entries.add(func.__code__)
             continue
         originals[name] = func
-    codes = labkit_code_objects()
+    codes = labkit_snapshot(snapshot)[1]
     frozen = frozenset(entries)
     table = {id(orig): _make_guard(name, orig, codes, state, frozen)
              for name, orig in originals.items()}

@@ -29,6 +29,7 @@ Start-up, in this order (why the order matters):
 from __future__ import annotations
 
 import builtins
+import gc
 import importlib
 import linecache
 import os
@@ -41,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from autograder.guard import GuardState, audit_rules, install_guards
+from autograder.guard import GuardState, audit_rules, install_guards, labkit_snapshot
 from autograder.protocol import ProtocolError, read_message, write_message
 from labkit.checks._spec import run_call
 
@@ -330,13 +331,17 @@ def _namespace() -> dict[str, Any]:
             "display": lambda *a, **k: None, "get_ipython": lambda: None}
 
 
-def serve(req_fd: int, resp_fd: int) -> None:
-    """Start up (see the module docstring) and answer requests until ``bye``."""
+def serve(req_fd: int, resp_fd: int, snapshot: Any = None) -> None:
+    """Start up (see the module docstring) and answer requests until ``bye``.
+
+    ``snapshot``: the fork server's :func:`autograder.guard.labkit_snapshot`.
+    """
     init, _ = read_message(req_fd)
     state = GuardState()
     hits = state.hits
     _preimport(list(init.get("preimport", [])), list(init.get("warmup", [])))
-    install_guards(dict(init.get("graded", {})), set(init.get("allow_reference", [])), state)
+    install_guards(dict(init.get("graded", {})), set(init.get("allow_reference", [])), state,
+                   snapshot)
     _drop_privileges(int(init.get("uid", -1)), int(init.get("gid", -1)))
     _set_limits(dict(init.get("limits", {})))
     sys.addaudithook(_audit_hook(list(init.get("deny", [])), list(init.get("allow", [])),
@@ -373,7 +378,8 @@ def main(req_fd: int, resp_fd: int) -> None:
 ZYGOTE_IMPORTS = ("scipy.special",)
 
 
-def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any]) -> None:
+def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any],
+                  snapshot: Any) -> None:
     """In the child of the fork server: no server sockets, own session and output pipe, serve."""
     try:
         for sock in sockets:
@@ -386,7 +392,7 @@ def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any]) ->
         for fd in (devnull, out_fd):
             os.close(fd)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-        serve(req_fd, resp_fd)
+        serve(req_fd, resp_fd, snapshot)
     except BaseException:  # noqa: BLE001
         _report_crash()
     finally:  # never back into the fork server's loop, whatever student code broke
@@ -418,6 +424,7 @@ class ForkServer:
         self.clients = [owner]
         self.warmed = {"raycast"}
         self.exited: dict[int, int] = {}
+        self.snapshot = labkit_snapshot()
 
     def sockets(self) -> list[Any]:
         """Every socket of the server (the children close them all)."""
@@ -466,9 +473,11 @@ class ForkServer:
         todo = [w for w in req.get("warmup", []) if w in _WARMUPS and w not in self.warmed]
         _preimport([str(m) for m in req.get("preimport", [])], todo)
         self.warmed.update(todo)
+        self.snapshot = labkit_snapshot(self.snapshot)  # anew if labkit modules were imported
+        gc.freeze()  # the children's collections then leave the inherited heap (and its pages)
         pid = os.fork()
         if pid == 0:
-            _forked_child(fds[0], fds[1], fds[2], self.sockets())
+            _forked_child(fds[0], fds[1], fds[2], self.sockets(), self.snapshot)
         return pid
 
     def _status(self, pid: int) -> dict[str, Any]:
