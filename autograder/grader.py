@@ -14,11 +14,12 @@ and known outputs, unless ``force``. At the end ``OUT/grades.csv`` (student,
 notebook, function, points, max_points) and ``OUT/feedback/<student>.md``
 are rebuilt from all results, also atomically.
 
-Units run in this process (``jobs=1``) or in a process pool of supervisors
-(:mod:`autograder.supervisor`). Before the first unit, this process starts
-the fork server the workers are forked from (one for the whole batch: the
-pool's supervisors connect to it) and, while it imports and warms up, builds
-the inputs of the checks; so its start-up is paid once, beside other work.
+Units are graded by supervisors (:mod:`autograder.supervisor`): this process
+and, with ``jobs > 1``, a pool of ``jobs - 1`` more. Before the first unit,
+this process starts the fork server the workers are forked from (one for the
+whole batch: the pool's supervisors connect to it) and, while it imports and
+warms up, builds the inputs of the checks (the pool's supervisors adopt
+them); so that start-up is paid once, beside other work.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import multiprocessing
 import os
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -263,27 +265,47 @@ def _start_supervisor(python: str, address: str | None, inputs: dict[Any, Any]) 
 def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str, Any]],
               version: str, jobs: int, on_done: Callable[[dict[str, Any]], None],
               start: tuple[str, str | None, dict[Any, Any]]) -> None:
-    pending = list(todo)
+    """Grade ``todo`` with ``jobs`` supervisors: ``jobs - 1`` pool processes and this one.
+
+    The pool takes units from the front of the list (two queued per process),
+    this process grades from the back meanwhile; a unit whose pool process
+    died is retried in a new pool, twice, then graded here.
+    """
+    pending = deque(todo)
     ctx = multiprocessing.get_context("spawn")
     attempts: dict[Unit, int] = {}
+
+    def here(unit: Unit) -> None:
+        on_done(grade_unit(unit, out, config_of(unit), version))
+
     while pending:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_start_supervisor,
-                                 initargs=start) as pool:
-            futures: dict[Future[dict[str, Any]], Unit] = {
-                pool.submit(grade_unit, u, out, config_of(u), version): u for u in pending}
-            pending = []
-            while futures:
-                done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for fut in done:
+        with ProcessPoolExecutor(max_workers=jobs - 1, mp_context=ctx,
+                                 initializer=_start_supervisor, initargs=start) as pool:
+            futures: dict[Future[dict[str, Any]], Unit] = {}
+            broken = False
+            while (pending and not broken) or futures:
+                while pending and not broken and len(futures) < 2 * (jobs - 1):
+                    unit = pending.popleft()
+                    try:
+                        futures[pool.submit(grade_unit, unit, out, config_of(unit), version)] = unit
+                    except BrokenProcessPool:
+                        pending.appendleft(unit)
+                        broken = True
+                if pending and not broken:
+                    here(pending.pop())
+                finished, _ = wait(futures, timeout=0 if pending and not broken else None,
+                                   return_when=FIRST_COMPLETED)
+                for fut in finished:
                     unit = futures.pop(fut)
                     try:
                         on_done(fut.result())
                     except BrokenProcessPool:
+                        broken = True
                         attempts[unit] = attempts.get(unit, 0) + 1
                         if attempts[unit] < 3:
                             pending.append(unit)
                         else:  # the pool itself keeps failing: grade it here instead
-                            on_done(grade_unit(unit, out, config_of(unit), version))
+                            here(unit)
 
 
 def _imports(todo: list[Unit]) -> list[str]:
@@ -331,7 +353,7 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
     ----------
     submissions, out : Path
     jobs : int
-        Supervisor processes in parallel (1: grade in this process).
+        Supervisors in parallel: this process and ``jobs - 1`` pool processes.
     force : bool
         Regrade units that already have a matching result.
     config : GradeConfig, optional
