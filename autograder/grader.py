@@ -267,9 +267,10 @@ def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str,
               start: tuple[str, str | None, dict[Any, Any]]) -> None:
     """Grade ``todo`` with ``jobs`` supervisors: ``jobs - 1`` pool processes and this one.
 
-    The pool takes units from the front of the list (two queued per process),
-    this process grades from the back meanwhile; a unit whose pool process
-    died is retried in a new pool, twice, then graded here.
+    The pool takes units from the front of the list (one queued per process
+    beside the one it grades, none near the end, so that both finish
+    together), this process grades from the back meanwhile; a unit whose
+    pool process died is retried in a new pool, twice, then graded here.
     """
     pending = deque(todo)
     ctx = multiprocessing.get_context("spawn")
@@ -284,7 +285,8 @@ def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str,
             futures: dict[Future[dict[str, Any]], Unit] = {}
             broken = False
             while (pending and not broken) or futures:
-                while pending and not broken and len(futures) < 2 * (jobs - 1):
+                ahead = 2 * (jobs - 1) if len(pending) > 4 * jobs else jobs - 1
+                while pending and not broken and len(futures) < ahead:
                     unit = pending.popleft()
                     try:
                         futures[pool.submit(grade_unit, unit, out, config_of(unit), version)] = unit
