@@ -342,7 +342,10 @@ def _start(config: Any, todo: list[Unit], *,
     server = None
     if config.fork_server:
         server = start_fork_server(config, shared=shared, preimport=_imports(todo))
-    inputs = prepare(notebooks)
+    try:
+        inputs = prepare(notebooks)
+    except Exception:  # noqa: BLE001 - each unit then reports the grader's error itself
+        inputs = {}
     return (server.address if server is not None else None), inputs
 
 

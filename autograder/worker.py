@@ -478,6 +478,7 @@ class ForkServer:
         pid = os.fork()
         if pid == 0:
             _forked_child(fds[0], fds[1], fds[2], self.sockets(), self.snapshot)
+        self.exited.pop(pid, None)  # a reused pid: the status kept is an earlier child's
         return pid
 
     def _status(self, pid: int) -> dict[str, Any]:
