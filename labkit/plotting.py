@@ -24,21 +24,21 @@ from __future__ import annotations
 import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib as mpl
 import numpy as np
-from matplotlib.animation import PillowWriter
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection, PathCollection
-from matplotlib.figure import Figure
-from matplotlib.image import AxesImage
 from numpy.typing import NDArray
 
 from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
+
+if TYPE_CHECKING:  # the figure machinery is imported where used (about 0.5 s)
+    from matplotlib.axes import Axes
+    from matplotlib.collections import PathCollection
+    from matplotlib.figure import Figure
+    from matplotlib.image import AxesImage
 
 __all__ = [
     "COLORS",
@@ -122,6 +122,9 @@ def new_figure(
     if nrows < 1 or ncols < 1:
         msg = f"nrows and ncols must be >= 1, got {nrows} and {ncols}"
         raise InputError(msg)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     size = figsize or (4.6 * ncols, 4.0 * nrows)
     fig = Figure(figsize=size, layout="constrained")
     FigureCanvasAgg(fig)
@@ -232,6 +235,8 @@ def plot_particles(
     if 0 < len(p) <= 400:
         tick = 0.15
         ends = p[:, :2] + tick * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        from matplotlib.collections import LineCollection
+
         ax.add_collection(
             LineCollection(
                 list(np.stack([p[:, :2], ends], axis=1)),
@@ -305,6 +310,8 @@ def plot_scan(
         plot_map(ax, grid)
     if rays:
         segs = np.stack([np.broadcast_to(s[:2], e.shape), e], axis=1)
+        from matplotlib.collections import LineCollection
+
         ax.add_collection(
             LineCollection(list(segs), colors=COLORS["beam"], linewidths=0.4, alpha=0.3)
         )
@@ -326,6 +333,8 @@ def _as_points(x: Any, name: str) -> FloatArray:
 
 def _legend(ax: Axes, **kwargs: Any) -> None:
     """Add a legend in which the (tiny) scatter dots are drawn at a readable size."""
+    from matplotlib.collections import PathCollection
+
     legend = ax.legend(**kwargs)
     for handle in legend.legend_handles:
         if isinstance(handle, PathCollection):
@@ -452,6 +461,8 @@ def save_particle_animation(
     draw(0)
     fig.canvas.draw()  # lay the figure out once (constrained layout), then freeze it:
     fig.set_layout_engine("none")  # re-running the layout on every frame triples the time
+    from matplotlib.animation import PillowWriter
+
     writer = PillowWriter(fps=max(1, int(fps)))
     with writer.saving(fig, str(out), dpi):
         for k in range(n):
@@ -725,9 +736,11 @@ def fig_bresenham(
     if rc.ndim != 2 or rc.shape[1] != 2:
         msg = f"cells must have shape (M, 2), got {rc.shape}"
         raise InputError(msg)
+    from matplotlib.patches import Rectangle
+
     fig, (ax,) = new_figure(figsize=(6.0, 4.5))
     for r, c in rc:
-        ax.add_patch(mpl.patches.Rectangle((c - 0.5, r - 0.5), 1, 1, color="tab:blue", alpha=0.5))
+        ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, color="tab:blue", alpha=0.5))
     ax.plot([start[1], end[1]], [start[0], end[0]], "k-", lw=1.5, label="ideal segment")
     ax.plot(rc[:, 1], rc[:, 0], "o", color="tab:blue", markersize=3, label="cell centres")
     lo, hi = rc.min(axis=0) - 1, rc.max(axis=0) + 1

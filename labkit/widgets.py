@@ -16,16 +16,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import ipywidgets as widgets
 import numpy as np
-from IPython.display import display
 
 from labkit import plotting
 from labkit._checks import FloatArray, as_float_array
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
+
+if TYPE_CHECKING:  # imported where used: a setup cell that imports this module stays cheap
+    import ipywidgets as widgets
 
 __all__ = [
     "beam_mixture_explorer",
@@ -44,6 +45,8 @@ SliderSpec = tuple[Any, ...]
 
 def slider(name: str, spec: SliderSpec) -> widgets.Widget:
     """Build a float (or int) slider from ``(min, max, step, value[, "int"])``."""
+    import ipywidgets as widgets
+
     if len(spec) not in (4, 5):
         msg = f"slider {name!r} needs (min, max, step, value[, 'int']), got {spec!r}"
         raise InputError(msg)
@@ -73,6 +76,9 @@ def explorer(
     ``figure_fn(**values)`` must return a matplotlib Figure (or anything
     IPython can display); it is redrawn when a slider is released.
     """
+    import ipywidgets as widgets
+    from IPython.display import display
+
     controls = {name: slider(name, spec) for name, spec in sliders.items()}
 
     def show(**values: Any) -> None:
@@ -301,6 +307,8 @@ def mcl_explorer(
 
     ``frames`` is the list of ``(N, 3)`` particle sets, one per scan.
     """
+    import ipywidgets as widgets
+
     if len(frames) == 0:
         msg = "frames must contain at least one particle set"
         raise InputError(msg)

@@ -19,8 +19,10 @@ from labkit.sensor import BeamModelParams
 @pytest.fixture
 def shown(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     """Capture what the explorers display (outside a kernel there is no Output area)."""
+    import IPython.display
+
     captured: list[Any] = []
-    monkeypatch.setattr(widgets, "display", captured.append)
+    monkeypatch.setattr(IPython.display, "display", captured.append)  # widgets imports it late
     return captured
 
 
