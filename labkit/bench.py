@@ -3,7 +3,8 @@
 All figures are measured in one run, single process, on a 384 x 384 map at
 0.05 m with max range 3.5 m (:func:`labkit.raycast.make_benchmark_map`), so
 the ratios to the baselines are what to compare between machines; absolute
-numbers move with the load. Each timing is the best of a few repeats after a
+numbers move with the load. Each timing is the best of 10 repeats (2 with
+``quick``), the figure least disturbed by other work, after a
 warm-up call (numba compiles or loads its cache on the first call).
 
 Keys of the result (issue 2): ``raycast_mrays_per_s``, ``raycast_within_one_cell``,
@@ -95,7 +96,7 @@ def bench_mcl_step(repeats: int) -> dict[str, float]:
 
 def run_benchmarks(quick: bool = False) -> dict[str, Any]:
     """Run every benchmark; return a flat dict of figures (see the module docstring)."""
-    repeats = 2 if quick else 5
+    repeats = 2 if quick else 10
     out: dict[str, Any] = {}
     out.update(benchmark_raycast(repeats=repeats))
     out["raycast_speedup"] = out["raycast_mrays_per_s"] / out["baseline_raycast_mrays_per_s"]
