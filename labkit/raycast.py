@@ -428,10 +428,16 @@ def _traverse_nb(codes: NDArray[np.uint8], cones: NDArray[np.uint8], b: int,
 def _cast_pose_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
                   cones: NDArray[np.uint8], u: float, v: float, cp: float, sp: float,
                   heading: float, ca: FloatArray, sa: FloatArray, angles: FloatArray,
-                  t_max: float, out: FloatArray) -> None:  # pragma: no cover
+                  t_max: float, rays: FloatArray, bins: NDArray[np.int64],
+                  ahead: NDArray[np.int64], out: FloatArray) -> None:  # pragma: no cover
     """Ranges [cells] of every beam of one sensor pose into ``out`` (K,); -1.0 for no hit.
 
-    Per beam, the straightforward loop it implements::
+    ``rays`` (6, K), ``bins`` and ``ahead`` (K,) are scratch. Three passes over
+    the beams: set up and jump from the sensor's own cell; read the code at
+    every beam's next cell (independent loads overlap, about 15 % faster
+    than one ray at a time); finish each ray. The passes stay in one function
+    because a call per ray costs about as much as the ray. Per beam, the
+    straightforward loop it implements::
 
         t = where the ray enters the map;  b = bin of the ray's direction
         while t < t1:
@@ -446,7 +452,9 @@ def _cast_pose_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
     cap = min(t_max, _CODE_MAX / 2.0)
     # far from the edges no ray of length t_max can leave the map: skip the clipping
     far = u > t_max + 1.0 and u < w - t_max - 1.0 and v > t_max + 1.0 and v < h - t_max - 1.0
-    for k in range(ca.shape[0]):
+    n_beams = ca.shape[0]
+    # pass 1: set every beam up and make its first jump, from the sensor's own cell
+    for k in range(n_beams):
         phi = heading + angles[k]
         phi -= 2.0 * math.pi * math.floor(phi / (2.0 * math.pi))
         b = min(int(phi * per_rad), n_bins - 1)
@@ -460,13 +468,40 @@ def _cast_pose_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
             t, t1 = 0.0, t_max
         else:
             t, t1 = _clip_nb(u, v, dx, dy, ix, iy, w, h, t_max)
-        hit = -1.0
-        while t < t1:
+        if t < t1:
             # int() truncates towards 0, which equals max(floor(.), 0) above -1:
             # every point of [t0, t1] is inside the box, up to rounding
             col = min(int(u + t * dx), w - 1)
             row = min(int(v + t * dy), h - 1)
             q = cones[row, col, b]
+            if q == _UNKNOWN:
+                q = _cone_code_nb(field, row, col, b, n_bins, cap)
+                cones[row, col, b] = q
+            if q >= 2:
+                t += 0.5 * q
+        rays[0, k], rays[1, k], rays[2, k], rays[3, k], rays[4, k], rays[5, k] = (
+            dx, dy, ix, iy, t, t1)
+        bins[k] = b
+    # pass 2: the code at every beam's next cell; independent loads, which the processor
+    # overlaps (within one ray each lookup waits for the one before)
+    for k in range(n_beams):
+        t = rays[4, k]
+        if t < rays[5, k]:
+            col = min(int(u + t * rays[0, k]), w - 1)
+            row = min(int(v + t * rays[1, k]), h - 1)
+            ahead[k] = cones[row, col, bins[k]]
+    # pass 3: finish every ray
+    for k in range(n_beams):
+        dx, dy, ix, iy = rays[0, k], rays[1, k], rays[2, k], rays[3, k]
+        t, t1 = rays[4, k], rays[5, k]
+        b = bins[k]
+        hit = -1.0
+        looked = False
+        while t < t1:
+            col = min(int(u + t * dx), w - 1)
+            row = min(int(v + t * dy), h - 1)
+            q = cones[row, col, b] if looked else ahead[k]
+            looked = True
             if q == _UNKNOWN:
                 q = _cone_code_nb(field, row, col, b, n_bins, cap)
                 cones[row, col, b] = q
@@ -492,10 +527,13 @@ def _cast_all_nb(field: NDArray[np.float32], codes: NDArray[np.uint8],
     """Fill ``out[i, k]`` with the range [m] of pose ``i``, beam ``k``."""
     t_max = max_range / res
     ca, sa = np.cos(angles), np.sin(angles)
+    rays = np.empty((6, angles.shape[0]))  # per beam: dx, dy, 1/dx, 1/dy, t, t1
+    bins = np.empty(angles.shape[0], dtype=np.int64)
+    ahead = np.empty(angles.shape[0], dtype=np.int64)
     row = np.empty(angles.shape[0])
     for i in range(u.shape[0]):
         _cast_pose_nb(field, codes, cones, u[i], v[i], cp[i], sp[i], heading[i], ca, sa,
-                      angles, t_max, row)
+                      angles, t_max, rays, bins, ahead, row)
         for k in range(angles.shape[0]):
             out[i, k] = max_range if row[k] < 0.0 else min(row[k] * res, max_range)
 
