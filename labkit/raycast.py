@@ -582,10 +582,12 @@ class Raycaster:
     installation compiles (then cached on disk).
 
     Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
-    poses x 360 beams, 3.5 m, ``labkit bench``): about 21 M rays/s once the
-    table is filled (the first call, which fills it, takes about 65 ms),
-    every ray equal to the oracle. Per ray it makes about 1.8 table lookups
-    and 0.6 exact traversals of about 3 cells. Measured slower on the same
+    poses x 360 beams, 3.5 m, ``labkit bench``): 21-22 M rays/s once the
+    table is filled (the first call, which fills it, takes 70-100 ms), about
+    30 times the numpy baseline, every ray equal to the oracle; on ROBOTIS'
+    turtlebot3_world map, where rays end on nearby walls, about 14 M rays/s.
+    Per ray it makes about 1.8 table lookups and 0.6 exact traversals of
+    about 3 cells. Measured slower on the same
     map: sphere tracing on the isotropic clearance with reuse of the previous
     beam's free discs (the previous design, about 16 M rays/s), a one-byte
     clearance field, rays marched in lockstep, quarter-cell table codes,
