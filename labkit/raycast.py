@@ -67,6 +67,7 @@ __all__ = [
     "Raycaster",
     "benchmark_raycast",
     "clearance_field",
+    "cone_bins",
     "make_benchmark_map",
     "random_free_poses",
     "raycast_exact",
