@@ -519,14 +519,14 @@ def zygote_main(ctl_fd: int, listen_fd: int = -1) -> None:
 
     owner = socket.socket(fileno=ctl_fd)
     listener = socket.socket(fileno=listen_fd) if listen_fd >= 0 else None
-    start, _ = read_message(owner.fileno())
     try:
         import cv2
 
         cv2.setNumThreads(1)  # no thread pool: forking a process with threads is unsafe
     except Exception:  # noqa: S110
         pass
-    more = [str(m) for m in start.get("preimport", [])]
-    _preimport([*ZYGOTE_IMPORTS, *more], ["raycast"])
+    _preimport(list(ZYGOTE_IMPORTS), ["raycast"])  # while the owner is still busy starting
+    start, _ = read_message(owner.fileno())
+    _preimport([str(m) for m in start.get("preimport", [])], [])
     write_message(owner.fileno(), {"ready": True, "pid": os.getpid()})
     ForkServer(owner, listener).serve_forever()

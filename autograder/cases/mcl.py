@@ -184,18 +184,25 @@ _ANGLES = np.linspace(-np.pi, np.pi, 36, endpoint=False)
 _TINY = 1e-14 * np.eye(3)
 _TWIST = np.array([0.2, 0.0, 0.3])
 _DT = 0.5
+_Z_MAX = 3.5  # [m] the raycaster's max range
 
 
 def _rc() -> dict[str, Any]:
-    return raycaster(room_grid(), 3.5)
+    return raycaster(room_grid(), _Z_MAX)
 
 
 def _cast(sensor_poses: np.ndarray) -> np.ndarray:
-    """Expected ranges ``(N, K)`` on the room map (labkit's reference raycaster; trusted)."""
-    from labkit.checks._spec import decode, encode
+    """Expected ranges ``(N, K)`` on the room map, by labkit's exact oracle (trusted).
 
-    spec, arrays = encode(_rc())
-    return np.asarray(decode(spec, arrays).cast(np.atleast_2d(sensor_poses), _ANGLES))
+    ``raycast_exact`` is plain Python and equals the fast ``Raycaster`` bit for
+    bit (``tests/test_raycast.py``); using it keeps numba and its kernels out of
+    the supervisor, which builds these inputs before a batch can start.
+    """
+    from labkit.checks._spec import decode, encode
+    from labkit.raycast import raycast_exact
+
+    spec, arrays = encode(room_grid())
+    return raycast_exact(decode(spec, arrays), np.atleast_2d(sensor_poses), _ANGLES, _Z_MAX)
 
 
 def _true_scan(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
