@@ -47,7 +47,6 @@ import cv2
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 from scipy.special import ndtr
 
 from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector, positive
@@ -621,6 +620,8 @@ def _fit_lambda_short(z: FloatArray, z_star: FloatArray, e: FloatArray, lam: flo
         if hi >= hi_lim:
             return 1e4
         lo, hi = hi, min(hi + 2.0, hi_lim)
+    from scipy.optimize import brentq  # here: importing scipy.optimize costs 0.35 s
+
     return math.exp(brentq(gap, lo, hi, xtol=1e-10))
 
 

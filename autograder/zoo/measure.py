@@ -6,8 +6,13 @@ Prints
    ``python -m autograder grade`` in a fresh process, twice (the first run
    may fill the grader's numba cache), with its points;
 2. a batch of ``--students`` (default 20) such submissions with ``--jobs 1``
-   and with ``--jobs 2``, and the speed-up, beside the speed-up that two plain
-   busy loops get at the same moment (how much of the second core is free);
+   and with ``--jobs 2``, ``--rounds`` times (default 3), each round's two
+   runs back to back and in alternating order (1, 2, then 2, 1, ...), so
+   that a drift of the machine's speed hits both alike; the speed-up of a
+   round is the ratio of its two runs, and the figure judged is the median
+   over rounds, printed with every round's ratio and beside the speed-up two
+   plain busy loops get at the same moment (how much of the second core is
+   free);
 3. ``nbgrader autograde`` of the same submission, one assignment at a time,
    in a temporary course directory (the repository's ``nbgrader_config.py``,
    as ``tests/test_autograder_nbgrader.py`` runs it).
@@ -25,6 +30,7 @@ import json
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -148,6 +154,36 @@ def machine_speedup(seconds: float = 2.0) -> float:
     return spin(2) / spin(1)
 
 
+def _batch_rounds(work: Path, students: int, rounds: int) -> tuple[float, bool]:
+    """Grade the batch ``rounds`` times with each of ``--jobs 1`` and ``2``.
+
+    Returns the median speed-up and whether every run gave full marks.
+
+    Round ``r`` runs ``--jobs 1`` then ``2`` for even ``r``, the other way
+    round for odd ``r``, and prints both runs, the round's speed-up and the
+    busy-loop speed-up measured right after it.
+    """
+    _write_students(work / "batch", students)
+    ratios: list[float] = []
+    full = True
+    for r in range(max(rounds, 1)):
+        t: dict[int, Run] = {}
+        for jobs in (1, 2) if r % 2 == 0 else (2, 1):
+            t[jobs] = time_grade(work / "batch", work / f"batch_out_{r}_{jobs}", jobs)
+            print(f"round {r + 1}: batch of {students} submissions, --jobs {jobs}: "
+                  f"{t[jobs].text()}; CPU per wall second {t[jobs].cpu / t[jobs].seconds:.2f}",
+                  flush=True)
+            full &= t[jobs].points == t[jobs].max_points
+        ratios.append(t[1].seconds / t[2].seconds)
+        print(f"round {r + 1}: speed-up {ratios[-1]:.2f}x; two busy processes get "
+              f"{machine_speedup():.2f}x the work of one right now (2.00x when the second core "
+              f"is free); {_load()}", flush=True)
+    median = statistics.median(ratios)
+    print(f"speed-up of --jobs 2 over --jobs 1: median {median:.2f}x over {len(ratios)} rounds "
+          f"({', '.join(f'{x:.2f}' for x in ratios)}); target >= 1.7x", flush=True)
+    return median, full
+
+
 def _load() -> str:
     one, five, _ = os.getloadavg()
     return f"load average {one:.1f} (1 min), {five:.1f} (5 min) on {os.cpu_count()} cores"
@@ -157,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     """Measure and print; returns 0, or 1 if a target is missed."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--students", type=int, default=20, help="batch size (default 20)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="rounds of the --jobs 1 / 2 batch (default 3)")
     p.add_argument("--no-batch", action="store_true", help="skip the --jobs 1 / 2 batch")
     p.add_argument("--no-nbgrader", action="store_true", help="skip nbgrader autograde")
     args = p.parse_args(argv)
@@ -171,19 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
             ok &= one.seconds < 60 and one.points == one.max_points
         if not args.no_batch:
-            _write_students(work / "batch", args.students)
-            t: dict[int, Run] = {}
-            for jobs in (1, 2):
-                t[jobs] = time_grade(work / "batch", work / f"batch_out_{jobs}", jobs)
-                print(f"batch of {args.students} submissions, --jobs {jobs}: {t[jobs].text()}",
-                      flush=True)
-            speedup = t[1].seconds / t[2].seconds
-            print(f"two busy processes get {machine_speedup():.2f}x the work of one on this "
-                  f"machine right now (2.00x when the second core is free)", flush=True)
-            print(f"speed-up of --jobs 2 over --jobs 1: {speedup:.2f}x (target >= 1.7x); "
-                  f"CPU used per wall second: {t[1].cpu / t[1].seconds:.2f} (--jobs 1), "
-                  f"{t[2].cpu / t[2].seconds:.2f} (--jobs 2); {_load()}", flush=True)
-            ok &= speedup >= 1.7
+            median, full = _batch_rounds(work, args.students, args.rounds)
+            ok &= median >= 1.7 and full
         if not args.no_nbgrader and (ROOT / "nbgrader_config.py").exists():
             per = time_nbgrader(work)
             parts = ", ".join(f"{nb} {s:.1f} s" for nb, s in per.items())
