@@ -47,13 +47,17 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.command == "grade":
+        if not args.submissions.is_dir():
+            print(f"error: {args.submissions} is not a folder", file=sys.stderr)
+            return 2
+        from autograder.forkserver import start_fork_server
+
+        # First, before numpy: the fork server's imports then overlap the grader's start-up.
+        start_fork_server(sys.executable, shared=args.jobs > 1)
         from autograder.contract import load_contract
         from autograder.grader import grade_batch
         from autograder.supervisor import GradeConfig
 
-        if not args.submissions.is_dir():
-            print(f"error: {args.submissions} is not a folder", file=sys.stderr)
-            return 2
         over = {k: v for k, v in (("call_seconds", args.call_seconds),
                                   ("notebook_seconds", args.notebook_seconds)) if v is not None}
         cfg = GradeConfig.from_contract(load_contract(), **over)

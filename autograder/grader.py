@@ -17,9 +17,10 @@ are rebuilt from all results, also atomically.
 Units are graded by supervisors (:mod:`autograder.supervisor`): this process
 and, with ``jobs > 1``, a pool of ``jobs - 1`` more. Before the first unit,
 this process starts the fork server the workers are forked from (one for the
-whole batch: the pool's supervisors connect to it) and, while it imports and
-warms up, builds the inputs of the checks (the pool's supervisors adopt
-them); so that start-up is paid once, beside other work.
+whole batch: the pool's supervisors connect to it; ``python -m autograder
+grade`` launches it even earlier, before importing this module) and, while
+it imports and warms up, builds the inputs of the checks (the pool's
+supervisors adopt them); so that start-up is paid once, beside other work.
 """
 
 from __future__ import annotations
@@ -252,10 +253,11 @@ def _start_supervisor(python: str, address: str | None, inputs: dict[Any, Any]) 
     import atexit
 
     from autograder import supervisor
+    from autograder.forkserver import use_fork_server
 
     try:
         if address is not None:
-            supervisor.use_fork_server(python, address)
+            use_fork_server(python, address)
         supervisor.adopt(inputs)
     except Exception:  # noqa: BLE001, S110 - grading reports what went wrong, per unit
         pass
@@ -334,14 +336,16 @@ def _start(config: Any, todo: list[Unit], *,
     ``shared``) and the inputs (the pool's supervisors adopt them instead of
     each building them again).
     """
-    from autograder.supervisor import prepare, start_fork_server
+    from autograder.forkserver import start_fork_server
+    from autograder.supervisor import prepare
 
     notebooks = sorted({u.notebook for u in todo if u.path is not None})
     if not notebooks:
         return None, {}
     server = None
     if config.fork_server:
-        server = start_fork_server(config, shared=shared, preimport=_imports(todo))
+        server = start_fork_server(config.python, config.startup_seconds, shared=shared,
+                                   preimport=_imports(todo))
     try:
         inputs = prepare(notebooks)
     except Exception:  # noqa: BLE001 - each unit then reports the grader's error itself

@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from autograder.cases import CaseImpl, load_all
 from autograder.contract import Contract, FunctionSpec, load_contract
+from autograder.forkserver import STARTUP_SECONDS, WorkerLost, worker_env, zygote
 from autograder.notebook import Cell, NotebookCode, reference_imports
 from autograder.protocol import Closed, ProtocolError, Timeout, read_message
 from autograder.scoring import (
@@ -52,8 +53,7 @@ from autograder.scoring import (
 )
 from labkit.checks._spec import encode
 
-__all__ = ["GradeConfig", "WorkerLost", "adopt", "grade_code", "notebook_imports", "prepare",
-           "start_fork_server", "use_fork_server"]
+__all__ = ["GradeConfig", "WorkerLost", "adopt", "grade_code", "notebook_imports", "prepare"]
 
 ROOT = Path(__file__).resolve().parents[1]
 AUTOGRADER_DIR = Path(__file__).resolve().parent
@@ -90,7 +90,7 @@ class GradeConfig:
     call_seconds: float = 10.0
     cell_seconds: float = 30.0
     notebook_seconds: float = 120.0
-    startup_seconds: float = 60.0
+    startup_seconds: float = STARTUP_SECONDS
     memory_mb: int = 2048
     output_bytes: int = 2 * 2**20
     processes: int = 64
@@ -112,19 +112,6 @@ class GradeConfig:
         }
         base.update(overrides)
         return cls(**base)
-
-
-class WorkerLost(Exception):
-    """The worker stopped answering: it hung, died, flooded output or sent junk."""
-
-
-def numba_cache_dir() -> str:
-    """A numba cache private to the grader (0700), so no stale or foreign cache is loaded."""
-    path = Path(tempfile.gettempdir()) / f"labkit-autograder-numba-{os.geteuid()}"
-    path.mkdir(mode=0o700, exist_ok=True)
-    if path.is_symlink() or path.stat().st_uid != os.geteuid():
-        return tempfile.mkdtemp(prefix="labkit-autograder-numba-")
-    return str(path)
 
 
 def _unprivileged() -> tuple[int, int]:
@@ -151,224 +138,6 @@ def protect_fixtures(path: Path = AUTOGRADER_DIR / "fixtures") -> None:
     try:
         if path.is_dir() and path.stat().st_uid == os.geteuid():
             path.chmod(0o700)
-    except OSError:
-        pass
-
-
-def _worker_env(home: str) -> dict[str, str]:
-    return {"PATH": "/usr/bin:/bin", "HOME": home, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1",
-            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
-            "MPLCONFIGDIR": home, "PYTHONHASHSEED": "0", "LANG": "C.UTF-8",
-            "NUMBA_CACHE_DIR": numba_cache_dir()}
-
-
-class Zygote:
-    """Client of a fork server (:func:`autograder.worker.zygote_main`): imports once, forks workers.
-
-    :meth:`start` starts one without waiting for it (its first request waits
-    for ``ready``, so the caller can prepare inputs meanwhile); with
-    ``shared=True`` it also listens on a socket in a private directory, so
-    the other supervisor processes of a batch :meth:`connect` to it instead of
-    importing everything once more. A client whose request fails is
-    ``broken`` and not used again (its stream may be out of step).
-    """
-
-    def __init__(self, sock: Any, proc: subprocess.Popen[bytes] | None = None,
-                 cwd: str | None = None, address: str | None = None,
-                 ready_by: float | None = None) -> None:
-        self.sock = sock
-        self.proc = proc
-        self.cwd = cwd
-        self.address = address
-        self.ready_by = ready_by
-        self.broken = False
-        self.lock = threading.Lock()
-
-    @classmethod
-    def start(cls, python: str, seconds: float, *, shared: bool = False,
-              preimport: list[str] | None = None) -> Zygote:
-        """Start a fork server; ``seconds`` bounds the wait for its ``ready``.
-
-        ``preimport``: modules (allow-listed ones only) it imports before
-        ``ready``, e.g. what the batch's notebooks import, so that no worker
-        waits for them later.
-        """
-        import socket
-
-        from autograder.protocol import write_message
-
-        cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
-        os.chmod(cwd, 0o755)  # the workers' working directory (they may run as nobody)
-        sock, child = socket.socketpair()
-        fds = [child.fileno()]
-        listener, address = None, None
-        if shared:  # in a 0700 directory: only the grader's uid can connect
-            address = os.path.join(tempfile.mkdtemp(dir=cwd), "fork-server.sock")
-            listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            listener.bind(address)
-            listener.listen(64)
-            fds.append(listener.fileno())
-        code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
-                f"from autograder.worker import zygote_main; zygote_main(*{fds!r})")
-        try:
-            proc = subprocess.Popen(
-                [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL, pass_fds=fds, cwd=cwd, env=_worker_env(cwd),
-                start_new_session=True)
-        except OSError:
-            sock.close()
-            shutil.rmtree(cwd, ignore_errors=True)
-            raise
-        finally:
-            child.close()
-            if listener is not None:
-                listener.close()
-        z = cls(sock, proc, cwd, address, time.monotonic() + seconds)
-        try:
-            write_message(sock.fileno(), {"op": "start", "preimport": list(preimport or [])})
-        except OSError:
-            z.close()
-            raise
-        return z
-
-    @classmethod
-    def connect(cls, address: str) -> Zygote:
-        """A client of the shared fork server listening at ``address``."""
-        import socket
-
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        try:
-            sock.connect(address)
-        except OSError:
-            sock.close()
-            raise
-        return cls(sock, address=address)
-
-    def _wait_ready(self) -> None:
-        if self.ready_by is not None:
-            reply, _ = read_message(self.sock.fileno(), self.ready_by)
-            self.ready_by = None
-            if reply.get("ready") is not True:
-                raise WorkerLost("the fork server did not start")
-
-    def _ask(self, header: dict[str, Any], fds: list[int], seconds: float) -> dict[str, Any]:
-        import socket
-
-        from autograder.protocol import write_message
-
-        with self.lock:
-            if self.broken:
-                raise WorkerLost("the fork server failed before")
-            try:
-                self._wait_ready()
-                socket.send_fds(self.sock, [b"F"], fds)
-                write_message(self.sock.fileno(), header)
-                reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
-            except BaseException:
-                self.broken = True
-                raise
-        return reply
-
-    def fork(self, fds: list[int], init: dict[str, Any]) -> int:
-        """Fork a worker on the given (request, reply, output) pipe ends; returns its pid.
-
-        The fork server first imports the modules and runs the warm-ups ``init``
-        asks for (once: later workers inherit them).
-        """
-        header = {"op": "fork", "preimport": init.get("preimport", []),
-                  "warmup": init.get("warmup", [])}
-        pid = self._ask(header, fds, 120.0).get("pid")
-        if not isinstance(pid, int) or pid <= 0:
-            raise WorkerLost("the fork server did not fork")
-        return pid
-
-    def status(self, pid: int, seconds: float = 5.0) -> int | None:
-        """Exit status of a worker it forked (None if still running after ``seconds``)."""
-        deadline = time.monotonic() + seconds
-        while True:
-            reply = self._ask({"op": "status", "pid": pid}, [], 30.0)
-            code = reply.get("status")
-            if isinstance(code, int) or not reply.get("running") or time.monotonic() > deadline:
-                return code if isinstance(code, int) else None
-            time.sleep(0.01)
-
-    def alive(self) -> bool:
-        """The fork server can still be asked (its process runs, no request of ours failed)."""
-        return not self.broken and (self.proc is None or self.proc.poll() is None)
-
-    def close(self) -> None:
-        """Stop the fork server if this client started it, else disconnect."""
-        if self.proc is not None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            self.proc.wait(timeout=10)
-        self.sock.close()
-        if self.cwd is not None:
-            shutil.rmtree(self.cwd, ignore_errors=True)
-
-
-_ZYGOTE: dict[str, Zygote | None] = {}
-
-
-def _keep(python: str, z: Zygote | None) -> Zygote | None:
-    old = _ZYGOTE.get(python)
-    if old is not None and old is not z:
-        old.close()
-    _ZYGOTE[python] = z
-    if z is not None:
-        import atexit
-
-        atexit.register(z.close)
-    return z
-
-
-def zygote(config: GradeConfig) -> Zygote | None:
-    """Return the fork server of this process (started on first use), or None if it cannot run."""
-    z = _ZYGOTE.get(config.python)
-    if z is not None and z.alive():
-        return z
-    if config.python in _ZYGOTE and z is None:
-        return None  # failed before: do not retry for every notebook
-    try:
-        z = Zygote.start(config.python, config.startup_seconds)
-    except OSError:
-        return _keep(config.python, None)
-    try:
-        with z.lock:
-            z._wait_ready()
-    except (WorkerLost, OSError, Timeout, ProtocolError):
-        z.close()
-        z = None
-    return _keep(config.python, z)
-
-
-def start_fork_server(config: GradeConfig, *, shared: bool = False,
-                      preimport: list[str] | None = None) -> Zygote | None:
-    """Start this process's fork server now, without waiting for it (None if it cannot start).
-
-    Meant for the start of a batch: the fork server imports and warms up
-    while the caller prepares inputs (:func:`prepare`); ``shared=True`` lets
-    the batch's other supervisor processes :func:`use_fork_server` it;
-    ``preimport`` as in :meth:`Zygote.start`. A running one (shareable, if
-    ``shared``) is kept.
-    """
-    z = _ZYGOTE.get(config.python)
-    if z is not None and z.alive() and (z.address is not None or not shared):
-        return z
-    try:
-        z = Zygote.start(config.python, config.startup_seconds, shared=shared,
-                         preimport=preimport)
-    except OSError:
-        return None
-    return _keep(config.python, z)
-
-
-def use_fork_server(python: str, address: str) -> None:
-    """Make the shared fork server at ``address`` this process's (a private one if it fails)."""
-    try:
-        _keep(python, Zygote.connect(address))
     except OSError:
         pass
 
@@ -413,7 +182,8 @@ class Worker:
         req_r, self.req_w = os.pipe()
         self.resp_r, resp_w = os.pipe()
         self.proc: subprocess.Popen[bytes] | None = None
-        self.zygote = zygote(config) if config.fork_server else None
+        self.zygote = (zygote(config.python, config.startup_seconds) if config.fork_server
+                       else None)
         if self.zygote is not None:
             self.out_r, out_w = os.pipe()
             try:
@@ -429,7 +199,7 @@ class Worker:
             self.proc = subprocess.Popen(
                 [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w),
-                cwd=self.cwd, env=_worker_env(self.cwd), start_new_session=True,
+                cwd=self.cwd, env=worker_env(self.cwd), start_new_session=True,
             )
             assert self.proc.stdout is not None
             self.pid = self.proc.pid

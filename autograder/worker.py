@@ -509,9 +509,11 @@ def zygote_main(ctl_fd: int, listen_fd: int = -1) -> None:
     Parameters
     ----------
     ctl_fd : int
-        The owner's socket: it first sends ``{"op": "start", "preimport"}``
-        (modules to import now), ``ready`` is sent on it, and its closing
-        ends the server.
+        The owner's socket: the server imports its fixed set (numpy, scipy.special,
+        every labkit module, the raycaster's kernels), then reads
+        ``{"op": "start", "preimport"}`` (more modules to import: the owner
+        may send it late, when it has read the notebooks), sends ``ready``;
+        the socket's closing ends the server.
     listen_fd : int
         A listening Unix socket other supervisors connect to (-1: none).
     """

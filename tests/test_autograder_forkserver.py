@@ -1,13 +1,14 @@
 """Tests of the shared fork server: one per batch, several supervisors, sandboxed children.
 
 A ``--jobs N`` batch starts one fork server in the grader process and the
-pool's supervisors connect to it (:func:`autograder.supervisor.use_fork_server`).
+pool's supervisors connect to it (:func:`autograder.forkserver.use_fork_server`).
 These tests drive it directly, as two supervisors would.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -15,9 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from autograder import supervisor
+from autograder import forkserver, supervisor
 from autograder.contract import load_contract
-from autograder.supervisor import GradeConfig, Worker, Zygote
+from autograder.forkserver import Zygote
+from autograder.supervisor import GradeConfig, Worker
 
 CONFIG = replace(GradeConfig.from_contract(load_contract()), startup_seconds=60.0)
 
@@ -36,7 +38,7 @@ def _parent(pid: int) -> int:
 
 
 def _worker_via(client: Zygote, monkeypatch: pytest.MonkeyPatch) -> Worker:
-    monkeypatch.setattr(supervisor, "_ZYGOTE", {CONFIG.python: client})
+    monkeypatch.setattr(forkserver, "_ZYGOTE", {CONFIG.python: client})
     worker = Worker(CONFIG, _init())
     worker.start()
     return worker
@@ -119,10 +121,10 @@ def test_a_client_that_disconnects_does_not_stop_the_server(server, monkeypatch)
 
 def test_unreachable_server_falls_back_to_a_private_one(tmp_path, monkeypatch):
     """Does a supervisor that cannot connect to the batch's fork server start its own?"""
-    monkeypatch.setattr(supervisor, "_ZYGOTE", {})
-    supervisor.use_fork_server(CONFIG.python, str(tmp_path / "missing.sock"))
-    assert CONFIG.python not in supervisor._ZYGOTE
-    z = supervisor.zygote(CONFIG)
+    monkeypatch.setattr(forkserver, "_ZYGOTE", {})
+    forkserver.use_fork_server(CONFIG.python, str(tmp_path / "missing.sock"))
+    assert CONFIG.python not in forkserver._ZYGOTE
+    z = forkserver.zygote(CONFIG.python, CONFIG.startup_seconds)
     try:
         assert z is not None
         assert z.address is None
@@ -130,3 +132,34 @@ def test_unreachable_server_falls_back_to_a_private_one(tmp_path, monkeypatch):
     finally:
         if z is not None:
             z.close()
+
+
+def test_client_module_imports_only_the_standard_library():
+    """Can `python -m autograder grade` launch the fork server before it imports numpy?"""
+    code = ("import sys; import autograder.forkserver; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('numpy', 'scipy', 'labkit', 'numba')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=supervisor.ROOT, capture_output=True,
+                         text=True, check=True, timeout=60)
+    assert out.stdout.strip() == "[]"
+
+
+def test_a_server_launched_early_is_told_its_imports_later(monkeypatch):
+    """Does a fork server launched with nothing to import take the batch's list later, and fork?"""
+    monkeypatch.setattr(forkserver, "_ZYGOTE", {})
+    early = forkserver.start_fork_server(CONFIG.python, CONFIG.startup_seconds)
+    try:
+        assert early is not None
+        assert not early.begun
+        later = forkserver.start_fork_server(CONFIG.python, CONFIG.startup_seconds,
+                                             preimport=["json", "labkit.motion"])
+        assert later is early
+        assert early.begun
+        worker = _worker_via(early, monkeypatch)
+        reply, _ = worker.request({"op": "exec", "label": "t", "source": "import json"}, [],
+                                  30.0, "running a cell")
+        worker.close()
+        assert reply.get("ok") is True
+    finally:
+        if early is not None:
+            early.close()

@@ -259,3 +259,20 @@ def test_solution_notebooks_score_full_marks(tmp_path):
             (f["name"], f["notes"], [c["message"] for c in f["checks"] if c["message"]])
             for f in got[nb]["functions"] if f["points"] < f["max_points"]])
         assert not got[nb]["notes"], got[nb]["notes"]
+
+
+def test_command_line_with_two_jobs(tmp_path):
+    """Does `python -m autograder grade --jobs 2` (fork server launched first, shared) grade all?"""
+    from autograder.submission import write_submission
+
+    subs, out = tmp_path / "subs", tmp_path / "out"
+    for k in range(3):
+        write_submission(subs, f"s{k}", dict(CORRECT_01), notebooks=("01_motion",))
+    cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
+           "--no-progress", "--jobs", "2"]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
+    assert "grades.csv" in done.stdout
+    rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
+    motion = [r for r in rows if r["notebook"] == "01_motion"]
+    assert len(motion) == 15
+    assert all(r["points"] == r["max_points"] for r in motion)
