@@ -15,7 +15,8 @@ notebook, function, points, max_points) and ``OUT/feedback/<student>.md``
 are rebuilt from all results, also atomically.
 
 Units are graded by supervisors (:mod:`autograder.supervisor`): this process
-and, with ``jobs > 1``, a pool of ``jobs - 1`` more. Before the first unit,
+and, with ``jobs > 1``, a pool of ``jobs - 1`` more, which take units from
+the front while this one takes them from the back (:mod:`autograder.pool`). Before the first unit,
 this process starts the fork server the workers are forked from (one for the
 whole batch: the pool's supervisors connect to it; ``python -m autograder
 grade`` launches it even earlier, before importing this module) and, while
@@ -29,20 +30,17 @@ import csv
 import hashlib
 import io
 import json
-import multiprocessing
 import os
 import tempfile
 import time
-from collections import deque
-from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from autograder.contract import Contract, load_contract
 from autograder.notebook import NotebookFormatError, detect_notebook, read_notebook
+from autograder.pool import run_pool
 from autograder.scoring import FunctionResult, failed
 
 __all__ = ["Unit", "discover", "grade_batch", "grade_unit", "write_reports"]
@@ -248,70 +246,6 @@ def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> 
 # --------------------------------------------------------------------------- batch
 
 
-def _start_supervisor(python: str, address: str | None, inputs: dict[Any, Any]) -> None:
-    """Pool initializer: use the batch's fork server and the inputs the grader built."""
-    import atexit
-
-    from autograder import supervisor
-    from autograder.forkserver import use_fork_server
-
-    try:
-        if address is not None:
-            use_fork_server(python, address)
-        supervisor.adopt(inputs)
-    except Exception:  # noqa: BLE001, S110 - grading reports what went wrong, per unit
-        pass
-    atexit.register(os._exit, 0)  # run first at exit: skip tearing down the heap (~0.2 s)
-
-
-def _run_pool(todo: list[Unit], out: Path, config_of: Callable[[Unit], dict[str, Any]],
-              version: str, jobs: int, on_done: Callable[[dict[str, Any]], None],
-              start: tuple[str, str | None, dict[Any, Any]]) -> None:
-    """Grade ``todo`` with ``jobs`` supervisors: ``jobs - 1`` pool processes and this one.
-
-    The pool takes units from the front of the list (one queued per process
-    beside the one it grades, none near the end, so that both finish
-    together), this process grades from the back meanwhile; a unit whose
-    pool process died is retried in a new pool, twice, then graded here.
-    """
-    pending = deque(todo)
-    ctx = multiprocessing.get_context("spawn")
-    attempts: dict[Unit, int] = {}
-
-    def here(unit: Unit) -> None:
-        on_done(grade_unit(unit, out, config_of(unit), version))
-
-    while pending:
-        with ProcessPoolExecutor(max_workers=jobs - 1, mp_context=ctx,
-                                 initializer=_start_supervisor, initargs=start) as pool:
-            futures: dict[Future[dict[str, Any]], Unit] = {}
-            broken = False
-            while (pending and not broken) or futures:
-                ahead = 2 * (jobs - 1) if len(pending) > 4 * jobs else jobs - 1
-                while pending and not broken and len(futures) < ahead:
-                    unit = pending.popleft()
-                    try:
-                        futures[pool.submit(grade_unit, unit, out, config_of(unit), version)] = unit
-                    except BrokenProcessPool:
-                        pending.appendleft(unit)
-                        broken = True
-                if pending and not broken:
-                    here(pending.pop())
-                finished, _ = wait(futures, timeout=0 if pending and not broken else None,
-                                   return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    unit = futures.pop(fut)
-                    try:
-                        on_done(fut.result())
-                    except BrokenProcessPool:
-                        broken = True
-                        attempts[unit] = attempts.get(unit, 0) + 1
-                        if attempts[unit] < 3:
-                            pending.append(unit)
-                        else:  # the pool itself keeps failing: grade it here instead
-                            here(unit)
-
-
 def _imports(todo: list[Unit]) -> list[str]:
     """What the first notebook of each assignment imports (the fork server imports it at start)."""
     from autograder.supervisor import notebook_imports
@@ -327,30 +261,30 @@ def _imports(todo: list[Unit]) -> list[str]:
     return sorted(out)
 
 
-def _start(config: Any, todo: list[Unit], *,
-           shared: bool) -> tuple[str | None, dict[Any, Any]]:
-    """Start the fork server before the first unit, and build the inputs while it starts.
+def _launch(config: Any, todo: list[Unit], *, shared: bool) -> str | None:
+    """Start the fork server (or tell the one already started what the notebooks import).
 
     The fork server imports what the notebooks import right away, not when a
     worker asks. Returns the address the pool's supervisors connect to (if
-    ``shared``) and the inputs (the pool's supervisors adopt them instead of
-    each building them again).
+    ``shared``).
     """
     from autograder.forkserver import start_fork_server
+
+    if not config.fork_server or all(u.path is None for u in todo):
+        return None
+    server = start_fork_server(config.python, config.startup_seconds, shared=shared,
+                               preimport=_imports(todo))
+    return server.address if server is not None else None
+
+
+def _inputs(todo: list[Unit]) -> dict[Any, Any]:
+    """The inputs of the checks of these units' notebooks (the pool's supervisors adopt them)."""
     from autograder.supervisor import prepare
 
-    notebooks = sorted({u.notebook for u in todo if u.path is not None})
-    if not notebooks:
-        return None, {}
-    server = None
-    if config.fork_server:
-        server = start_fork_server(config.python, config.startup_seconds, shared=shared,
-                                   preimport=_imports(todo))
     try:
-        inputs = prepare(notebooks)
+        return prepare(sorted({u.notebook for u in todo if u.path is not None}))
     except Exception:  # noqa: BLE001 - each unit then reports the grader's error itself
-        inputs = {}
-    return (server.address if server is not None else None), inputs
+        return {}
 
 
 def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
@@ -402,12 +336,15 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
             bar.update(1)
 
     if jobs <= 1:
-        _start(cfg, todo, shared=False)
+        _launch(cfg, todo, shared=False)
+        _inputs(todo)
         for unit in todo:
             done(grade_unit(unit, out, config_of(unit), version))
     elif todo:
-        address, inputs = _start(cfg, todo, shared=True)
-        _run_pool(todo, out, config_of, version, jobs, done, (cfg.python, address, inputs))
+        address = _launch(cfg, todo, shared=True)
+        run_pool([(u, out, config_of(u), version) for u in todo], grade_unit, jobs, done,
+                 python=cfg.python, address=address, inputs=lambda: _inputs(todo),
+                 wait_inputs=cfg.startup_seconds)
     if bar is not None:
         bar.close()
     return write_reports(out, units, notes)
