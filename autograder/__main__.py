@@ -56,13 +56,18 @@ def main(argv: list[str] | None = None) -> int:
         start_fork_server(sys.executable, shared=args.jobs > 1)
         from autograder.contract import load_contract
         from autograder.grader import grade_batch
+        from autograder.pool import PoolError
         from autograder.supervisor import GradeConfig
 
         over = {k: v for k, v in (("call_seconds", args.call_seconds),
                                   ("notebook_seconds", args.notebook_seconds)) if v is not None}
         cfg = GradeConfig.from_contract(load_contract(), **over)
-        csv_path = grade_batch(args.submissions, args.out, jobs=args.jobs, force=args.force,
-                               config=cfg, progress=not args.no_progress)
+        try:
+            csv_path = grade_batch(args.submissions, args.out, jobs=args.jobs, force=args.force,
+                                   config=cfg, progress=not args.no_progress)
+        except (OSError, PoolError) as err:  # finished results are kept: a re-run resumes
+            print(f"error: grading stopped: {err}", file=sys.stderr)
+            return 1
         print(f"wrote {csv_path} and {args.out / 'feedback'}")
         return 0
     if args.command == "build-fixtures":
