@@ -195,12 +195,14 @@ class Zygote:
     def status(self, pid: int, seconds: float = 5.0) -> int | None:
         """Exit status of a worker it forked (None if still running after ``seconds``)."""
         deadline = time.monotonic() + seconds
+        pause = 0.0005  # a killed worker is gone within a millisecond or two: ask again soon
         while True:
             reply = self._ask({"op": "status", "pid": pid}, [], 30.0)
             code = reply.get("status")
             if isinstance(code, int) or not reply.get("running") or time.monotonic() > deadline:
                 return code if isinstance(code, int) else None
-            time.sleep(0.01)
+            time.sleep(pause)
+            pause = min(2 * pause, 0.01)
 
     def alive(self) -> bool:
         """The fork server can still be asked (its process runs, no request of ours failed)."""
