@@ -231,7 +231,15 @@ class Worker:
             raise WorkerLost(msg)
 
     def _drain_output(self) -> None:
+        """Read the worker's output until it is gone; a forked worker's pipe is closed here then."""
         fd = self.out_r
+        try:
+            self._drain_until_eof(fd)
+        finally:
+            if self.proc is None:  # the only reader: nobody else may close it (or reuse its number)
+                os.close(fd)
+
+    def _drain_until_eof(self, fd: int) -> None:
         while True:
             try:
                 chunk = os.read(fd, 65536)
@@ -305,22 +313,25 @@ class Worker:
             pass
 
     def close(self) -> None:
-        """Stop the worker and release everything."""
+        """Stop the worker and release everything.
+
+        A forked worker is not waited for: tearing down its address space
+        takes the kernel 5-10 ms, which the next worker's start overlaps. Its
+        output pipe is closed by the drain thread when it is gone, and the
+        fork server reaps it. A spawned worker (no fork server) is waited for.
+        """
         self.kill()
-        self._wait(10.0)
+        if self.proc is not None:
+            self._wait(10.0)
         for fd in (self.req_w, self.resp_r):
             try:
                 os.close(fd)
             except OSError:
                 pass
-        self._drain.join(timeout=2)
-        if self.proc is not None and self.proc.stdout is not None:
-            self.proc.stdout.close()
-        elif self.proc is None:
-            try:
-                os.close(self.out_r)
-            except OSError:
-                pass
+        if self.proc is not None:
+            self._drain.join(timeout=2)
+            if self.proc.stdout is not None:
+                self.proc.stdout.close()
         shutil.rmtree(self.cwd, ignore_errors=True)
 
 

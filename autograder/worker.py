@@ -450,6 +450,7 @@ class ForkServer:
         import socket
 
         fds: list[int] = []
+        self._reap()
         try:
             data, fds, _, _ = socket.recv_fds(sock, 1, 3)
             if not data:
@@ -480,6 +481,19 @@ class ForkServer:
             _forked_child(fds[0], fds[1], fds[2], self.sockets(), self.snapshot)
         self.exited.pop(pid, None)  # a reused pid: the status kept is an earlier child's
         return pid
+
+    def _reap(self) -> None:
+        """Collect the exit status of every child gone (retired workers are not waited for)."""
+        while True:
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                return
+            if pid == 0:
+                return
+            self.exited[pid] = os.waitstatus_to_exitcode(status)
+            if len(self.exited) > 4096:  # a batch asks only for recent ones
+                del self.exited[next(iter(self.exited))]
 
     def _status(self, pid: int) -> dict[str, Any]:
         """``{"status": exit code or None, "running": bool}`` of a child, without waiting."""

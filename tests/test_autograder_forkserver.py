@@ -163,3 +163,29 @@ def test_a_server_launched_early_is_told_its_imports_later(monkeypatch):
     finally:
         if early is not None:
             early.close()
+
+
+def _zombie_children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                state, ppid = (entry / "stat").read_text().rpartition(")")[2].split()[:2]
+            except (OSError, ValueError):
+                continue
+            if int(ppid) == pid and state == "Z":
+                out.append(int(entry.name))
+    return out
+
+
+def test_retired_workers_are_reaped_without_being_waited_for(server, monkeypatch):
+    """Are workers closed without waiting for them (statuses unasked) still reaped by the server?"""
+    pids = []
+    for _ in range(5):
+        worker = _worker_via(server, monkeypatch)
+        worker.close()
+        pids.append(worker.pid)
+    assert server.status(pids[-1], seconds=5.0) == -9  # killed; asking also reaps the rest
+    assert [server.status(p, seconds=0.0) for p in pids] == [-9] * 5
+    assert server.proc is not None
+    assert _zombie_children(server.proc.pid) == []
