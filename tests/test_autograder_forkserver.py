@@ -61,11 +61,19 @@ def test_shared_fork_server_listens_in_a_private_directory(server):
 
 
 def test_two_supervisors_fork_from_one_server(server, monkeypatch):
-    """Do the owner and a connected supervisor both get working workers from one process?"""
+    """Do the owner and a connected supervisor both get working workers from the one server?
+
+    The owner's workers are the server's children; a connected client's are
+    the children of its own copy of the server, forked from it on connecting.
+    """
     other = Zygote.connect(server.address)
     workers = [_worker_via(server, monkeypatch), _worker_via(other, monkeypatch)]
     try:
-        assert {_parent(w.pid) for w in workers} == {server.proc.pid}
+        assert server.proc is not None
+        assert _parent(workers[0].pid) == server.proc.pid
+        copy = _parent(workers[1].pid)
+        assert copy != server.proc.pid
+        assert _parent(copy) == server.proc.pid
         for w in workers:
             cell = "import os\nhere = os.getcwd()"  # the inherited working directory is usable
             reply, _ = w.request({"op": "exec", "label": "t", "source": cell}, [], 10.0,
@@ -81,13 +89,15 @@ def test_two_supervisors_fork_from_one_server(server, monkeypatch):
 def test_worker_holds_no_socket_of_the_fork_server(server, monkeypatch):
     """Does a forked worker keep none of the server's sockets (no way to ask for forks)?"""
     other = Zygote.connect(server.address)  # a second client: its socket must not leak either
-    worker = _worker_via(server, monkeypatch)
+    workers = [_worker_via(server, monkeypatch), _worker_via(other, monkeypatch)]
     try:
-        links = [os.readlink(f"/proc/{worker.pid}/fd/{fd}")
-                 for fd in os.listdir(f"/proc/{worker.pid}/fd")]
-        assert not [link for link in links if link.startswith("socket:")], links
+        for worker in workers:  # forked by the server, and by the client's copy of it
+            links = [os.readlink(f"/proc/{worker.pid}/fd/{fd}")
+                     for fd in os.listdir(f"/proc/{worker.pid}/fd")]
+            assert not [link for link in links if link.startswith("socket:")], links
     finally:
-        worker.close()
+        for worker in workers:
+            worker.close()
         other.close()
 
 
@@ -108,6 +118,22 @@ def test_status_of_a_running_worker_does_not_block_the_server(server, monkeypatc
         other.close()
     assert code == -9
     assert server.status(worker.pid, seconds=0.0) == -9  # asked again: still known
+
+
+def test_a_disconnected_client_s_copy_of_the_server_ends(server, monkeypatch):
+    """Does the copy of the server that served a client end when the client disconnects?"""
+    other = Zygote.connect(server.address)
+    worker = _worker_via(other, monkeypatch)
+    copy = _parent(worker.pid)
+    worker.close()
+    other.close()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and Path(f"/proc/{copy}").exists() \
+            and Path(f"/proc/{copy}/stat").read_text().rpartition(")")[2].split()[0] != "Z":
+        time.sleep(0.01)
+    stat = Path(f"/proc/{copy}/stat")
+    assert not stat.exists() or stat.read_text().rpartition(")")[2].split()[0] == "Z"
+    assert server.alive()
 
 
 def test_a_client_that_disconnects_does_not_stop_the_server(server, monkeypatch):
