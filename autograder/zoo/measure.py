@@ -63,7 +63,7 @@ class Run:
     """One ``python -m autograder grade`` run."""
 
     seconds: float  # wall clock, end to end
-    cpu: float  # CPU seconds of the grader and all its (waited-for) descendants
+    cpu: float  # CPU seconds of the grader and its descendants (all of them if adopted)
     unit_seconds: float  # sum of the per-notebook grading times the results record
     points: float
     max_points: float
@@ -74,6 +74,34 @@ class Run:
                 f"{self.unit_seconds:.1f} s in all ({self.points:g}/{self.max_points:g} points)")
 
 
+def _adopt_orphans() -> bool:
+    """Make this process the subreaper of its descendants (Linux); False where it cannot.
+
+    Workers and fork-server copies end without their parent waiting for them
+    (a retired worker is not waited for), so their CPU time would be counted
+    nowhere; adopted and reaped here, it is counted in ``RUSAGE_CHILDREN``.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(36, 1, 0, 0, 0) == 0  # PR_SET_CHILD_SUBREAPER
+    except (OSError, AttributeError):
+        return False
+
+
+def _reap_orphans(seconds: float = 5.0) -> None:
+    """Wait (at most ``seconds``) for the adopted descendants of the last run to exit."""
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            time.sleep(0.001)
+
+
 def time_grade(subs: Path, out: Path, jobs: int) -> Run:
     """Time ``python -m autograder grade SUBS --out OUT --jobs N`` in a fresh process."""
     cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
@@ -82,6 +110,7 @@ def time_grade(subs: Path, out: Path, jobs: int) -> Run:
     start = time.perf_counter()
     run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
     seconds = time.perf_counter() - start
+    _reap_orphans()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if run.returncode != 0:
         msg = f"{' '.join(cmd)} failed:\n{run.stdout}{run.stderr}"
@@ -190,7 +219,7 @@ def _load() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Measure and print; returns 0, or 1 if a target is missed."""
+    """Measure and print; returns 0, 1 if a target is missed, 2 if a run failed."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--students", type=int, default=20, help="batch size (default 20)")
     p.add_argument("--rounds", type=int, default=3,
@@ -198,6 +227,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-batch", action="store_true", help="skip the --jobs 1 / 2 batch")
     p.add_argument("--no-nbgrader", action="store_true", help="skip nbgrader autograde")
     args = p.parse_args(argv)
+    if not _adopt_orphans():
+        print("note: CPU figures count only the descendants their parents waited for", flush=True)
+    try:
+        return 0 if _measure(args) else 1
+    except RuntimeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _measure(args: argparse.Namespace) -> bool:
+    """Run and print the measurements ``args`` asks for; False if a target is missed."""
     ok = True
     with tempfile.TemporaryDirectory(prefix="labkit-measure-") as tmp:
         work = Path(tmp)
@@ -216,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
             parts = ", ".join(f"{nb} {s:.1f} s" for nb, s in per.items())
             print(f"nbgrader autograde of the same submission: {sum(per.values()):.1f} s "
                   f"in all ({parts})", flush=True)
-    return 0 if ok else 1
+    return ok
 
 
 if __name__ == "__main__":
