@@ -83,14 +83,22 @@ def test_fixtures_match_the_reference(tmp_path):
 
 
 def test_public_cases_match_the_reference(tmp_path):
-    """Do the public cases shipped in labkit/checks equal a fresh build?"""
+    """Do the public cases shipped in labkit/checks equal a fresh build?
+
+    Floats to within a few ulp, as the known outputs: numpy's SIMD paths
+    (``exp``, ``log``, ...) round in the last bit differently on other CPUs.
+    """
     path = tmp_path / "public_cases.json"
     build_public(path, missing=[])
     assert json.loads(path.read_text()) == json.loads(PUBLIC_PATH.read_text())
     with np.load(path.with_suffix(".npz")) as a, np.load(PUBLIC_PATH.with_suffix(".npz")) as b:
         assert a.files == b.files
         for k in a.files:
-            np.testing.assert_array_equal(a[k], b[k])
+            assert a[k].dtype == b[k].dtype, k
+            if a[k].dtype.kind in "fc":
+                np.testing.assert_allclose(a[k], b[k], rtol=1e-13, atol=1e-14, err_msg=k)
+            else:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 @pytest.mark.parametrize("name", AVAILABLE)
