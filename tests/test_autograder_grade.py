@@ -190,15 +190,22 @@ def test_resume_skips_finished_and_regrades_changed(tmp_path):
     assert all(p.stat().st_mtime_ns != stamp[p] for p in files)
 
 
-def test_killed_grader_loses_nothing(tmp_path):
-    """Does killing `python -m autograder grade` keep finished results and a re-run finish?"""
+def _three_motion_students(tmp_path):
+    """Three correct ``01_motion`` submissions, the output folder, and the grade command."""
     from autograder.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     for k in range(3):
         write_submission(subs, f"s{k}", dict(CORRECT_01), notebooks=("01_motion",))
     cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
-           "--no-progress", "--call-seconds", "5"]
+           "--no-progress"]
+    return subs, out, cmd
+
+
+def test_killed_grader_loses_nothing(tmp_path):
+    """Does killing `python -m autograder grade` keep finished results and a re-run finish?"""
+    subs, out, cmd = _three_motion_students(tmp_path)
+    cmd += ["--call-seconds", "5"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     deadline = time.monotonic() + 60
@@ -263,14 +270,9 @@ def test_solution_notebooks_score_full_marks(tmp_path):
 
 def test_command_line_with_two_jobs(tmp_path):
     """Does `python -m autograder grade --jobs 2` (fork server launched first, shared) grade all?"""
-    from autograder.submission import write_submission
-
-    subs, out = tmp_path / "subs", tmp_path / "out"
-    for k in range(3):
-        write_submission(subs, f"s{k}", dict(CORRECT_01), notebooks=("01_motion",))
-    cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
-           "--no-progress", "--jobs", "2"]
-    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, check=True)
+    _, out, cmd = _three_motion_students(tmp_path)
+    done = subprocess.run([*cmd, "--jobs", "2"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300, check=True)
     assert "grades.csv" in done.stdout
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     motion = [r for r in rows if r["notebook"] == "01_motion"]
