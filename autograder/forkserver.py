@@ -27,8 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STARTUP_SECONDS", "WorkerLost", "Zygote", "numba_cache_dir", "start_fork_server",
-           "use_fork_server", "worker_env", "zygote"]
+__all__ = ["STARTUP_SECONDS", "WorkerLost", "Zygote", "die_with_parent", "numba_cache_dir",
+           "start_fork_server", "use_fork_server", "worker_env", "zygote"]
 
 ROOT = Path(__file__).resolve().parents[1]
 STARTUP_SECONDS = 60.0  # default bound on a fork server's (or a worker's) start [s]
@@ -36,6 +36,27 @@ STARTUP_SECONDS = 60.0  # default bound on a fork server's (or a worker's) start
 
 class WorkerLost(Exception):
     """The worker stopped answering: it hung, died, flooded output or sent junk."""
+
+
+def die_with_parent(parent: int) -> bool:
+    """Have the kernel SIGKILL this process when ``parent`` (its parent's pid) ends (Linux).
+
+    For the processes a grader leaves behind if it is killed outright
+    (SIGKILL, no clean-up): its pool processes, and through the fork server,
+    which ends with its client, the workers, whose student code might
+    otherwise sleep or spin forever. Exits at once if ``parent`` has already
+    gone. Call it after any change of uid, which clears the setting. Returns
+    False where the kernel offers no such setting.
+    """
+    try:
+        import ctypes  # imported already by numpy in the workers; no student code has run yet
+
+        armed = ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0) == 0
+    except (OSError, AttributeError):  # 1 = PR_SET_PDEATHSIG
+        armed = False
+    if os.getppid() != parent:
+        os._exit(0)
+    return armed
 
 
 def numba_cache_dir() -> str:

@@ -54,11 +54,16 @@ def _claim(claims: Any, *, front: bool) -> int | None:
 
 
 def _pool_main(tasks: Sequence[tuple[Any, ...]], grade: Grade, claims: Any, results: Any,
-               inputs: Any, python: str, address: str | None, wait_inputs: float) -> None:
-    """A pool process: use the batch's fork server and inputs, grade from the front, exit fast."""
-    from autograder import supervisor
-    from autograder.forkserver import use_fork_server
+               inputs: Any, python: str, address: str | None, wait_inputs: float,
+               parent: int) -> None:
+    """A pool process: use the batch's fork server and inputs, grade from the front, exit fast.
 
+    It ends with the grader (``parent``), even one killed outright.
+    """
+    from autograder import supervisor
+    from autograder.forkserver import die_with_parent, use_fork_server
+
+    die_with_parent(parent)
     if address is not None:
         use_fork_server(python, address)
     try:
@@ -86,7 +91,7 @@ def _round(tasks: Sequence[tuple[Any, ...]], grade: Grade, processes: int,
     for _ in range(processes):
         proc = ctx.Process(target=_pool_main, daemon=True,
                            args=(tasks, grade, claims, results, inputs_queue, python, address,
-                                 wait_inputs))
+                                 wait_inputs, os.getpid()))
         try:
             proc.start()
         except OSError:

@@ -15,7 +15,9 @@ Start-up, in this order (why the order matters):
    (:mod:`autograder.guard`: a call from student code is refused and
    reported, labkit's own helpers may still use them);
 4. drop to an unprivileged uid (``nobody``) when running as root, so that
-   ``RLIMIT_NPROC`` bites and file permissions apply;
+   ``RLIMIT_NPROC`` bites and file permissions apply; a worker forked by
+   the fork server then asks the kernel to kill it when the fork server
+   ends (which it does when its supervisor goes, even killed outright);
 5. set resource limits: address space, CPU time, processes, file size 0, no
    core dumps;
 6. install an audit hook refusing subprocesses, fork, exec, signals to other
@@ -42,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from autograder.forkserver import die_with_parent
 from autograder.guard import GuardState, audit_rules, install_guards, labkit_snapshot
 from autograder.protocol import ProtocolError, read_message, write_message
 from labkit.checks._spec import run_call
@@ -331,10 +334,11 @@ def _namespace() -> dict[str, Any]:
             "display": lambda *a, **k: None, "get_ipython": lambda: None}
 
 
-def serve(req_fd: int, resp_fd: int, snapshot: Any = None) -> None:
+def serve(req_fd: int, resp_fd: int, snapshot: Any = None, parent: int | None = None) -> None:
     """Start up (see the module docstring) and answer requests until ``bye``.
 
-    ``snapshot``: the fork server's :func:`autograder.guard.labkit_snapshot`.
+    ``snapshot``: the fork server's :func:`autograder.guard.labkit_snapshot`;
+    ``parent``: the fork server's pid, whose end ends this worker.
     """
     init, _ = read_message(req_fd)
     state = GuardState()
@@ -343,6 +347,8 @@ def serve(req_fd: int, resp_fd: int, snapshot: Any = None) -> None:
     install_guards(dict(init.get("graded", {})), set(init.get("allow_reference", [])), state,
                    snapshot)
     _drop_privileges(int(init.get("uid", -1)), int(init.get("gid", -1)))
+    if parent is not None:
+        die_with_parent(parent)
     _set_limits(dict(init.get("limits", {})))
     sys.addaudithook(_audit_hook(list(init.get("deny", [])), list(init.get("allow", [])),
                                  audit_rules(state)))
@@ -379,7 +385,7 @@ ZYGOTE_IMPORTS = ("scipy.special",)
 
 
 def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any],
-                  snapshot: Any) -> None:
+                  snapshot: Any, parent: int) -> None:
     """In the child of the fork server: no server sockets, own session and output pipe, serve."""
     try:
         for sock in sockets:
@@ -392,7 +398,7 @@ def _forked_child(req_fd: int, resp_fd: int, out_fd: int, sockets: list[Any],
         for fd in (devnull, out_fd):
             os.close(fd)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-        serve(req_fd, resp_fd, snapshot)
+        serve(req_fd, resp_fd, snapshot, parent)
     except BaseException:  # noqa: BLE001
         _report_crash()
     finally:  # never back into the fork server's loop, whatever student code broke
@@ -498,9 +504,10 @@ class ForkServer:
         self.warmed.update(todo)
         self.snapshot = labkit_snapshot(self.snapshot)  # anew if labkit modules were imported
         gc.freeze()  # the children's collections then leave the inherited heap (and its pages)
+        server = os.getpid()
         pid = os.fork()
         if pid == 0:
-            _forked_child(fds[0], fds[1], fds[2], self.sockets(), self.snapshot)
+            _forked_child(fds[0], fds[1], fds[2], self.sockets(), self.snapshot, server)
         self.exited.pop(pid, None)  # a reused pid: the status kept is an earlier child's
         return pid
 

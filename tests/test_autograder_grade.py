@@ -227,6 +227,75 @@ def test_killed_grader_loses_nothing(tmp_path):
     assert all(r["points"] == r["max_points"] for r in motion)
 
 
+# Run as a subreaper: whatever the killed grader leaves behind becomes this process's child.
+_LEFT_BEHIND = r"""
+import os, signal, subprocess, sys, time
+from autograder.zoo.measure import _adopt_orphans
+assert _adopt_orphans()
+
+def stat(pid):
+    with open(f"/proc/{pid}/stat") as fh:
+        return int(fh.read().rpartition(")")[2].split()[1])  # the parent's pid
+
+def tree(root):
+    pids = {int(p) for p in os.listdir("/proc") if p.isdigit()}
+    parent = {}
+    for p in pids:
+        try:
+            parent[p] = stat(p)
+        except OSError:
+            pass
+    inside = {root}
+    for _ in range(10):
+        inside |= {p for p, q in parent.items() if q in inside}
+    return inside, parent
+
+grader = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+deadline = time.monotonic() + 120
+while len(tree(grader.pid)[0]) < 6 and time.monotonic() < deadline:  # both workers asleep
+    time.sleep(0.1)
+print(len(tree(grader.pid)[0]))
+time.sleep(1.0)
+grader.kill()
+grader.wait()
+end = time.monotonic() + 20
+left = -1
+while time.monotonic() < end:
+    try:
+        pid, _ = os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        left = 0
+        break
+    if pid == 0:
+        time.sleep(0.05)
+if left:
+    inside, parent = tree(os.getpid())
+    left = len(inside) - 1
+    for p in inside - {os.getpid()}:
+        os.kill(p, signal.SIGKILL)
+print(left)
+"""
+
+
+def test_killed_grader_leaves_no_process_behind(tmp_path):
+    """Does SIGKILL of the grader alone end its pool process, fork servers and sleeping workers?"""
+    from autograder.submission import write_submission
+    from autograder.zoo.hostile import _SIG
+
+    subs, out = tmp_path / "subs", tmp_path / "out"
+    for k in range(4):
+        write_submission(subs, f"sleeper{k}", {W: "import time\n" + _SIG
+                                               + "    time.sleep(10000)\n"},
+                         notebooks=("01_motion",))
+    cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
+           "--no-progress", "--jobs", "2", "--call-seconds", "100"]
+    run = subprocess.run([sys.executable, "-c", _LEFT_BEHIND, *cmd], cwd=ROOT,
+                         capture_output=True, text=True, timeout=200, check=True)
+    running, left = (int(x) for x in run.stdout.split())
+    assert running >= 6  # grader, pool process, fork server, its copy, two workers
+    assert left == 0
+
+
 def test_nbgrader_submitted_layout(tmp_path):
     """Are course/submitted/<student>/<assignment>/<nb>.ipynb submissions found and graded?"""
     from autograder.submission import write_submission
