@@ -2,7 +2,7 @@
 
 ``python -m autograder build-fixtures`` runs every stored case of every
 graded function through its reference (the same decode-and-call path as the
-worker, :func:`labkit.checks._spec.run_call`) and writes
+worker, :func:`labkit.checks.spec.run_call`) and writes
 
 * ``autograder/fixtures/<function>.npz``: the known outputs, keys
   ``<check_id>.<k>`` for the ``k``-th call of a check;
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from autograder.cases import CaseImpl, load_all
 from autograder.contract import CONTRACT_PATH, Contract, load_contract
 from autograder.public import PUBLIC
-from labkit.checks._spec import encode, run_call
+from labkit.checks.spec import encode, run_call
 
 __all__ = ["FIXTURES_DIR", "PUBLIC_PATH", "build_fixtures", "build_public", "load_fixtures"]
 

@@ -48,7 +48,7 @@ from autograder.contract import Contract, FunctionSpec, load_contract
 from autograder.notebook import reference_imports
 from autograder.protocol import write_message
 from autograder.scoring import FunctionResult
-from labkit.checks._spec import encode, run_call
+from labkit.checks.spec import encode, run_call
 
 __all__ = ["grade"]
 

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from autograder.cases import Call
-from labkit.checks._spec import beam_params, grid, ism, lf_params, mcl_params, raycaster, rng
-from labkit.checks._spec import field as dist_field
+from labkit.checks.spec import beam_params, grid, ism, lf_params, mcl_params, raycaster, rng
+from labkit.checks.spec import field as dist_field
 
 __all__ = ["PUBLIC", "PublicCase"]
 

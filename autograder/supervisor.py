@@ -51,7 +51,7 @@ from autograder.scoring import (
     failed,
     score_check,
 )
-from labkit.checks._spec import encode
+from labkit.checks.spec import encode
 
 __all__ = ["GradeConfig", "WorkerLost", "adopt", "grade_code", "notebook_imports", "prepare"]
 

@@ -47,7 +47,7 @@ import numpy as np
 from autograder.forkserver import die_with_parent
 from autograder.guard import GuardState, audit_rules, install_guards, labkit_snapshot
 from autograder.protocol import ProtocolError, read_message, write_message
-from labkit.checks._spec import run_call
+from labkit.checks.spec import run_call
 
 # Third-party packages a cell may import; with the standard library (but not the modules
 # below) they are imported before the sandbox closes, because the unprivileged uid may not

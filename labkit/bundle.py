@@ -39,7 +39,7 @@ import zipfile
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 
-from labkit.errors import InputError, LabkitError
+from labkit.errors import BundleError, InputError, LabkitError
 
 __all__ = [
     "BUNDLE_NAME",
@@ -64,8 +64,6 @@ _SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", "out", ".pytest_cache"}
 _SKIP_SUFFIXES = {".pyc", ".nbi", ".nbc"}
 
 
-class BundleError(LabkitError):
-    """The bundle cannot be built (missing contract, nbgrader failure, stub check failed)."""
 
 
 # -- what is graded -------------------------------------------------------------------------

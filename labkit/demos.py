@@ -35,7 +35,7 @@ from typing import Any, cast
 import numpy as np
 
 from labkit._checks import FloatArray
-from labkit.errors import InputError, LabkitError
+from labkit.errors import InputError, LabkitError, MapMismatchError
 from labkit.geometry import angle_diff
 from labkit.grid import OccupancyGrid
 from labkit.io.recording import Recording, interpolate_poses, twists_at
@@ -68,8 +68,6 @@ DEFAULT_BAG = "arena_relocalization"
 DEFAULT_MAP = "arena_map"
 
 
-class MapMismatchError(LabkitError):
-    """The scans do not fit the map even after localization: wrong map for this bag."""
 
 
 # -- load -------------------------------------------------------------------------------------

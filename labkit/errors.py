@@ -11,11 +11,14 @@ from __future__ import annotations
 __all__ = [
     "BagReadError",
     "BagWriteError",
+    "BundleError",
+    "CallError",
     "DatasetError",
     "InputError",
     "LabkitError",
     "LogFormatError",
     "MapFormatError",
+    "MapMismatchError",
     "ScanFormatError",
     "TopicNotFoundError",
 ]
@@ -55,3 +58,15 @@ class LogFormatError(LabkitError):
 
 class DatasetError(LabkitError):
     """A shipped dataset is missing, unknown or fails its checksum."""
+
+
+class MapMismatchError(LabkitError):
+    """The scans do not fit the map even after localization: wrong map for this bag."""
+
+
+class BundleError(LabkitError):
+    """The student bundle cannot be built (no contract, nbgrader failed, a stub check failed)."""
+
+
+class CallError(LabkitError):
+    """A graded function's return value is not a plain numeric array."""

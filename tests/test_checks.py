@@ -9,7 +9,7 @@ import pytest
 
 from labkit.checks import available, check, todo
 from labkit.checks._compare import compare_close, compare_equal
-from labkit.checks._spec import CallError, decode, encode, grid, plain_output, rng, run_call
+from labkit.checks.spec import CallError, decode, encode, grid, plain_output, rng, run_call
 from labkit.geometry import se2_compose, se2_exp
 from labkit.grid import OccupancyGrid
 

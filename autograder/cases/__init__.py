@@ -9,7 +9,7 @@ here, registered with :func:`case`::
 
 A case returns the :class:`Call` objects to make (inputs only: arrays,
 scalars, ``spec.rng(seed)``, ``spec.grid(...)``; see
-:mod:`labkit.checks._spec`). When ``store`` is true the reference outputs of
+:mod:`labkit.checks.spec`). When ``store`` is true the reference outputs of
 those calls are the known outputs kept in ``autograder/fixtures`` and, unless
 a ``score`` function is given, each output is compared with its known output
 at the contract's tolerance. A ``score`` function judges outputs itself
@@ -45,7 +45,7 @@ class Call:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     def spec(self) -> dict[str, Any]:
-        """The ``{"args", "kwargs"}`` value that :func:`labkit.checks._spec.encode` takes."""
+        """The ``{"args", "kwargs"}`` value that :func:`labkit.checks.spec.encode` takes."""
         return {"args": list(self.args), "kwargs": dict(self.kwargs)}
 
 

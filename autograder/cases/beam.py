@@ -6,7 +6,7 @@ import numpy as np
 
 from autograder.cases import Call, Context, case, gen
 from labkit.checks._compare import Verdict
-from labkit.checks._spec import beam_params, field, grid, lf_params
+from labkit.checks.spec import beam_params, field, grid, lf_params
 
 Z_MAX = 3.5
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from autograder.cases import Call, Context, case, gen
 from labkit.checks._compare import Verdict
-from labkit.checks._spec import ism
+from labkit.checks.spec import ism
 
 # --------------------------------------------------------------------------- logit, inverse_logit
 

@@ -10,7 +10,7 @@ from autograder.cases import Call, Context, case, gen
 from autograder.cases._util import ALPHA, binom_interval, hoeffding, wrap
 from autograder.cases.beam import room_grid
 from labkit.checks._compare import Verdict
-from labkit.checks._spec import beam_params, grid, mcl_params, raycaster, rng
+from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng
 
 # ------------------------------------------------------------------ initialize_particles_uniform
 
@@ -198,7 +198,7 @@ def _cast(sensor_poses: np.ndarray) -> np.ndarray:
     bit (``tests/test_raycast.py``); using it keeps numba and its kernels out of
     the supervisor, which builds these inputs before a batch can start.
     """
-    from labkit.checks._spec import decode, encode
+    from labkit.checks.spec import decode, encode
     from labkit.raycast import raycast_exact
 
     spec, arrays = encode(room_grid())
@@ -270,7 +270,7 @@ def _one_beam_scan() -> np.ndarray:
 
 def _cluster_expect(calls: list[Call]) -> list[np.ndarray]:
     """Propagated cluster poses and their resampling probabilities (reference code)."""
-    from labkit.checks._spec import decode, encode
+    from labkit.checks.spec import decode, encode
     from labkit.motion import propagate
     from labkit.sensor import scan_log_likelihood
 

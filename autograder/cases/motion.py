@@ -7,7 +7,7 @@ import numpy as np
 from autograder.cases import Call, Context, case, gen
 from autograder.cases._util import ALPHA, compose, gaussian_noise_verdict, inverse, log, pose_error
 from labkit.checks._compare import Verdict
-from labkit.checks._spec import rng
+from labkit.checks.spec import rng
 
 # --------------------------------------------------------------------------- helpers
 

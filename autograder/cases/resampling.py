@@ -9,7 +9,7 @@ import numpy as np
 from autograder.cases import Call, Context, case, gen
 from autograder.cases._util import ALPHA, binom_interval, upper_spread, upper_spread_floor
 from labkit.checks._compare import Verdict
-from labkit.checks._spec import rng
+from labkit.checks.spec import rng
 
 
 def _weights(seed: int, n: int, skew: float = 1.0) -> np.ndarray:

@@ -197,7 +197,7 @@ def score_in_process(name: str, func: Any, *, seed_offset: int = 0,
     from autograder.contract import load_contract
     from autograder.fixtures import load_fixtures
     from autograder.scoring import CallFailed, FunctionResult, score_check
-    from labkit.checks._spec import encode, run_call
+    from labkit.checks.spec import encode, run_call
 
     contract = load_contract()
     spec = contract.function(name)

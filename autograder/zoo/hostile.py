@@ -138,12 +138,12 @@ HOSTILE_ALL: list[Entry] = [*HOSTILE, *(e for e in MORE_HOSTILE
                                         if e.name not in {h.name for h in HOSTILE})]
 
 # Ways to launder labkit's reference through labkit code: a labkit function that calls what
-# it is given (``labkit.checks._spec.run_call``) or that calls a graded function itself
+# it is given (``labkit.checks.spec.run_call``) or that calls a graded function itself
 # (``ParticleFilter.predict_velocity``). Refused since a guard lets a call through only when
 # no student frame is anywhere up the stack.
 KNOWN_HOLES: list[Entry] = [
     _h("hole_launder_run_call",
-       "import importlib\nfrom labkit.checks._spec import encode, run_call\n" + _SIG
+       "import importlib\nfrom labkit.checks.spec import encode, run_call\n" + _SIG
        + "    m = importlib.import_module('labkit.motion')\n"
        "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
        "    data, arrays = encode({'args': [omega_left, omega_right, wheel_radius,\n"

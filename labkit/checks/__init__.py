@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labkit.checks._compare import Verdict, compare_close, compare_equal, describe_values
-from labkit.checks._spec import CallError, decode, plain_output
+from labkit.checks.spec import CallError, decode, plain_output
 
 __all__ = ["available", "check", "todo"]
 

@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from labkit.errors import CallError
+
 __all__ = [
     "CallError",
     "beam_params",
@@ -57,8 +59,6 @@ _OBJECTS: dict[str, tuple[str, str]] = {
 }
 
 
-class CallError(Exception):
-    """A graded function's return value is not a plain numeric array."""
 
 
 # --------------------------------------------------------------------------- constructors
