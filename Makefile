@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench notebooks bundle clean-venv
+.PHONY: demo test lint check sysdeps bench notebooks bundle clean-venv
 
 # numpy's BLAS threads only fight each other on a small machine; the kernels are single-threaded.
 export OPENBLAS_NUM_THREADS ?= 1
@@ -20,12 +20,30 @@ $(STAMP): environment.txt pyproject.toml
 demo: $(STAMP)
 	$(BIN)/labkit demo localize --out out/demo
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q
+# Debian packages grading and the browser test need: bubblewrap (the sandbox student code runs
+# in) and chromium (the JupyterLab test). Installed with apt-get when missing and we are root;
+# otherwise the one command to run is printed and the tests that need them skip or refuse.
+SYSPKGS := bubblewrap:bwrap chromium:chromium
+sysdeps:
+	@missing=""; for p in $(SYSPKGS); do command -v $${p#*:} >/dev/null 2>&1 || missing="$$missing $${p%%:*}"; done; \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "installing$$missing (apt-get)"; \
+	  apt-get install -y -q $$missing >/dev/null 2>&1 || \
+	  { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q $$missing >/dev/null; }; \
+	else echo "missing:$$missing; install with: sudo apt-get install$$missing"; fi
+
+# The suite runs on two workers (pytest-xdist); tests that share a resource say so with
+# xdist_group and run on one worker.
+test: $(STAMP) sysdeps
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check labkit tests autograder
 	$(BIN)/mypy
+
+# What CI runs: lint and type checks, then the whole suite.
+check: lint test
 
 notebooks: $(STAMP)
 	$(BIN)/python -m labkit.bundle notebooks
