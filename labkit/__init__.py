@@ -16,8 +16,19 @@ plotting    figures (the only module importing matplotlib)
 demos, cli  the ``labkit`` command
 """
 
+from pathlib import Path
+
 from labkit.errors import LabkitError
 from labkit.grid import OccupancyGrid
 
-__all__ = ["LabkitError", "OccupancyGrid", "__version__"]
+__all__ = ["LabkitError", "OccupancyGrid", "__version__", "is_student_edition"]
 __version__ = "0.1.0"
+
+
+def is_student_edition() -> bool:
+    """Tell whether this labkit is the student edition (graded functions stripped).
+
+    True when ``stripped.json``, written by
+    :func:`labkit.bundle.build_stripped_labkit`, lies beside this file.
+    """
+    return Path(__file__).with_name("stripped.json").is_file()

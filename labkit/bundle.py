@@ -46,6 +46,7 @@ __all__ = [
     "REPO",
     "assignments",
     "build_bundle",
+    "build_stripped_labkit",
     "generate_notebooks",
     "graded_functions",
     "is_stub",
@@ -62,8 +63,8 @@ _CONTRACT = REPO / "autograder" / "contract.json"
 _ASSIGNMENT = re.compile(r"^\d\d_[a-z0-9_]+$")
 _SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", "out", ".pytest_cache"}
 _SKIP_SUFFIXES = {".pyc", ".nbi", ".nbc"}
-
-
+#: Written into a stripped labkit package: the graded functions it leaves to the student.
+STRIPPED_MANIFEST = "stripped.json"
 
 
 # -- what is graded -------------------------------------------------------------------------
@@ -295,6 +296,52 @@ def _strip_package(pkg: Path, graded: Mapping[str, Mapping[str, str]]) -> None:
         path.write_text(strip_graded(text, names, filename=str(path)), encoding="utf-8")
 
 
+def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
+    """Write the stripped labkit package, as the student bundle ships it, to ``dest/labkit/``.
+
+    Parameters
+    ----------
+    dest : path
+        Folder to write into; an existing ``dest/labkit/`` is replaced.
+    repo : path
+        Repository to take labkit and the contract from.
+
+    Returns
+    -------
+    Path
+        ``dest``, which can go first on ``sys.path``.
+
+    Raises
+    ------
+    BundleError
+        If a graded function cannot be stripped, or the result fails
+        :func:`verify_bundle`.
+
+    Notes
+    -----
+    The package also holds ``stripped.json``, ``{"functions": {name:
+    notebook, ...}}``, the graded functions it leaves to the student;
+    :func:`labkit.is_student_edition` is True when that file is beside it.
+    """
+    src = Path(repo)
+    target = Path(dest)
+    graded = graded_functions(src / "autograder" / "contract.json")
+    pkg = target / "labkit"
+    if pkg.exists():
+        shutil.rmtree(pkg)
+    _copy_tree(src / "labkit", pkg)
+    _strip_package(pkg, graded)
+    flat = {name: nb for funcs in graded.values() for name, nb in sorted(funcs.items())}
+    (pkg / STRIPPED_MANIFEST).write_text(
+        json.dumps({"functions": flat}, indent=1) + "\n", encoding="utf-8"
+    )
+    problems = verify_bundle(target, graded)
+    if problems:
+        msg = "the stripped labkit failed its checks:\n  " + "\n  ".join(problems)
+        raise BundleError(msg)
+    return target
+
+
 def _pyproject(repo: Path) -> str:
     """Write the bundle's pyproject.toml: labkit only (no autograder), same dependencies."""
     meta = tomllib.loads((repo / "pyproject.toml").read_text(encoding="utf-8"))["project"]
@@ -379,8 +426,7 @@ def build_bundle(
     if target.exists():
         shutil.rmtree(target)
     target.mkdir(parents=True)
-    _copy_tree(src / "labkit", target / "labkit")
-    _strip_package(target / "labkit", graded)
+    build_stripped_labkit(target, repo=src)
     _copy_tree(nb_dir, target / "notebooks")
     _copy_tree(src / "datasets", target / "datasets")
     shutil.copy2(src / "environment.txt", target / "environment.txt")

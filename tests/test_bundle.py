@@ -263,3 +263,30 @@ def test_completed_notebook_runs_on_the_bundle(venv: Path, name: str, tmp_path: 
     summary = json.loads(result.read_text())
     assert summary["error"] is None, f"{name} on the bundle: {summary['error']}"
     assert summary["seconds"] < 90
+
+
+# -- the stripped package alone -------------------------------------------------------------
+def _isolated(root: Path, code: str) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` with ``root`` first on sys.path and no site processing (no repo labkit)."""
+    paths = [str(root), *(p for p in sys.path if p.endswith("site-packages"))]
+    prelude = f"import sys; sys.path[:0] = {paths!r}\n"
+    return subprocess.run([sys.executable, "-I", "-S", "-c", prelude + code], capture_output=True,
+                          text=True, check=False, cwd=root)  # fmt: skip
+
+
+def test_build_stripped_labkit_writes_the_student_edition(tmp_path: Path) -> None:
+    """Does build_stripped_labkit write dest/labkit with stripped.json, is_student_edition True
+    there, the graded functions stubs, and the repository's labkit not the student edition?"""
+    import labkit
+    from labkit.bundle import build_stripped_labkit
+
+    assert build_stripped_labkit(tmp_path) == tmp_path
+    manifest = json.loads((tmp_path / "labkit" / "stripped.json").read_text(encoding="utf-8"))
+    assert manifest["functions"] == {f["name"]: f["notebook"] for f in CONTRACT["functions"]}
+    assert not labkit.is_student_edition()
+    code = "import labkit\nprint(labkit.__file__)\nprint(labkit.is_student_edition())\n"
+    run = _isolated(tmp_path, code)
+    assert run.returncode == 0, run.stderr
+    where, edition = run.stdout.splitlines()
+    assert Path(where).resolve().is_relative_to(tmp_path.resolve())
+    assert edition == "True"
