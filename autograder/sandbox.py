@@ -1,0 +1,395 @@
+"""The OS-level sandbox student code runs in: bubblewrap, with the student bundle's labkit.
+
+Every process that runs a submission's code runs inside ``bwrap`` (the
+sandbox under Flatpak) with new user, PID, network, IPC, UTS, cgroup and
+mount namespaces. Its filesystem view is built from nothing and holds, all
+read-only:
+
+* the operating system's shared libraries (``/usr/lib``, ``/usr/lib64``);
+* the Python installation (:attr:`Runtime.prefix`) and the venv's
+  site-packages (:attr:`Runtime.site_packages`);
+* the *stripped* labkit (:attr:`Runtime.labkit_root`): the package students
+  get, whose graded functions are stubs (:func:`labkit.bundle.build_stripped_labkit`),
+  built once per version of labkit's sources and the contract into a cache
+  directory, at the same absolute path inside and outside, so that numba's
+  cache (:attr:`Runtime.numba_cache`, compiled once outside by a warm-up
+  process) matches its source files and nothing compiles inside;
+* the grader's worker code (:attr:`Runtime.runner`: the wire format and the
+  worker loop, no known output, no case);
+* whatever the caller binds (the one submission folder);
+
+plus ``/proc`` of its own PID namespace, a minimal ``/dev`` and a private
+tmpfs on ``/tmp`` with a size cap. Nothing of the instructor's tree (the
+reference labkit, ``autograder/``, ``solutions/``) and nothing of ``$HOME``
+but the Python installation is there. The sandbox runs as uid 65534 of its
+own user namespace with every capability dropped and no further user
+namespaces; ``--die-with-parent`` and the PID namespace end everything in it
+(detached, double-forked, new-session processes too) when its first process
+or its parent ends.
+
+Python inside runs with ``-I -S`` and an explicit ``sys.path``: the stripped
+labkit first, then the runner, the standard library and site-packages, so the
+venv's editable-install finder (which points at the reference labkit) is
+never consulted.
+
+This module imports only the standard library at module level, so that
+``python -m autograder grade`` can check the sandbox before importing numpy.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from autograder.errors import SandboxUnavailable
+
+__all__ = [
+    "SANDBOX_UID",
+    "Runtime",
+    "bwrap_argv",
+    "bwrap_path",
+    "check",
+    "python_argv",
+    "runtime",
+    "sandbox_env",
+]
+
+REPO = Path(__file__).resolve().parents[1]
+AUTOGRADER_DIR = Path(__file__).resolve().parent
+#: The uid (and gid) of every process inside the sandbox (its own user namespace).
+SANDBOX_UID = 65534
+#: Files of the grader copied into :attr:`Runtime.runner` (the worker loop and its wire format).
+RUNNER_FILES = ("__init__.py", "protocol.py", "worker.py")
+#: Where numba's cache lives inside: a copy (on the tmpfs) of the read-only
+#: :attr:`Runtime.numba_cache`, as numba refuses a cache it cannot write to (and compiles).
+NUMBA_CACHE_INSIDE = "/tmp/.numba-cache"
+_INSTALL_HINT = "install it with: apt-get install bubblewrap (Debian/Ubuntu)"
+
+
+@dataclass(frozen=True)
+class Runtime:
+    """What the sandbox mounts to run Python with the student bundle's labkit.
+
+    Attributes
+    ----------
+    python : str
+        The interpreter (the real binary of the Python installation, not the venv's link).
+    prefix : str
+        The Python installation, mounted read-only at the same path.
+    site_packages : tuple of str
+        The venv's site-packages directories (numpy, scipy, numba, ...).
+    labkit_root : str
+        A directory holding the stripped ``labkit/`` (and ``labkit/stripped.json``).
+    numba_cache : str
+        numba's cache of the stripped labkit's kernels (``NUMBA_CACHE_DIR``).
+    runner : str
+        A directory holding the grader's worker package (``autograder/`` with
+        only :data:`RUNNER_FILES`).
+    """
+
+    python: str
+    prefix: str
+    site_packages: tuple[str, ...]
+    labkit_root: str
+    numba_cache: str
+    runner: str
+
+    def sys_path(self) -> list[str]:
+        """``sys.path`` inside: stripped labkit, runner, standard library, site-packages."""
+        version = f"python{sys.version_info.major}.{sys.version_info.minor}"
+        stdlib = os.path.join(self.prefix, sysconfig.get_config_var("platlibdir") or "lib", version)
+        dynload = os.path.join(stdlib, "lib-dynload")
+        paths = [self.labkit_root, self.runner, stdlib, dynload, *self.site_packages]
+        return list(dict.fromkeys(paths))
+
+
+# --------------------------------------------------------------------------- check
+
+
+def bwrap_path() -> str | None:
+    """The ``bwrap`` program: ``$LABKIT_BWRAP`` if set (empty: none), else the one on PATH."""
+    override = os.environ.get("LABKIT_BWRAP")
+    if override is not None:
+        return override or None
+    return shutil.which("bwrap")
+
+
+@functools.cache
+def _probe(bwrap: str) -> str:
+    """Run a trivial sandbox; returns '' when it works, else bwrap's complaint."""
+    argv = [bwrap, "--unshare-all", "--die-with-parent", "--new-session", "--cap-drop", "ALL",
+            "--ro-bind", "/", "/", "--proc", "/proc", "--dev", "/dev", "true"]
+    try:
+        done = subprocess.run(argv, capture_output=True, timeout=30, check=False)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return str(err)
+    if done.returncode == 0:
+        return ""
+    return done.stderr.decode(errors="replace").strip().splitlines()[-1:][0] if done.stderr \
+        else f"exit status {done.returncode}"
+
+
+def check() -> None:
+    """Raise :class:`SandboxUnavailable` unless bubblewrap can run sandboxes here.
+
+    The message is one line: why (not Linux, no ``bwrap``, user namespaces
+    disabled) and what to do.
+    """
+    if platform.system() != "Linux":
+        msg = (f"the grading sandbox needs Linux (bubblewrap), this is {platform.system()}: "
+               "grade on a Linux machine, or pass --unsandboxed for trusted code only")
+        raise SandboxUnavailable(msg)
+    bwrap = bwrap_path()
+    if bwrap is None or not os.access(bwrap, os.X_OK):
+        msg = f"the grading sandbox needs bubblewrap (bwrap), not installed: {_INSTALL_HINT}"
+        raise SandboxUnavailable(msg)
+    problem = _probe(bwrap)
+    if problem:
+        msg = (f"bubblewrap cannot create a sandbox here ({problem}): enable unprivileged user "
+               "namespaces (sysctl kernel.unprivileged_userns_clone=1, "
+               "user.max_user_namespaces > 0) or run in a container that allows them")
+        raise SandboxUnavailable(msg)
+
+
+# --------------------------------------------------------------------------- runtime
+
+
+def _cache_base() -> Path:
+    override = os.environ.get("LABKIT_SANDBOX_CACHE")
+    default = Path(tempfile.gettempdir()) / f"labkit-sandbox-{os.geteuid()}"
+    base = Path(override) if override else default
+    base.mkdir(mode=0o700, parents=True, exist_ok=True)
+    return base
+
+
+def _fingerprint() -> str:
+    """Hash of what the runtime is built from: labkit, the contract, the runner, the Python."""
+    h = hashlib.sha256(sys.version.encode())
+    files = sorted(p for p in (REPO / "labkit").rglob("*")
+                   if p.is_file() and "__pycache__" not in p.parts)
+    files += [REPO / "autograder" / "contract.json", Path(__file__)]
+    files += [AUTOGRADER_DIR / f for f in RUNNER_FILES]
+    for path in files:
+        h.update(str(path.relative_to(REPO)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:20]
+
+
+def _build_stripped(dest: Path) -> None:
+    from labkit import bundle
+
+    build = getattr(bundle, "build_stripped_labkit", None)
+    if build is not None:
+        build(dest)
+        return
+    # Until labkit.bundle.build_stripped_labkit lands: the bundle's own copy-and-strip.
+    graded = bundle.graded_functions()
+    pkg = dest / "labkit"
+    bundle._copy_tree(REPO / "labkit", pkg)  # noqa: SLF001 - temporary, see above
+    bundle._strip_package(pkg, graded)  # noqa: SLF001
+    functions = {n: nb for names in graded.values() for n, nb in names.items()}
+    (pkg / "stripped.json").write_text(json.dumps({"functions": functions}, indent=1) + "\n",
+                                       encoding="utf-8")
+    problems = bundle.verify_bundle(dest, graded)
+    if problems:
+        msg = f"the stripped labkit in {dest} is not fit to grade with: {problems[0]}"
+        raise SandboxUnavailable(msg)
+
+
+_WARMUP = """
+import numpy as np
+from labkit.grid import OccupancyGrid
+from labkit.raycast import Raycaster
+from labkit.sensor import DistanceField
+occ = np.zeros((8, 8), dtype=bool)
+occ[:, 7] = True
+grid = OccupancyGrid.from_occupied(occ, 0.1)
+Raycaster(grid, 1.0).cast([[0.2, 0.2, 0.0]], [0.0])
+DistanceField(grid).lookup(np.zeros((1, 2)))
+"""
+
+
+def _site_packages() -> tuple[str, ...]:
+    import site
+
+    found = [p for p in site.getsitepackages() if os.path.isdir(p)]
+    return tuple(os.path.realpath(p) for p in found)
+
+
+@functools.cache
+def runtime() -> Runtime:
+    """The sandbox runtime, built on first use (a few seconds) and cached on disk.
+
+    The stripped labkit, the runner and numba's cache live in
+    ``$TMPDIR/labkit-sandbox-<uid>/<hash>/`` (or ``$LABKIT_SANDBOX_CACHE``),
+    ``<hash>`` covering labkit's files, the contract, the runner's files and
+    the Python version; a new version is built beside, in a temporary
+    directory renamed into place, so concurrent graders never see half of one.
+
+    Raises
+    ------
+    SandboxUnavailable
+        If the stripped labkit cannot be built or fails its verification.
+    """
+    base = _cache_base()
+    home = base / _fingerprint()
+    python = os.path.realpath(sys.executable)
+    rt_args = (python, os.path.realpath(sys.base_prefix), _site_packages())
+    if not (home / "ready").is_file():
+        work = Path(tempfile.mkdtemp(dir=base, prefix="build-"))
+        try:
+            _build_in(work, home, rt_args)
+            try:
+                os.rename(work, home)
+            except OSError:  # another grader built it meanwhile
+                shutil.rmtree(work, ignore_errors=True)
+        finally:
+            if work.exists() and not (home / "ready").is_file():
+                shutil.rmtree(work, ignore_errors=True)
+    return Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner"))
+
+
+def _build_in(work: Path, home: Path, rt_args: tuple[str, str, tuple[str, ...]]) -> None:
+    """Build into ``work`` the runtime that will live at ``home`` (numba needs the final path)."""
+    (work / "lib").mkdir()
+    _build_stripped(work / "lib")
+    runner = work / "runner" / "autograder"
+    runner.mkdir(parents=True)
+    for name in RUNNER_FILES:
+        shutil.copy2(AUTOGRADER_DIR / name, runner / name)
+    (work / "numba").mkdir()
+    _warm_numba(Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner")),
+                work)
+    (work / "ready").write_text("ok\n", encoding="utf-8")
+
+
+def _warm_numba(rt: Runtime, work: Path) -> None:
+    """Compile the kernels the checks' inputs need into the cache, outside the sandbox."""
+    # numba keys its cache on the source's absolute path, so the files must sit at their
+    # final paths while compiling: a sandbox binds them there (trusted code: the stripped
+    # labkit is the instructor's), the cache writable.
+    bwrap = bwrap_path()
+    env = {**sandbox_env(rt), "NUMBA_CACHE_DIR": rt.numba_cache}
+    binds = [(str(work / "lib"), rt.labkit_root), (str(work / "runner"), rt.runner)]
+    rw = [(str(work / "numba"), rt.numba_cache)]
+    cmd = python_argv(rt, _WARMUP)
+    if bwrap is not None and not _probe(bwrap):
+        argv = bwrap_argv(rt, cmd, ro_binds=binds, rw_binds=rw, env=env, mount_runtime=False)
+    else:  # no sandbox here (--unsandboxed): compile in place, at the final paths later
+        return
+    done = subprocess.run(argv, capture_output=True, timeout=600, check=False)
+    if done.returncode != 0:
+        tail = done.stderr.decode(errors="replace").strip().splitlines()[-1:] or ["?"]
+        msg = f"warming up the stripped labkit's numba kernels failed: {tail[0]}"
+        raise SandboxUnavailable(msg)
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def sandbox_env(rt: Runtime, home: str = "/tmp") -> dict[str, str]:
+    """The environment inside (nothing of the grader's own): one thread each, Agg, numba cache."""
+    return {"PATH": "/usr/bin:/bin", "HOME": home, "MPLBACKEND": "Agg",
+            "MPLCONFIGDIR": os.path.join(home, ".matplotlib"), "OMP_NUM_THREADS": "1",
+            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
+            "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1", "LANG": "C.UTF-8",
+            "NUMBA_CACHE_DIR": NUMBA_CACHE_INSIDE}
+
+
+def python_argv(rt: Runtime, code: str, *args: str) -> list[str]:
+    """``python -I -S -c ...`` running ``code`` with :meth:`Runtime.sys_path`.
+
+    ``args`` become ``sys.argv[1:]``. The boot code first copies numba's cache
+    to :data:`NUMBA_CACHE_INSIDE` when the environment points numba there.
+    """
+    copy = f"shutil.copytree({rt.numba_cache!r}, {NUMBA_CACHE_INSIDE!r}, dirs_exist_ok=True)"
+    boot = (f"import sys; sys.path[:] = {rt.sys_path()!r}\n"
+            f"import os, shutil\n"
+            f"if os.environ.get('NUMBA_CACHE_DIR') == {NUMBA_CACHE_INSIDE!r}:\n"
+            f"    {copy}\n")
+    return [rt.python, "-I", "-S", "-B", "-c", boot + code, *args]
+
+
+def _system_mounts() -> list[str]:
+    """The OS's shared libraries, read-only, with the host's /lib, /lib64 links (or dirs)."""
+    argv: list[str] = []
+    for d in ("/usr/lib", "/usr/lib64"):
+        if os.path.isdir(d):
+            argv += ["--ro-bind", d, d]
+    for d in ("/lib", "/lib64"):
+        if os.path.islink(d):
+            argv += ["--symlink", os.readlink(d), d]
+        elif os.path.isdir(d):
+            argv += ["--ro-bind", d, d]
+    return argv
+
+
+def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[str, str]] = (),
+               rw_binds: Sequence[tuple[str, str]] = (), workdir: str = "/tmp",
+               tmpfs_mb: int = 256, env: Mapping[str, str] | None = None,
+               mount_runtime: bool = True) -> list[str]:
+    """The ``bwrap`` command line running ``command`` in a sandbox (see the module docstring).
+
+    Parameters
+    ----------
+    rt : Runtime
+        What to mount (:func:`runtime`).
+    command : sequence of str
+        The program and its arguments, as seen inside (e.g. :func:`python_argv`).
+    ro_binds, rw_binds : sequence of (source, destination)
+        More paths to mount read-only / writable (after the tmpfs on /tmp, so
+        they may lie under it).
+    workdir : str
+        The working directory inside.
+    tmpfs_mb : int
+        Size cap of the private tmpfs on /tmp [MiB].
+    env : mapping, optional
+        The whole environment inside (default :func:`sandbox_env`).
+    mount_runtime : bool
+        Mount the runtime's stripped labkit, runner and numba cache (False
+        only while building them).
+
+    Returns
+    -------
+    list of str
+        The argv; fd inheritance (pipes, socket pairs) is the caller's.
+
+    Raises
+    ------
+    SandboxUnavailable
+        If there is no ``bwrap``.
+    """
+    bwrap = bwrap_path()
+    if bwrap is None:
+        msg = f"the grading sandbox needs bubblewrap (bwrap): {_INSTALL_HINT}"
+        raise SandboxUnavailable(msg)
+    argv = [bwrap, "--unshare-all", "--unshare-user", "--die-with-parent", "--new-session",
+            "--cap-drop", "ALL", "--uid", str(SANDBOX_UID), "--gid", str(SANDBOX_UID),
+            "--disable-userns", "--hostname", "sandbox", "--clearenv"]
+    for key, value in (sandbox_env(rt) if env is None else env).items():
+        argv += ["--setenv", key, value]
+    argv += ["--proc", "/proc", "--dev", "/dev",
+             "--size", str(int(tmpfs_mb) * 2**20), "--tmpfs", "/tmp"]
+    argv += _system_mounts()
+    mounts = [rt.prefix, *rt.site_packages]
+    if mount_runtime:
+        mounts += [rt.labkit_root, rt.runner, rt.numba_cache]
+    for path in dict.fromkeys(mounts):
+        argv += ["--ro-bind", path, path]
+    for src, dst in ro_binds:
+        argv += ["--ro-bind", src, dst]
+    for src, dst in rw_binds:
+        argv += ["--bind", src, dst]
+    argv += ["--chdir", workdir, "--", *command]
+    return argv
