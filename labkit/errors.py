@@ -20,6 +20,8 @@ __all__ = [
     "MapFormatError",
     "MapMismatchError",
     "ScanFormatError",
+    "StubFunctionError",
+    "StudentCodeError",
     "TopicNotFoundError",
 ]
 
@@ -70,3 +72,11 @@ class BundleError(LabkitError):
 
 class CallError(LabkitError):
     """A graded function's return value is not a plain numeric array."""
+
+
+class StudentCodeError(LabkitError):
+    """A student's notebook cannot be found, or its code does not load."""
+
+
+class StubFunctionError(StudentCodeError):
+    """A function the caller needs is missing from the student's notebook or still its stub."""

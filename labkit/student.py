@@ -1,0 +1,430 @@
+"""A student's functions, loaded from the student's own notebooks.
+
+In notebook 5, one call brings in what the earlier notebooks defined::
+
+    from labkit.student import load_functions
+    globals().update(load_functions("01_motion", "02_beam_model", "04_resampling"))
+
+and the demos run on the same functions (``labkit demo localize --student DIR``).
+
+Design
+------
+:func:`find_notebook` looks a notebook up by its assignment name in the
+three layouts a student's notebooks come in: the bundle's
+``notebooks/NN_name/NN_name.ipynb`` (from any notebook's folder, through
+``..``), a flat folder of ``NN_name.ipynb`` files, and nbgrader's
+``submitted/<student>/NN_name/NN_name.ipynb``. ``$LABKIT_STUDENT_DIR``, when
+set, is searched first.
+
+:func:`load_notebook` runs, in this process and in a fresh namespace, the
+notebook's setup cell (nbgrader ``grade_id`` ``"setup"``) and then every
+cell nbgrader marks ``solution: true``, in notebook order, with the
+notebook's folder as the working directory; nothing else (no plots, no
+checks, no explorers). It is the student's own code run on the student's
+own machine: in the instructor's checkout a submission's code runs only in
+the autograder's sandbox. What the solution cells define at top level and
+is callable becomes a :class:`StudentFunctions`. A function whose body is
+still the stub ``raise NotImplementedError(todo())`` is kept (calling it
+says what to do), and :meth:`StudentFunctions.require` refuses it with one
+line naming the notebook to finish. A cell that raises while it runs (a
+syntax error, a failing import) does not stop the others: the functions it
+should define are reported by :meth:`~StudentFunctions.require` with the
+error.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import io
+import json
+import linecache
+import os
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from labkit.errors import StubFunctionError, StudentCodeError
+
+__all__ = [
+    "STUDENT_DIR_ENV",
+    "StudentFunctions",
+    "find_notebook",
+    "graded_notebooks",
+    "load_functions",
+    "load_notebook",
+]
+
+#: Environment variable naming a folder searched first for the student's notebooks.
+STUDENT_DIR_ENV = "LABKIT_STUDENT_DIR"
+_PKG = Path(__file__).resolve().parent
+
+StudentFunction = Callable[..., object]
+
+
+def graded_notebooks() -> dict[str, str]:
+    """The notebook each graded function is written in, e.g. ``{"se2_exp": "01_motion"}``.
+
+    Read from ``stripped.json`` in a student edition of labkit, else from
+    the autograder contract of the instructor's checkout; empty when
+    neither is there.
+    """
+    stripped = _PKG / "stripped.json"
+    try:
+        if stripped.is_file():
+            data = json.loads(stripped.read_text(encoding="utf-8"))
+            return {str(k): str(v) for k, v in data["functions"].items()}
+        contract = _PKG.parent / "autograder" / "contract.json"
+        if contract.is_file():
+            data = json.loads(contract.read_text(encoding="utf-8"))
+            return {str(f["name"]): str(f["notebook"]) for f in data["functions"]}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+    return {}
+
+
+# -- finding ----------------------------------------------------------------------------------
+def _candidates(name: str, base: Path) -> list[Path]:
+    return [base / f"{name}.ipynb", base / name / f"{name}.ipynb",
+            base.parent / name / f"{name}.ipynb"]  # fmt: skip
+
+
+def find_notebook(name: str, near: Path | str | None = None) -> Path:
+    """Find the student's notebook ``name`` (e.g. ``"01_motion"``).
+
+    Parameters
+    ----------
+    name : str
+        Assignment name ``NN_name``.
+    near : path, optional
+        Folder to search from (default: the working directory). Searched
+        after ``$LABKIT_STUDENT_DIR`` when that is set.
+
+    Returns
+    -------
+    Path
+        The first of ``<dir>/<name>.ipynb``, ``<dir>/<name>/<name>.ipynb``,
+        ``<dir>/../<name>/<name>.ipynb`` that exists, for ``<dir>`` in that order.
+
+    Raises
+    ------
+    StudentCodeError
+        If none exists (the message lists where it looked).
+    """
+    if not name or "/" in name or name.endswith(".ipynb"):
+        msg = f"a notebook is named like '01_motion', got {name!r}"
+        raise StudentCodeError(msg)
+    bases = []
+    env = os.environ.get(STUDENT_DIR_ENV)
+    if env:
+        bases.append(Path(env))
+    bases.append(Path(near) if near is not None else Path.cwd())
+    looked = [p for base in bases for p in _candidates(name, base)]
+    for path in looked:
+        if path.is_file():
+            return path
+    where = ", ".join(str(p) for p in dict.fromkeys(looked))
+    msg = f"cannot find notebook {name}: looked for {where}"
+    raise StudentCodeError(msg)
+
+
+# -- the functions ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Entry:
+    func: StudentFunction
+    origin: Path
+    stub: bool
+
+
+class StudentFunctions(Mapping[str, StudentFunction]):
+    """The functions a student's notebooks define, with where each came from.
+
+    A read-only mapping from name to function, so ``globals().update(fns)``
+    and ``MCLFunctions.from_namespace(fns)`` work.
+
+    Parameters
+    ----------
+    entries : mapping
+        Name to (function, notebook path, is-stub).
+    broken : mapping of str to str
+        Name (or cell id) to the one-line error of the cell that should
+        have defined it and failed.
+    """
+
+    def __init__(self, entries: Mapping[str, _Entry] | None = None,
+                 broken: Mapping[str, str] | None = None) -> None:  # fmt: skip
+        self._entries: dict[str, _Entry] = dict(entries or {})
+        self._broken: dict[str, str] = dict(broken or {})
+
+    def __getitem__(self, name: str) -> StudentFunction:
+        return self._entries[name].func
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __repr__(self) -> str:
+        return f"StudentFunctions({', '.join(sorted(self._entries))})"
+
+    def origin(self, name: str) -> Path:
+        """The notebook ``name`` was defined in.
+
+        Raises
+        ------
+        KeyError
+            If no loaded notebook defines ``name``.
+        """
+        return self._entries[name].origin
+
+    def is_stub(self, name: str) -> bool:
+        """Tell whether ``name`` is missing or still the stub ``raise NotImplementedError(...)``."""
+        entry = self._entries.get(name)
+        return entry is None or entry.stub
+
+    @property
+    def stubs(self) -> list[str]:
+        """Names still at their stub, sorted."""
+        return sorted(n for n, e in self._entries.items() if e.stub)
+
+    @property
+    def broken(self) -> dict[str, str]:
+        """Cells that raised while loading: name (or cell id) to the error."""
+        return dict(self._broken)
+
+    def require(self, *names: str) -> None:
+        """Check that every function in ``names`` is defined and written.
+
+        Raises
+        ------
+        StubFunctionError
+            For the first name missing or still the stub: ``"se2_compose is
+            not written yet: finish it in notebook 01_motion (<path>)"``.
+        StudentCodeError
+            For the first name whose cell raised while loading.
+        """
+        for name in names:
+            if name in self._broken and (name not in self._entries or self._entries[name].stub):
+                msg = f"{name} does not load: {self._broken[name]}"
+                raise StudentCodeError(msg)
+            entry = self._entries.get(name)
+            if entry is not None and not entry.stub:
+                continue
+            notebook = graded_notebooks().get(name)
+            where = "" if entry is None else f" ({entry.origin})"
+            if notebook is None and entry is not None:
+                notebook = entry.origin.stem
+            if notebook is None:
+                msg = f"{name} is not written yet: no loaded notebook defines it"
+            else:
+                msg = f"{name} is not written yet: finish it in notebook {notebook}{where}"
+            raise StubFunctionError(msg)
+
+    def merged(self, other: StudentFunctions) -> StudentFunctions:
+        """The union of two sets, ``other`` winning except where it has a stub and this has not."""
+        entries = dict(self._entries)
+        home = graded_notebooks()
+        for name, entry in other._entries.items():
+            mine = entries.get(name)
+            if mine is not None and entry.stub and mine.stub:
+                # two stubs: keep the one in the notebook where the function is written
+                if mine.origin.stem == home.get(name):
+                    continue
+            elif mine is not None and entry.stub:
+                continue
+            entries[name] = entry
+        broken = {**self._broken, **other._broken}
+        for name, entry in entries.items():
+            if not entry.stub:
+                broken.pop(name, None)
+        return StudentFunctions(entries, broken)
+
+
+# -- loading ----------------------------------------------------------------------------------
+_LOADING: set[Path] = set()
+_CACHE: dict[tuple[Path, int, int, str | None], StudentFunctions] = {}
+
+
+def _is_stub(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    """Whether a function's body is an optional docstring and ``raise NotImplementedError...``."""
+    body = list(node.body)
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+            and isinstance(body[0].value.value, str):  # fmt: skip
+        body = body[1:]
+    if len(body) != 1 or not isinstance(body[0], ast.Raise) or body[0].exc is None:
+        return False
+    exc = body[0].exc
+    target = exc.func if isinstance(exc, ast.Call) else exc
+    return isinstance(target, ast.Name) and target.id == "NotImplementedError"
+
+
+def _defined_names(tree: ast.Module) -> tuple[list[str], set[str]]:
+    """Top-level names a cell binds, and those that are stub functions."""
+    names: list[str] = []
+    stubs: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            names.append(node.name)
+            if _is_stub(node):
+                stubs.add(node.name)
+            else:
+                stubs.discard(node.name)
+        elif isinstance(node, ast.ClassDef):
+            names.append(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names += [t.id for t in targets if isinstance(t, ast.Name)]
+    return names, stubs
+
+
+def _cell_source(cell: Mapping[str, object]) -> str:
+    source = cell.get("source", "")
+    text = "".join(source) if isinstance(source, list) else str(source)
+    # IPython magics and shell escapes are not Python: leave them out
+    return "\n".join("" if line.lstrip().startswith(("%", "!")) else line
+                     for line in text.splitlines())  # fmt: skip
+
+
+def _code_cells(path: Path) -> list[tuple[str, str, bool]]:
+    """``(cell id, source, is solution)`` of the setup and solution cells, in order."""
+    try:
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        cells = nb["cells"]
+    except (OSError, UnicodeError, ValueError, KeyError, TypeError) as err:
+        msg = f"{path}: not a readable notebook: {err}"
+        raise StudentCodeError(msg) from err
+    out = []
+    for i, cell in enumerate(cells):
+        if not isinstance(cell, dict) or cell.get("cell_type") != "code":
+            continue
+        meta = (cell.get("metadata") or {}).get("nbgrader") or {}
+        grade_id = str(meta.get("grade_id", f"cell {i + 1}"))
+        if grade_id == "setup" or meta.get("solution") is True:
+            out.append((grade_id, _cell_source(cell), grade_id != "setup"))
+    if not any(solution for _, _, solution in out):
+        msg = f"{path}: no solution cells (nbgrader 'solution: true') found in this notebook"
+        raise StudentCodeError(msg)
+    return out
+
+
+def _one_line(err: BaseException) -> str:
+    if isinstance(err, SyntaxError):
+        return f"SyntaxError: {err.msg} (line {err.lineno})"
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
+def load_notebook(path: Path | str) -> StudentFunctions:
+    """Run a notebook's setup and solution cells in-process; return what they defined.
+
+    Parameters
+    ----------
+    path : path
+        The notebook (``.ipynb``).
+
+    Returns
+    -------
+    StudentFunctions
+        The callables the solution cells define at top level, stubs included.
+
+    Raises
+    ------
+    StudentCodeError
+        If the notebook cannot be read, has no solution cells, or its setup
+        cell raises (nothing else can then run).
+
+    Notes
+    -----
+    The cells run with the notebook's folder as the working directory and
+    their printed output discarded. Results are cached per file and
+    modification time within the process, so notebook 5 loading notebook 1
+    and a demo loading both run notebook 1 once.
+    """
+    nb_path = Path(path).resolve()
+    try:
+        stat = nb_path.stat()
+    except OSError as err:
+        msg = f"cannot read notebook {path}: {err.strerror or err}"
+        raise StudentCodeError(msg) from err
+    key = (nb_path, stat.st_mtime_ns, stat.st_size, os.environ.get(STUDENT_DIR_ENV))
+    if key in _CACHE:
+        return _CACHE[key]
+    if nb_path in _LOADING:
+        msg = f"{nb_path.name} loads itself (through its setup cell's load_functions)"
+        raise StudentCodeError(msg)
+    _LOADING.add(nb_path)
+    try:
+        result = _run_cells(nb_path)
+    finally:
+        _LOADING.discard(nb_path)
+    _CACHE[key] = result
+    return result
+
+
+def _run_cells(nb_path: Path) -> StudentFunctions:
+    namespace: dict[str, object] = {"__name__": f"student_{nb_path.stem}", "__file__": str(nb_path)}
+    entries: dict[str, _Entry] = {}
+    broken: dict[str, str] = {}
+    sink = io.StringIO()
+    with contextlib.chdir(nb_path.parent), contextlib.redirect_stdout(sink):
+        for grade_id, source, solution in _code_cells(nb_path):
+            filename = f"{nb_path}#{grade_id}"
+            lines = source.splitlines(keepends=True)
+            linecache.cache[filename] = (len(source), None, lines, filename)
+            try:
+                tree = ast.parse(source, filename=filename)
+            except SyntaxError as err:
+                if not solution:
+                    msg = f"{nb_path.name}: its setup cell does not parse: {_one_line(err)}"
+                    raise StudentCodeError(msg) from err
+                broken[grade_id] = f"{nb_path.name}, cell {grade_id}: {_one_line(err)}"
+                continue
+            names, stubs = _defined_names(tree)
+            try:
+                exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 - the student's own code
+            except Exception as err:
+                if not solution:
+                    msg = f"{nb_path.name}: its setup cell raised {_one_line(err)}"
+                    raise StudentCodeError(msg) from err
+                problem = f"{nb_path.name}, cell {grade_id}: {_one_line(err)}"
+                for name in [grade_id, *names]:
+                    broken[name] = problem
+                continue
+            if not solution:
+                continue
+            for name in names:
+                value = namespace.get(name)
+                if callable(value):
+                    entries[name] = _Entry(value, nb_path, name in stubs)
+    for name, entry in entries.items():
+        if not entry.stub:
+            broken.pop(name, None)
+    return StudentFunctions(entries, broken)
+
+
+def load_functions(*notebooks: str, near: Path | str | None = None) -> StudentFunctions:
+    """Load the functions of several of the student's notebooks, found by name.
+
+    Parameters
+    ----------
+    *notebooks : str
+        Assignment names, e.g. ``"01_motion", "02_beam_model"``.
+    near : path, optional
+        Folder to search from (see :func:`find_notebook`).
+
+    Returns
+    -------
+    StudentFunctions
+        The union; a later notebook's function replaces an earlier one's of
+        the same name, unless the later one is a stub and the earlier is not.
+
+    Raises
+    ------
+    StudentCodeError
+        If a notebook cannot be found or read (see :func:`load_notebook`).
+    """
+    out = StudentFunctions()
+    for name in notebooks:
+        out = out.merged(load_notebook(find_notebook(name, near)))
+    return out
