@@ -25,6 +25,7 @@ import functools
 import json
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ from numpy.typing import NDArray
 from labkit.checks._compare import Verdict, compare_close, compare_equal, describe_values
 from labkit.checks.spec import CallError, decode, plain_output
 
-__all__ = ["available", "check", "todo"]
+__all__ = ["CaseResult", "available", "check", "run_cases", "todo"]
 
 _DATA = Path(__file__).with_name("public_cases.json")
 
@@ -163,3 +164,43 @@ def check(name: str, func: Callable[..., Any]) -> None:
         msg = f"{n_failed} of {len(cases)} visible checks of {name} failed (see above)"
         raise AssertionError(msg)
     print(f"all {len(cases)} visible checks of {name} passed")
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """The verdict of one public case (for ``labkit check``).
+
+    Attributes
+    ----------
+    description : str
+    passed : bool
+    detail : str
+        What differed, with expected and got, when it failed; empty when passed.
+    hint : str
+    """
+
+    description: str
+    passed: bool
+    detail: str
+    hint: str
+
+
+def run_cases(name: str, func: Callable[..., Any]) -> list[CaseResult]:
+    """Run the public cases of graded function ``name`` on ``func``, printing nothing.
+
+    Raises
+    ------
+    NotImplementedError
+        If ``func`` is still the stub.
+    KeyError
+        If ``name`` has no public cases.
+    """
+    functions, arrays = _load()
+    if name not in functions:
+        msg = f"no visible checks for {name!r}"
+        raise KeyError(msg)
+    out = []
+    for case in functions[name]:
+        ok, detail = _run_case(func, case, arrays)
+        out.append(CaseResult(case["description"], ok, detail, case.get("hint", "")))
+    return out
