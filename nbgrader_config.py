@@ -50,6 +50,19 @@ c.LockCells.lock_solution_cells = False
 # Executing a notebook while grading: generous per-cell timeout (MCL on a recorded drive).
 c.Execute.timeout = 300
 
+# Autograding runs the student's notebook in a kernel inside a bubblewrap sandbox, which sees
+# the stripped labkit and that one submission only, and judges the hidden tests' outputs
+# outside it, before SaveAutoGrades reads the points (see autograder/kernel.py).
+c.Autograde.autograde_preprocessors = [
+    "autograder.kernel.SandboxedExecute",
+    "nbgrader.preprocessors.IgnorePattern",
+    "nbconvert.preprocessors.ClearMetadataPreprocessor",
+    "nbgrader.preprocessors.LimitOutput",
+    "nbgrader.preprocessors.SaveAutoGrades",
+    "nbgrader.preprocessors.AssignLatePenalties",
+    "nbgrader.preprocessors.CheckCellMetadata",
+]
+
 # Returned feedback shows the graded notebooks; clear the hidden regions there too, so a student
 # never sees even the (value-free) hook call of the hidden tests.
 c.GenerateFeedback.preprocessors = [

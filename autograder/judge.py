@@ -1,17 +1,29 @@
-"""The nbgrader hook's judge: scores outputs in a process that never runs student code.
+"""The nbgrader hook's judge: the hidden checks' inputs and the scoring, outside the kernel.
 
-``python -m autograder judge`` reads one message on stdin (see
-:mod:`autograder.protocol`): a header ``{"function": name, "checks": [{"id",
-"outcomes": [{"ok": true, "a": k} | {"ok": false, "error_type", ...}]}],
-"notes": [...]}`` and the output arrays; it loads the known outputs, scores
-every check with :func:`autograder.scoring.score_check` (the same code as the
-batch grader) and writes the function's result as JSON on stdout.
+The kernel that runs a submission never holds a known output. Around it,
+in the trusted nbgrader process (:class:`autograder.kernel.SandboxedExecute`):
+
+* :func:`hidden_inputs` builds the inputs of a function's hidden checks
+  (:mod:`autograder.cases`, fixed seeds), which go into the sandbox as plain
+  arrays (:func:`autograder.nbgrader_hook.write_inputs`);
+* :func:`judge` scores the outputs the kernel sent back (a header
+  ``{"function": name, "checks": [{"id", "outcomes": [{"ok": true, "a": k} |
+  {"ok": false, "error_type", ...}], "reason"}], "zero": ""}`` and the output
+  arrays) against the known outputs with
+  :func:`autograder.scoring.score_check`, the batch grader's own code, so the
+  points agree with ``python -m autograder grade``;
+* :func:`judge_cell` does both for one executed autograded cell: decodes its
+  outputs record, judges it and gives the feedback text and the points.
+
+``python -m autograder judge`` reads one such message on stdin (see
+:mod:`autograder.protocol`) and writes the function's result as JSON on stdout.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Mapping
 from typing import Any
 
 from numpy.typing import NDArray
@@ -19,6 +31,7 @@ from numpy.typing import NDArray
 from autograder.cases import load_all
 from autograder.contract import load_contract
 from autograder.fixtures import load_fixtures
+from autograder.nbgrader_hook import MIME, CheckInputs, decode_record
 from autograder.protocol import read_message
 from autograder.scoring import (
     CallFailed,
@@ -28,8 +41,21 @@ from autograder.scoring import (
     failed,
     score_check,
 )
+from labkit.checks.spec import encode
 
-__all__ = ["judge", "main"]
+__all__ = ["hidden_inputs", "judge", "judge_cell", "main", "report"]
+
+
+def hidden_inputs(name: str) -> list[CheckInputs]:
+    """The calls of every hidden check of graded function ``name``, as plain call specs."""
+    spec = load_contract().function(name)
+    cases = load_all()
+    checks = []
+    for check in spec.checks:
+        impl = cases[(name, check.id)]
+        checks.append(CheckInputs(check.id, [encode(call.spec()) for call in impl.calls],
+                                  impl.expect_error is not None))
+    return checks
 
 
 def _outcome(o: Any, arrays: list[NDArray[Any]]) -> Outcome:
@@ -39,7 +65,7 @@ def _outcome(o: Any, arrays: list[NDArray[Any]]) -> Outcome:
     return CallFailed.from_header(o if isinstance(o, dict) else {})
 
 
-def judge(header: dict[str, Any], arrays: list[NDArray[Any]]) -> FunctionResult:
+def judge(header: Mapping[str, Any], arrays: list[NDArray[Any]]) -> FunctionResult:
     """Score the outcomes described by ``header`` against the known outputs."""
     contract = load_contract()
     spec = contract.function(str(header["function"]))
@@ -50,12 +76,14 @@ def judge(header: dict[str, Any], arrays: list[NDArray[Any]]) -> FunctionResult:
         zeroed = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
         zeroed.zero(zero[:500])
         return zeroed
-    by_id = {c["id"]: c for c in header.get("checks", []) if isinstance(c, dict)}
+    checks = header.get("checks", [])
+    by_id = {c.get("id"): c for c in checks if isinstance(c, dict)} \
+        if isinstance(checks, list) else {}
     result = FunctionResult(spec.name, spec.points)
     for check in spec.checks:
         got = by_id.get(check.id)
-        if got is None or not got.get("outcomes"):
-            reason = str(got.get("reason") or "not run") if got else "not run"
+        if got is None or not isinstance(got.get("outcomes"), list) or not got["outcomes"]:
+            reason = str(got.get("reason") or "not run")[:200] if got else "not run"
             result.checks.append(failed(check, f"{spec.name} [{check.id}] "
                                                f"{check.description}: {reason}"))
             continue
@@ -64,6 +92,51 @@ def judge(header: dict[str, Any], arrays: list[NDArray[Any]]) -> FunctionResult:
                                          fixtures.get((spec.name, check.id), [])))
     collapse_not_implemented(result)
     return result
+
+
+def report(result: FunctionResult, printed: int = 0, scale: float = 1.0) -> str:
+    """The feedback lines of one function: points, notes, the failed checks' messages."""
+    lines = [f"{result.name}: {result.points * scale:g} / {result.max_points * scale:g} points"]
+    lines += [f"  - {note}" for note in result.notes]
+    lines += [f"  - {c.message} (-{(c.max_points - c.points) * scale:g})"
+              for c in result.checks if not c.passed and c.message]
+    if printed:
+        lines.append(f"  (your code printed {printed} characters while being tested)")
+    return "\n".join(lines)
+
+
+def judge_cell(name: str, outputs: list[Mapping[str, Any]], points: float) -> tuple[str, float]:
+    """Judge one executed autograded cell of graded function ``name``, worth ``points``.
+
+    The outputs record is the cell's ``execute_result`` with :data:`MIME`
+    (the last one, should student code have displayed others). A cell
+    without one (the kernel died, the cell timed out, the function raised
+    before the hook ran) earns nothing.
+
+    Returns
+    -------
+    (text, points)
+        The feedback and the points earned, scaled to ``points``.
+    """
+    spec = load_contract().function(name)
+    scale = float(points) / spec.points if spec.points else 0.0
+    records = [o["data"][MIME] for o in outputs if o.get("output_type") == "execute_result"
+               and isinstance(o.get("data"), Mapping) and MIME in o["data"]]
+    printed = 0
+    if not records:
+        header: dict[str, Any] = {"function": name,
+                                  "zero": f"the hidden tests of {name} did not finish"}
+        arrays: list[NDArray[Any]] = []
+    else:
+        try:
+            header, arrays, printed = decode_record(records[-1])
+        except ValueError as err:
+            header, arrays = {"function": name, "zero": str(err)}, []
+        if header["function"] != name:
+            header, arrays = {"function": name, "zero": f"the hidden tests' outputs are not "
+                              f"{name}'s"}, []
+    result = judge(header, arrays)
+    return report(result, printed, scale), float(round(result.points * scale, 6))
 
 
 def main() -> int:

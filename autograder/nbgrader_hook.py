@@ -1,4 +1,4 @@
-"""nbgrader integration: the hidden region of each autograded cell calls :func:`grade`.
+"""nbgrader integration, the kernel's side: autograded cells call :func:`grade`.
 
 The cell source (see ``autograder/README.md``)::
 
@@ -7,66 +7,135 @@ The cell source (see ``autograder/README.md``)::
     grade("se2_exp", globals())
     ### END HIDDEN TESTS
 
-Under ``nbgrader autograde`` the student's code has already run in the
-kernel (that is nbgrader's model). :func:`grade` makes the calls of every
-hidden check in the kernel, with a time limit per call, the output of the
-student's code captured and its warnings silenced (nbgrader zeroes a grade
-cell that writes to stderr), and labkit's references of graded functions
-replaced by sentinels. It then sends the outputs to a *separate* judge
-process (``python -m autograder judge``), which alone loads the known
-outputs and scores them with the batch grader's own scoring code, so the
-points agree with ``python -m autograder grade`` for honest submissions.
-The judge's verdicts are printed on stdout and the points are returned as
-a plain ``float``, the cell's last expression: nbgrader 0.9.6
-(``nbgrader.utils.determine_grade``) takes a numeric ``execute_result`` of a
-grade cell as partial credit.
+Under ``nbgrader autograde`` the kernel runs in a bubblewrap sandbox
+(:mod:`autograder.kernel`) that holds the stripped labkit, the one
+submission, this module and the *inputs* of the hidden checks (plain
+arrays in ``$LABKIT_HIDDEN_TESTS``, written outside by
+:func:`autograder.judge.hidden_inputs`), never a known output. There
+:func:`grade` makes every call of every hidden check on the student's
+function (a time limit per call, the student's prints captured, warnings
+silenced) and returns a :class:`HiddenTestOutputs`, the cell's last
+expression: its ``execute_result`` carries the outputs under the MIME type
+:data:`MIME`. After the notebook has run, the judge outside the kernel
+(:class:`autograder.kernel.SandboxedExecute`) scores them and replaces the
+cell's outputs with the verdicts and the points.
 
-Limits of this path: student and hidden calls share the kernel, so a
-determined cheat there could tamper with the kernel itself; the batch grader
-(:mod:`autograder.grader`) is the hardened path, with a sandboxed worker.
+Outside a sandbox (no ``$LABKIT_HIDDEN_TESTS``: the instructor runs a
+solution notebook in their own kernel, where ``autograder`` is importable)
+:func:`grade` builds the inputs and judges the outputs itself, prints the
+verdicts on stdout only and returns the points as a plain ``float``.
+
+This module is copied into the sandbox, so it imports only the standard
+library, numpy and :mod:`labkit.checks.spec` at module level.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
-import importlib
 import io
 import json
+import os
 import signal
-import subprocess
-import sys
 import warnings
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from autograder.cases import load_all
-from autograder.contract import Contract, FunctionSpec, load_contract
-from autograder.notebook import reference_imports
-from autograder.protocol import write_message
-from autograder.scoring import FunctionResult
-from labkit.checks.spec import encode, run_call
+from labkit.checks.spec import run_call
 
-__all__ = ["grade"]
+__all__ = [
+    "INPUTS_ENV",
+    "MIME",
+    "CheckInputs",
+    "HiddenTestOutputs",
+    "decode_record",
+    "grade",
+    "read_inputs",
+    "run_checks",
+    "write_inputs",
+]
 
-ROOT = Path(__file__).resolve().parents[1]
-_CAPTURE_BYTES = 4096
+#: Environment variable naming the folder of hidden-test inputs inside the sandbox.
+INPUTS_ENV = "LABKIT_HIDDEN_TESTS"
+#: MIME type of the outputs record in the autograded cell's ``execute_result``.
+MIME = "application/vnd.labkit.hidden-test-outputs+json"
+#: Bounds the judge puts on a record (it comes from the untrusted kernel).
+MAX_RECORD_ARRAYS = 10_000
+MAX_RECORD_BYTES = 256 * 2**20
+_MESSAGE_CHARS = 500
+
+
+@dataclass(frozen=True)
+class CheckInputs:
+    """The calls of one hidden check (:mod:`labkit.checks.spec` call specs).
+
+    Attributes
+    ----------
+    id : str
+        The check's id in ``autograder/contract.json``.
+    calls : list of (json_value, list of ndarray)
+        One :func:`labkit.checks.spec.encode` result per call.
+    expect_error : bool
+        The check expects the calls to raise (so every call is made even after one raised).
+    """
+
+    id: str
+    calls: list[tuple[Any, list[NDArray[Any]]]]
+    expect_error: bool = False
+
+
+# --------------------------------------------------------------------------- inputs file
+
+
+def write_inputs(folder: Path, function: str, checks: Sequence[CheckInputs],
+                 seconds: float) -> None:
+    """Write ``folder/<function>.json`` and ``<function>.npz`` (plain arrays, no pickle)."""
+    arrays: dict[str, NDArray[Any]] = {}
+    described = []
+    for check in checks:
+        calls = []
+        for spec_json, call_arrays in check.calls:
+            keys = []
+            for arr in call_arrays:
+                keys.append(f"a{len(arrays)}")
+                arrays[keys[-1]] = np.ascontiguousarray(arr)
+            calls.append({"spec": spec_json, "arrays": keys})
+        described.append({"id": check.id, "expect_error": check.expect_error, "calls": calls})
+    folder.mkdir(parents=True, exist_ok=True)
+    np.savez(folder / f"{function}.npz", **arrays)  # type: ignore[arg-type]
+    header = {"function": function, "seconds": float(seconds), "checks": described}
+    (folder / f"{function}.json").write_text(json.dumps(header), encoding="utf-8")
+
+
+def read_inputs(folder: Path, function: str) -> tuple[list[CheckInputs], float]:
+    """Inverse of :func:`write_inputs`: the checks and the time limit per call [s]."""
+    header = json.loads((folder / f"{function}.json").read_text(encoding="utf-8"))
+    with np.load(folder / f"{function}.npz", allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    checks = [CheckInputs(str(c["id"]),
+                          [(call["spec"], [arrays[k] for k in call["arrays"]])
+                           for call in c["calls"]],
+                          bool(c["expect_error"]))
+              for c in header["checks"]]
+    return checks, float(header["seconds"])
+
+
+# --------------------------------------------------------------------------- running the calls
 
 
 class _CallTimeout(BaseException):  # noqa: N818 - raised into student code by the timer
     """The per-call time limit."""
 
 
-class _ReferenceUsed(BaseException):  # noqa: N818
-    """Student code called labkit's reference of a graded function."""
-
-
 @contextlib.contextmanager
 def _time_limit(seconds: float) -> Iterator[None]:
-    def fire(signum: int, frame: Any) -> None:
+    def fire(signum: int, frame: FrameType | None) -> None:
         raise _CallTimeout
 
     if not hasattr(signal, "setitimer"):
@@ -81,94 +150,42 @@ def _time_limit(seconds: float) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
-@contextlib.contextmanager
-def _sentinels(contract: Contract, hits: set[str]) -> Iterator[None]:
-    """Replace labkit's graded references (in every loaded labkit module), then restore."""
-    originals: dict[str, Callable[..., Any]] = {}
-    for f in contract.functions:
-        try:
-            originals[f.name] = getattr(importlib.import_module(f.reference), f.name)
-        except Exception:  # noqa: S112 - not importable: nothing to guard
-            continue
-    from autograder.guard import labkit_code_objects
-
-    codes = labkit_code_objects()
-    replaced: list[tuple[Any, str, Any]] = []
-    for mod_name, mod in list(sys.modules.items()):
-        if mod is None or not (mod_name == "labkit" or mod_name.startswith("labkit.")):
-            continue
-        for name, orig in originals.items():
-            if getattr(mod, name, None) is orig:
-                replaced.append((mod, name, orig))
-                setattr(mod, name, _guard(name, orig, hits, codes))
-    try:
-        yield
-    finally:
-        for mod, name, orig in replaced:
-            setattr(mod, name, orig)
-
-
-def _guard(name: str, orig: Callable[..., Any], hits: set[str],
-           codes: frozenset[Any]) -> Callable[..., Any]:
-    def guarded(*args: Any, **kwargs: Any) -> Any:
-        if sys._getframe(1).f_code in codes:  # labkit's own code may use it
-            return orig(*args, **kwargs)
-        hits.add(name)
-        raise _ReferenceUsed(name)
-
-    return guarded
-
-
 def _error(err: BaseException) -> dict[str, Any]:
     try:
-        message = str(err)[:500]
-    except BaseException:  # noqa: BLE001
+        message = str(err)[:_MESSAGE_CHARS]
+    except BaseException:  # noqa: BLE001 - a student's __str__ may raise anything
         message = ""
     return {"ok": False, "error_type": type(err).__name__, "message": message,
             "mro": [c.__name__ for c in type(err).__mro__]}
 
 
-def _static_zero(spec: FunctionSpec, func: Any, namespace: Mapping[str, Any],
-                 contract: Contract) -> str:
-    """Reason to give zero because the reference is imported, or ``""``."""
-    by_module: dict[str, set[str]] = {}
-    for f in contract.functions:
-        by_module.setdefault(f.reference, set()).add(f.name)
-    if getattr(func, "__module__", "") and str(getattr(func, "__module__", "")).startswith(
-            "labkit"):
-        return f"{spec.name} is labkit's reference implementation: 0 points"
-    history = namespace.get("In") or namespace.get("_ih") or []
-    for src in history if isinstance(history, list) else []:
-        found = reference_imports(str(src), by_module)
-        if spec.name in found or (found and f"def {spec.name}(" in str(src)):
-            return (f"{spec.name}: the notebook imports labkit's reference implementation of "
-                    f"{', '.join(sorted(found))}: 0 points")
-    return ""
+def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInputs],
+               seconds: float) -> tuple[dict[str, Any], list[NDArray[Any]], int]:
+    """Make the calls of ``checks`` on ``func``.
 
-
-def _run_checks(spec: FunctionSpec, func: Callable[..., Any], contract: Contract,
-                seconds: float) -> tuple[list[dict[str, Any]], list[NDArray[Any]], str, str]:
-    cases = load_all()
+    Returns
+    -------
+    (header, arrays, printed)
+        The judge's message (:func:`autograder.judge.judge`): ``{"function",
+        "checks": [{"id", "outcomes", "reason"}]}``, an outcome being ``{"ok":
+        true, "a": k}`` (the ``k``-th array) or an error description; the
+        output arrays; how many characters the student's code printed.
+    """
     arrays_out: list[NDArray[Any]] = []
-    checks: list[dict[str, Any]] = []
-    hits: set[str] = set()
+    described: list[dict[str, Any]] = []
     printed = io.StringIO()
     timeouts = 0
-    for check in spec.checks:  # build the inputs first: building may use labkit's reference
-        _ = cases[(spec.name, check.id)].calls
     with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed), \
-            warnings.catch_warnings(), np.errstate(all="ignore"), _sentinels(contract, hits):
+            warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
-        for check in spec.checks:
-            impl = cases[(spec.name, check.id)]
+        for check in checks:
             if timeouts >= 2:
-                checks.append({"id": check.id, "outcomes": [],
-                               "reason": f"not run, {spec.name} timed out twice"})
+                described.append({"id": check.id, "outcomes": [],
+                                  "reason": f"not run, {name} timed out twice"})
                 continue
             outcomes: list[dict[str, Any]] = []
             reason = ""
-            for call in impl.calls:
-                spec_json, arrays = encode(call.spec())
+            for spec_json, arrays in check.calls:
                 try:
                     with _time_limit(seconds):
                         out = run_call(func, spec_json, arrays)
@@ -178,53 +195,87 @@ def _run_checks(spec: FunctionSpec, func: Callable[..., Any], contract: Contract
                     break
                 except BaseException as err:  # noqa: BLE001 - student code raises anything
                     outcomes.append(_error(err))
-                    if impl.expect_error is None:
+                    if not check.expect_error:
                         break
                 else:
                     arrays_out.append(out)
                     outcomes.append({"ok": True, "a": len(arrays_out) - 1})
-            checks.append({"id": check.id, "outcomes": outcomes, "reason": reason})
-    zero = ""
-    if hits:
-        zero = (f"{spec.name} calls labkit's reference implementation of "
-                f"{', '.join(sorted(hits))}; a submission must implement it itself: 0 points")
-    return checks, arrays_out, zero, printed.getvalue()[:_CAPTURE_BYTES]
+            described.append({"id": check.id, "outcomes": outcomes, "reason": reason})
+    return {"function": name, "checks": described}, arrays_out, len(printed.getvalue())
 
 
-def _judge(header: dict[str, Any], arrays: list[NDArray[Any]]) -> FunctionResult:
-    """Score in a separate process (the only one that reads the known outputs)."""
-    import os
-    import tempfile
-
-    with tempfile.TemporaryFile() as buf:
-        write_message(buf.fileno(), header, arrays)
-        buf.seek(0)
-        proc = subprocess.run(
-            [sys.executable, "-c", "import sys; sys.path.insert(0, sys.argv[1]); "
-             "from autograder.judge import main; sys.exit(main())", str(ROOT)],
-            stdin=buf, capture_output=True, timeout=300, check=False,
-            env={**os.environ, "PYTHONWARNINGS": "ignore"},
-        )
-    if proc.returncode != 0:
-        msg = f"the judge failed: {proc.stderr.decode(errors='replace')[-2000:]}"
-        raise RuntimeError(msg)
-    return FunctionResult.from_dict(json.loads(proc.stdout))
+# --------------------------------------------------------------------------- the record
 
 
-def _report(result: FunctionResult, printed: str) -> None:
-    print(f"{result.name}: {result.points:g} / {result.max_points:g} points")
-    for note in result.notes:
-        print(f"  - {note}")
-    for c in result.checks:
-        if not c.passed and c.message:
-            print(f"  - {c.message} (-{c.max_points - c.points:g})")
-    if printed.strip():
-        print(f"  (your code printed {len(printed)} characters while being tested)")
+def _npy(arr: NDArray[Any]) -> str:
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+class HiddenTestOutputs:
+    """What :func:`grade` returns in the sandbox: the outputs, for the judge outside.
+
+    Its ``execute_result`` has ``text/plain`` (a line for whoever reads the
+    raw notebook) and :data:`MIME`: ``{"function", "checks", "printed",
+    "arrays": [base64 .npy]}``.
+    """
+
+    def __init__(self, header: Mapping[str, Any], arrays: Sequence[NDArray[Any]],
+                 printed: int) -> None:
+        self.record = {**header, "printed": int(printed), "arrays": [_npy(a) for a in arrays]}
+
+    def _repr_mimebundle_(self, include: object = None,
+                          exclude: object = None) -> dict[str, object]:
+        text = f"outputs of {self.record['function']} for the judge outside the sandbox"
+        return {"text/plain": text, MIME: self.record}
+
+    def __repr__(self) -> str:
+        return f"<HiddenTestOutputs of {self.record['function']}>"
+
+
+def decode_record(data: object) -> tuple[dict[str, Any], list[NDArray[Any]], int]:
+    """Check and decode a record from an untrusted kernel: ``(header, arrays, printed)``.
+
+    Raises
+    ------
+    ValueError
+        If it is not a record :class:`HiddenTestOutputs` writes, or exceeds the bounds.
+    """
+    if not isinstance(data, Mapping):
+        msg = "the hidden tests' outputs are not a record"
+        raise ValueError(msg)
+    encoded = data.get("arrays")
+    checks = data.get("checks")
+    if not isinstance(encoded, list) or not isinstance(checks, list) \
+            or len(encoded) > MAX_RECORD_ARRAYS \
+            or sum(len(e) for e in encoded if isinstance(e, str)) > MAX_RECORD_BYTES:
+        msg = "the hidden tests' outputs are malformed or too large"
+        raise ValueError(msg)
+    arrays = []
+    for e in encoded:
+        try:
+            arr = np.load(io.BytesIO(base64.b64decode(str(e), validate=True)), allow_pickle=False)
+        except Exception as err:
+            msg = "the hidden tests' outputs hold an array that does not load"
+            raise ValueError(msg) from err
+        if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
+            msg = "the hidden tests' outputs hold a non-numeric array"
+            raise ValueError(msg)
+        arrays.append(arr)
+    printed = data.get("printed")
+    header = {"function": str(data.get("function", "")),
+              "checks": [c for c in checks if isinstance(c, dict)],
+              "zero": str(data.get("zero") or "")[:_MESSAGE_CHARS]}
+    return header, arrays, printed if isinstance(printed, int) else 0
+
+
+# --------------------------------------------------------------------------- the hook
 
 
 def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
-          seconds: float | None = None) -> float:
-    """Grade graded function ``name`` found in ``namespace`` (the notebook's ``globals()``).
+          seconds: float | None = None) -> HiddenTestOutputs | float:
+    """Run the hidden checks of graded function ``name`` found in ``namespace`` (``globals()``).
 
     Parameters
     ----------
@@ -233,16 +284,42 @@ def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
     namespace : mapping
         Where to find it, normally ``globals()`` of the notebook.
     points : float, optional
-        Rescale the score to this maximum (default: the contract's points,
-        which the cell's nbgrader ``points`` must equal).
+        Outside a sandbox: rescale the score to this maximum (default: the
+        contract's points). In the sandbox the judge scales to the cell's
+        nbgrader ``points``.
     seconds : float, optional
         Time limit per call (default: the contract's ``call_seconds``).
 
     Returns
     -------
-    float
-        The points earned (a plain float, for nbgrader's partial credit).
+    HiddenTestOutputs or float
+        In the sandbox, the outputs for the judge; outside, the points earned
+        (a plain float, for nbgrader's partial credit).
     """
+    folder = os.environ.get(INPUTS_ENV)
+    if not folder:
+        return _grade_here(name, namespace, points, seconds)
+    func = namespace.get(name)
+    try:
+        checks, limit = read_inputs(Path(folder), name)
+    except (OSError, ValueError, KeyError):
+        checks, limit = [], 0.0
+    if not callable(func):
+        zero = f"{name} is not defined (did its cell run?)"
+        return HiddenTestOutputs({"function": name, "checks": [], "zero": zero}, [], 0)
+    if not checks:
+        zero = f"the inputs of {name}'s hidden tests are missing in {folder}"
+        return HiddenTestOutputs({"function": name, "checks": [], "zero": zero}, [], 0)
+    header, arrays, printed = run_checks(name, func, checks, float(seconds or limit))
+    return HiddenTestOutputs(header, arrays, printed)
+
+
+def _grade_here(name: str, namespace: Mapping[str, Any], points: float | None,
+                seconds: float | None) -> float:
+    """Outside a sandbox (trusted code): build the inputs, run, judge, print, return the points."""
+    from autograder.contract import load_contract
+    from autograder.judge import hidden_inputs, judge, report
+
     contract = load_contract()
     try:
         spec = contract.function(name)
@@ -250,14 +327,12 @@ def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
         print(f"{name} is not a graded function of this course")
         return 0.0
     func = namespace.get(name)
-    scale = 1.0 if points is None else float(points) / spec.points
     if not callable(func):
         print(f"{name}: 0 / {spec.points:g} points\n  - {name} is not defined (did its cell run?)")
         return 0.0
     limit = float(seconds or contract.limits.get("call_seconds", 10.0))
-    zero = _static_zero(spec, func, namespace, contract)
-    checks, arrays, dyn_zero, printed = ([], [], "", "") if zero else \
-        _run_checks(spec, func, contract, limit)
-    result = _judge({"function": name, "checks": checks, "zero": zero or dyn_zero}, arrays)
-    _report(result, printed)
+    header, arrays, printed = run_checks(name, func, hidden_inputs(name), limit)
+    result = judge(header, arrays)
+    print(report(result, printed))
+    scale = 1.0 if points is None else float(points) / spec.points
     return float(round(result.points * scale, 6))

@@ -1,0 +1,223 @@
+"""``nbgrader autograde`` with the kernel in a bubblewrap sandbox and the judge outside it.
+
+``nbgrader_config.py`` puts :class:`SandboxedExecute` in place of nbgrader's
+``Execute`` in the ``Autograde`` pipeline. For each notebook it
+
+1. refuses, in one line, when bubblewrap cannot run here
+   (:func:`autograder.sandbox.check`);
+2. writes, into a private run folder (``$TMPDIR/labkit-nbgrader-*``, mode
+   0700), the inputs of the hidden checks of every autograded cell
+   (:func:`autograder.judge.hidden_inputs`, plain arrays, never a known
+   output), the kernel side of the hook (:mod:`autograder.nbgrader_hook`, as a
+   one-module ``autograder`` package) and a kernelspec ``labkit-sandbox``
+   (:func:`write_kernelspec`) whose argv is ``bwrap ... python -m ipykernel``;
+3. runs the notebook in that kernel (nbgrader's ``Execute``), with ZMQ over
+   the ``ipc`` transport: the connection file and the sockets live in the
+   run folder's ``sockets/``, the one writable mount, at the same path inside
+   and out, so the sandbox's network namespace stays empty;
+4. judges every autograded cell (:func:`autograder.judge.judge_cell`): the
+   outputs the kernel returned in the cell's ``execute_result`` are scored
+   against the known outputs, and the cell's outputs are *replaced* by the
+   verdicts (stdout) and the points (a numeric ``execute_result``), which
+   nbgrader 0.9.6's ``determine_grade`` reads as partial credit. A cell
+   without outputs earns nothing (nbgrader alone would give it full marks).
+
+Inside the sandbox (:func:`autograder.sandbox.bwrap_argv`: new user, PID,
+network, IPC, UTS and mount namespaces, ``--die-with-parent``) the kernel
+sees the Python installation, site-packages, the stripped labkit with the
+shipped datasets, the hook, the inputs and the student's submitted folder
+(``submitted/<student>/``, as ``/submission``, ``$LABKIT_STUDENT_DIR``, so
+notebook 5 finds the student's earlier notebooks), all read-only, and a
+private tmpfs on ``/tmp``, its working directory. Not there: the course
+folder, ``gradebook.db``, the solutions, the known outputs, other students.
+
+Order of the pipeline, and why: judging happens inside
+:class:`SandboxedExecute`, right after execution, so that nbgrader's
+``IgnorePattern``, ``ClearMetadataPreprocessor`` and ``LimitOutput`` see
+only the judged outputs (the raw record of outputs never reaches the saved
+notebook, and ``LimitOutput`` cannot cut it before it is judged), and
+``SaveAutoGrades``, which follows, records the judged points.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from jupyter_client.kernelspec import KernelSpecManager
+from jupyter_client.manager import KernelManager
+from nbformat import NotebookNode, from_dict
+from nbgrader.coursedir import CourseDirectory
+from nbgrader.preprocessors import Execute
+
+from autograder import nbgrader_hook
+from autograder.contract import load_contract
+from autograder.errors import SandboxUnavailable
+from autograder.judge import hidden_inputs, judge_cell
+from autograder.nbgrader_hook import INPUTS_ENV, write_inputs
+from autograder.sandbox import Runtime, bwrap_argv, check, python_argv, runtime, sandbox_env
+
+__all__ = ["KERNEL_NAME", "SandboxedExecute", "hook_function", "write_kernelspec"]
+
+#: Name of the sandboxed kernelspec.
+KERNEL_NAME = "labkit-sandbox"
+#: Where the student's submitted folder, the inputs and the hook appear inside.
+SUBMISSION_INSIDE = "/submission"
+INPUTS_INSIDE = "/hidden-tests"
+HOOK_INSIDE = "/hook"
+_HOOK_CALL = re.compile(r"""\bgrade\(\s*["']([A-Za-z_][A-Za-z0-9_]*)["']""")
+_KERNEL_BOOT = f"""
+import resource, sys
+resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+sys.path.insert(0, {HOOK_INSIDE!r})
+from ipykernel.kernelapp import launch_new_instance
+launch_new_instance()
+"""
+
+
+def hook_function(cell: NotebookNode) -> str | None:
+    """The graded function an autograded cell's hidden region grades, or None."""
+    meta = cell.get("metadata", {}).get("nbgrader", {})
+    if cell.get("cell_type") != "code" or not meta.get("grade"):
+        return None
+    source = cell.get("source", "")
+    if "nbgrader_hook" not in source:
+        return None
+    found = _HOOK_CALL.search(source)
+    return found.group(1) if found else None
+
+
+def _datasets_mount(rt: Runtime) -> list[tuple[str, str]]:
+    """The shipped datasets, where the stripped labkit looks for them (beside ``labkit/``)."""
+    from labkit.datasets import DATASETS_DIR
+
+    if not DATASETS_DIR.is_dir():
+        return []
+    inside = Path(rt.labkit_root) / "datasets"
+    inside.mkdir(exist_ok=True)  # the mount point, in the runtime's (read-only bound) folder
+    return [(str(DATASETS_DIR), str(inside))]
+
+
+def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Path:
+    """Write the sandboxed kernelspec into ``run/kernels/`` (returned) for one notebook.
+
+    Parameters
+    ----------
+    run : Path
+        The run folder, holding ``inputs/`` and ``hook/`` (read-only inside)
+        and ``sockets/`` (the connection file and ipc sockets, writable, at
+        the same path inside).
+    student : Path
+        The student's submitted folder, read-only at ``/submission``.
+    rt : Runtime, optional
+        The sandbox runtime (default :func:`autograder.sandbox.runtime`).
+    """
+    rt = rt or runtime()
+    sockets = run / "sockets"
+    env = {k: v for k, v in sandbox_env(rt).items() if k != "MPLBACKEND"}  # ipykernel's inline
+    env |= {"LABKIT_STUDENT_DIR": SUBMISSION_INSIDE, INPUTS_ENV: INPUTS_INSIDE,
+            "IPYTHONDIR": "/tmp/.ipython", "JUPYTER_CONFIG_DIR": "/tmp/.jupyter"}
+    ro = [(str(student), SUBMISSION_INSIDE), (str(run / "inputs"), INPUTS_INSIDE),
+          (str(run / "hook"), HOOK_INSIDE), *_datasets_mount(rt)]
+    # parent_handle=1: the kernel's parent inside is the sandbox's init (no parent polling,
+    # no "Ctrl-C will not work" banner); --die-with-parent ends the sandbox with nbgrader.
+    command = python_argv(rt, _KERNEL_BOOT, "-f", str(sockets / "kernel.json"),
+                          "--HistoryManager.hist_file=:memory:", "--IPKernelApp.parent_handle=1")
+    argv = bwrap_argv(rt, command, ro_binds=ro, rw_binds=[(str(sockets), str(sockets))],
+                      workdir="/tmp", env=env)
+    spec = {"argv": argv, "display_name": "labkit (sandboxed)", "language": "python",
+            "interrupt_mode": "message", "metadata": {"debugger": False}}
+    folder = run / "kernels" / KERNEL_NAME
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "kernel.json").write_text(json.dumps(spec, indent=1), encoding="utf-8")
+    return run / "kernels"
+
+
+def _copy_hook(dest: Path) -> None:
+    """The kernel's side of the hook, as a package ``autograder`` of that one module."""
+    pkg = dest / "autograder"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text('"""The nbgrader hook, inside the sandbox."""\n',
+                                     encoding="utf-8")
+    shutil.copy2(nbgrader_hook.__file__, pkg / "nbgrader_hook.py")
+
+
+class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
+    """nbgrader's ``Execute`` with the kernel in a sandbox and the hidden tests judged after."""
+
+    _run: Path | None = None
+
+    def preprocess(self, nb: NotebookNode,
+                   resources: dict[str, Any]) -> tuple[NotebookNode, dict[str, Any]]:
+        """Execute ``nb`` in a sandboxed kernel, then judge its autograded cells."""
+        try:
+            check()
+            rt = runtime()
+        except SandboxUnavailable as err:
+            reason = " ".join(str(err).split())  # one line
+            msg = f"nbgrader autograde refuses to run student code: {reason}"
+            raise SystemExit(msg) from err
+        graded = {hook_function(c) for c in nb.cells} - {None}
+        contract = load_contract()
+        seconds = float(contract.limits.get("call_seconds", 10.0))
+        run = Path(tempfile.mkdtemp(prefix="labkit-nbgrader-"))
+        try:
+            for name in sorted(n for n in graded if n is not None):
+                write_inputs(run / "inputs", name, hidden_inputs(name), seconds)
+            (run / "inputs").mkdir(exist_ok=True)
+            (run / "sockets").mkdir()
+            _copy_hook(run / "hook")
+            write_kernelspec(run, self._student_folder(resources), rt)
+            self._run = run
+            nb, resources = super().preprocess(nb, resources)
+        finally:
+            self._run = None
+            shutil.rmtree(run, ignore_errors=True)
+        for cell in nb.cells:
+            function = hook_function(cell)
+            if function is not None:
+                cell.outputs = _judged_outputs(cell, function)
+        return nb, resources
+
+    def create_kernel_manager(self) -> KernelManager:
+        """The kernel manager of nbgrader, set to the run's sandboxed kernelspec and ipc sockets."""
+        km: KernelManager = super().create_kernel_manager()
+        if self._run is None:
+            return km
+        km.kernel_spec_manager = KernelSpecManager(kernel_dirs=[str(self._run / "kernels")])
+        km.kernel_name = KERNEL_NAME
+        km.transport = "ipc"
+        km.connection_file = str(self._run / "sockets" / "kernel.json")
+        km.ip = str(self._run / "sockets" / "kernel")
+        return km
+
+    def _student_folder(self, resources: Mapping[str, Any]) -> Path:
+        """``submitted/<student>/`` under nbgrader, else the folder above the notebook's."""
+        info = resources.get("nbgrader", {})
+        if info.get("student") and info.get("assignment"):
+            coursedir = CourseDirectory(config=self.config)
+            folder = Path(coursedir.format_path(coursedir.submitted_directory,
+                                                info["student"], info["assignment"]))
+            if folder.is_dir():
+                return folder.parent
+        path = str(resources.get("metadata", {}).get("path") or ".")
+        return Path(path).resolve().parent
+
+
+def _judged_outputs(cell: NotebookNode, name: str) -> list[NotebookNode]:
+    """The verdicts and the points that replace an autograded cell's outputs."""
+    outputs: Sequence[Mapping[str, Any]] = cell.get("outputs", [])
+    points = float(cell["metadata"]["nbgrader"].get("points", 0.0))
+    text, score = judge_cell(name, list(outputs), points)
+    errors = [o for o in outputs if o.get("output_type") == "error"]
+    if errors:
+        text += f"\n  (the cell stopped: {str(errors[-1].get('ename', ''))[:100]})"
+    stream = {"output_type": "stream", "name": "stdout", "text": text + "\n"}
+    result = {"output_type": "execute_result", "execution_count": cell.get("execution_count"),
+              "metadata": {}, "data": {"text/plain": repr(score)}}
+    return [from_dict(stream), from_dict(result)]  # type: ignore[no-untyped-call]
