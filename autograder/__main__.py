@@ -1,8 +1,10 @@
 """Command line: ``python -m autograder {grade, build-fixtures, judge}``.
 
-``grade SUBMISSIONS --out OUT [--jobs N] [--force]``
+``grade SUBMISSIONS --out OUT [--jobs N] [--force] [--unsandboxed]``
     Grade a folder of submissions into ``OUT/grades.csv`` and
     ``OUT/feedback/``; re-running skips finished ones unless ``--force``.
+    Student code runs in bubblewrap; where that cannot run, ``grade``
+    refuses (exit 2) unless ``--unsandboxed`` (trusted code only).
 ``build-fixtures``
     Rebuild ``autograder/fixtures`` (known outputs) and
     ``labkit/checks/public_cases.*`` from labkit's reference implementations.
@@ -35,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--call-seconds", type=float, default=None, help="wall clock per call")
     g.add_argument("--notebook-seconds", type=float, default=None, help="wall clock per notebook")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--unsandboxed", action="store_true",
+                   help="run student code without bubblewrap: for trusted code only")
     b = sub.add_parser("build-fixtures", help="rebuild known outputs and public cases")
     b.add_argument("--out", type=Path, default=None, help="fixtures folder (default: the kit's)")
     b.add_argument("--public", type=Path, default=None, help="public cases file (default: "
@@ -50,21 +54,34 @@ def main(argv: list[str] | None = None) -> int:
         if not args.submissions.is_dir():
             print(f"error: {args.submissions} is not a folder", file=sys.stderr)
             return 2
-        from autograder.forkserver import start_fork_server
+        from autograder import sandbox
+        from autograder.errors import GraderError
 
-        # First, before numpy: the fork server's imports then overlap the grader's start-up.
-        start_fork_server(sys.executable, shared=args.jobs > 1)
+        if args.unsandboxed:
+            print("warning: --unsandboxed: student code runs without the sandbox and can read "
+                  "and change anything this user can; for trusted code only (every result "
+                  "records it)", file=sys.stderr)
+        else:
+            try:  # before numpy: a refusal costs nothing
+                sandbox.check()
+            except GraderError as err:
+                print(f"error: {err}", file=sys.stderr)
+                return 2
         from autograder.contract import load_contract
         from autograder.grader import grade_batch
         from autograder.pool import PoolError
         from autograder.supervisor import GradeConfig
 
-        over = {k: v for k, v in (("call_seconds", args.call_seconds),
-                                  ("notebook_seconds", args.notebook_seconds)) if v is not None}
-        cfg = GradeConfig.from_contract(load_contract(), **over)
+        over: dict[str, object] = {k: v for k, v in (
+            ("call_seconds", args.call_seconds), ("notebook_seconds", args.notebook_seconds))
+            if v is not None}
+        cfg = GradeConfig.from_contract(load_contract(), sandboxed=not args.unsandboxed, **over)
         try:
             csv_path = grade_batch(args.submissions, args.out, jobs=args.jobs, force=args.force,
                                    config=cfg, progress=not args.no_progress)
+        except GraderError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
         except (OSError, PoolError) as err:  # finished results are kept: a re-run resumes
             print(f"error: grading stopped: {err}", file=sys.stderr)
             return 1

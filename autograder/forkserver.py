@@ -1,25 +1,31 @@
-"""The grader's fork server client: one pre-imported process that forks the sandboxed workers.
+"""The supervisor's side of a student's sandbox: one fork server per student, in bubblewrap.
 
-Starting a worker from scratch costs over a second (numpy, every labkit
-module, numba's cached kernels); forking it from a process that imported
-all that once costs about 20 ms. The fork server itself
-(:func:`autograder.worker.zygote_main`) never runs student code and never
-sees known outputs; this module is its client side.
+Every student's notebooks run in a sandbox of their own
+(:func:`autograder.sandbox.bwrap_argv`), whose first process is a fork
+server (:func:`autograder.worker.zygote_main`): it imports numpy and the
+stripped labkit once and forks one worker per notebook (and per retry), so
+a worker starts in milliseconds. The supervisor talks to it over a Unix
+socket pair inherited through bwrap (no network inside), passing each
+worker's three pipes with ``SCM_RIGHTS``; pids are those of the sandbox's
+PID namespace, so killing a worker and asking for its exit status go
+through the fork server too.
 
-This module imports only the standard library (the wire format is imported
-where it is used), so that ``python -m autograder grade`` can launch the
-fork server first, before it imports numpy and the rest of the grader: the
-fork server's own imports (about 1 s) then overlap all of the grader's
-start-up. Launching sends nothing; :meth:`Zygote.begin` later sends the
-modules the batch's notebooks import (the server imports its fixed set
-before it reads them), and the first request waits for ``ready``.
+A process keeps one sandbox at a time (:func:`student_sandbox`): the one of
+the student whose units it is grading, replaced when the next unit is
+another student's. Closing it kills bwrap, and the PID namespace takes
+everything in it along, detached and double-forked processes too;
+``--die-with-parent`` does the same when the supervisor dies, even killed
+outright. With ``sandboxed=False`` (``grade --unsandboxed``, trusted code
+only) the fork server runs the same way without bwrap.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import tempfile
 import threading
@@ -27,31 +33,29 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STARTUP_SECONDS", "WorkerLost", "Zygote", "die_with_parent", "numba_cache_dir",
-           "start_fork_server", "use_fork_server", "worker_env", "zygote"]
+from autograder.errors import WorkerLost
 
-ROOT = Path(__file__).resolve().parents[1]
-STARTUP_SECONDS = 60.0  # default bound on a fork server's (or a worker's) start [s]
+__all__ = ["STARTUP_SECONDS", "SUBMISSION_DIR", "WorkerLost", "Zygote", "close_sandbox",
+           "die_with_parent", "student_sandbox"]
 
-
-class WorkerLost(Exception):
-    """The worker stopped answering: it hung, died, flooded output or sent junk."""
+STARTUP_SECONDS = 60.0  # default bound on a fork server's start [s]
+#: Where the student's submission folder is mounted (read-only) inside the sandbox.
+SUBMISSION_DIR = "/submission"
+_LAUNCH = "from autograder.worker import zygote_main; zygote_main({fd})"
 
 
 def die_with_parent(parent: int) -> bool:
     """Have the kernel SIGKILL this process when ``parent`` (its parent's pid) ends (Linux).
 
-    For the processes a grader leaves behind if it is killed outright
-    (SIGKILL, no clean-up): its pool processes, and through the fork server,
-    which ends with its client, the workers, whose student code might
-    otherwise sleep or spin forever. Exits at once if ``parent`` has already
-    gone. Call it after any change of uid, which clears the setting. Returns
-    False where the kernel offers no such setting.
+    For the grader's pool processes, so that a grader killed outright leaves
+    none behind (their sandboxes then end with them: ``--die-with-parent``).
+    Exits at once if ``parent`` has already gone. Returns False where the
+    kernel offers no such setting.
     """
     try:
-        import ctypes  # imported already by numpy in the workers; no student code has run yet
+        import ctypes
 
-        armed = ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0) == 0
+        armed = bool(ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0) == 0)
     except (OSError, AttributeError):  # 1 = PR_SET_PDEATHSIG
         armed = False
     if os.getppid() != parent:
@@ -59,137 +63,113 @@ def die_with_parent(parent: int) -> bool:
     return armed
 
 
-def numba_cache_dir() -> str:
-    """A numba cache private to the grader (0700), so no stale or foreign cache is loaded."""
-    path = Path(tempfile.gettempdir()) / f"labkit-autograder-numba-{os.geteuid()}"
-    path.mkdir(mode=0o700, exist_ok=True)
-    if path.is_symlink() or path.stat().st_uid != os.geteuid():
-        return tempfile.mkdtemp(prefix="labkit-autograder-numba-")
-    return str(path)
-
-
-def worker_env(home: str) -> dict[str, str]:
-    """The environment of the fork server and the workers (nothing of the grader's own)."""
-    return {"PATH": "/usr/bin:/bin", "HOME": home, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1",
-            "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
-            "MPLCONFIGDIR": home, "PYTHONHASHSEED": "0", "LANG": "C.UTF-8",
-            "NUMBA_CACHE_DIR": numba_cache_dir()}
-
-
 class Zygote:
-    """Client of a fork server (:func:`autograder.worker.zygote_main`): imports once, forks workers.
+    """Client of one sandbox's fork server.
 
-    :meth:`start` starts one without waiting for it (its first request waits
-    for ``ready``, so the caller can prepare inputs meanwhile); the owner
-    sends it what to import with :meth:`begin`, at once or later; with
-    ``shared=True`` it also listens on a socket in a private directory, so
-    the other supervisor processes of a batch :meth:`connect` to it instead of
-    importing everything once more. A client whose request fails is
-    ``broken`` and not used again (its stream may be out of step).
+    :meth:`start` launches it without waiting (the first request waits for
+    ``ready``, so the caller can prepare meanwhile). A client whose request
+    fails is ``broken`` and not used again (its stream may be out of step):
+    the sandbox is then closed and a new one started on the next request.
+
+    Parameters
+    ----------
+    sock : socket.socket
+        The supervisor's end of the control socket pair.
+    proc : subprocess.Popen
+        bwrap (or, unsandboxed, the fork server itself).
+    folder : str or None
+        The student's submission folder on the host (mounted at
+        :data:`SUBMISSION_DIR` inside).
     """
 
-    def __init__(self, sock: Any, proc: subprocess.Popen[bytes] | None = None,
-                 cwd: str | None = None, address: str | None = None,
-                 ready_by: float | None = None) -> None:
+    def __init__(self, sock: socket.socket, proc: subprocess.Popen[bytes], folder: str | None,
+                 sandboxed: bool, scratch: str, ready_by: float) -> None:
         self.sock = sock
         self.proc = proc
-        self.cwd = cwd
-        self.address = address
-        self.ready_by = ready_by
+        self.folder = folder
+        self.sandboxed = sandboxed
+        self.scratch = scratch
+        self.ready_by: float | None = ready_by
         self.broken = False
-        self.begun = proc is None  # a client that connected has nothing to send
         self.lock = threading.Lock()
 
     @classmethod
-    def start(cls, python: str, seconds: float, *, shared: bool = False,
-              preimport: list[str] | None = None) -> Zygote:
-        """Start a fork server; ``seconds`` bounds the wait for its ``ready``.
+    def start(cls, folder: str | None, *, sandboxed: bool = True,
+              seconds: float = STARTUP_SECONDS, preimport: list[str] | None = None) -> Zygote:
+        """Start a sandbox with a fork server; ``seconds`` bounds the wait for its ``ready``.
 
-        ``preimport``: as in :meth:`begin`, which is called now unless it is
-        None (the owner then calls it later; the first request calls it with
-        nothing if nobody did).
+        Raises
+        ------
+        SandboxUnavailable
+            If bwrap is missing (``sandboxed``) or the runtime cannot be built.
+        OSError
+            If the process cannot be started.
         """
-        import socket
+        from autograder import sandbox
 
-        cwd = tempfile.mkdtemp(prefix="labkit-zygote-")
-        os.chmod(cwd, 0o755)  # the workers' working directory (they may run as nobody)
-        sock, child = socket.socketpair()
-        fds = [child.fileno()]
-        listener, address = None, None
-        if shared:  # in a 0700 directory: only the grader's uid can connect
-            address = os.path.join(tempfile.mkdtemp(dir=cwd), "fork-server.sock")
-            listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            listener.bind(address)
-            listener.listen(64)
-            fds.append(listener.fileno())
-        code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
-                f"from autograder.worker import zygote_main; zygote_main(*{fds!r})")
+        rt = sandbox.runtime()
+        scratch = tempfile.mkdtemp(prefix="labkit-sandbox-")
+        mine, theirs = socket.socketpair()
+        command = sandbox.python_argv(rt, _LAUNCH.format(fd=theirs.fileno()))
+        if sandboxed:
+            env = sandbox.sandbox_env(rt)
+            binds: list[tuple[str, str]] = []
+            if folder is not None:
+                binds.append((folder, SUBMISSION_DIR))
+                env["LABKIT_STUDENT_DIR"] = SUBMISSION_DIR
+            argv = sandbox.bwrap_argv(rt, command, ro_binds=binds, env=env)
+        else:
+            env = sandbox.sandbox_env(rt, home=scratch, numba_cache=os.path.join(scratch, "numba"))
+            if folder is not None:
+                env["LABKIT_STUDENT_DIR"] = folder
+            argv = command
         try:
-            proc = subprocess.Popen(
-                [python, "-I", "-c", code], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL, pass_fds=fds, cwd=cwd, env=worker_env(cwd),
-                start_new_session=True)
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, pass_fds=[theirs.fileno()],
+                                    cwd=scratch, env=env, start_new_session=True)
         except OSError:
-            sock.close()
-            shutil.rmtree(cwd, ignore_errors=True)
+            mine.close()
+            shutil.rmtree(scratch, ignore_errors=True)
             raise
         finally:
-            child.close()
-            if listener is not None:
-                listener.close()
-        z = cls(sock, proc, cwd, address, time.monotonic() + seconds)
-        if preimport is not None:
-            try:
-                z.begin(preimport)
-            except OSError:
-                z.close()
-                raise
+            theirs.close()
+        z = cls(mine, proc, folder, sandboxed, scratch, time.monotonic() + seconds)
+        try:
+            z._send_start(preimport or [])
+        except OSError:
+            z.close()
+            raise
         return z
 
-    def begin(self, preimport: list[str]) -> None:
-        """Send the start message (once): modules to import before ``ready``.
+    def inside(self, path: str | Path) -> str:
+        """Where the host path ``path`` (in the submission folder) is seen by the workers."""
+        if not self.sandboxed or self.folder is None:
+            return str(path)
+        rel = os.path.relpath(os.path.realpath(path), os.path.realpath(self.folder))
+        if rel.startswith(".."):
+            return "/tmp"
+        return os.path.normpath(os.path.join(SUBMISSION_DIR, rel))
 
-        ``preimport``: allow-listed modules only (others are ignored), e.g.
-        what the batch's notebooks import, so that no worker waits for them
-        later. Raises OSError if the fork server is gone.
-        """
+    def _send_start(self, preimport: list[str]) -> None:
         from autograder.protocol import write_message
 
-        if not self.begun:
-            self.begun = True
-            write_message(self.sock.fileno(), {"op": "start", "preimport": list(preimport)})
-
-    @classmethod
-    def connect(cls, address: str) -> Zygote:
-        """A client of the shared fork server listening at ``address``."""
-        import socket
-
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        try:
-            sock.connect(address)
-        except OSError:
-            sock.close()
-            raise
-        return cls(sock, address=address)
+        write_message(self.sock.fileno(), {"op": "start", "preimport": list(preimport)})
 
     def _wait_ready(self) -> None:
         from autograder.protocol import read_message
 
-        self.begin([])
         if self.ready_by is not None:
             reply, _ = read_message(self.sock.fileno(), self.ready_by)
             self.ready_by = None
             if reply.get("ready") is not True:
-                raise WorkerLost("the fork server did not start")
+                raise WorkerLost("the sandbox's fork server did not start")
 
     def _ask(self, header: dict[str, Any], fds: list[int], seconds: float) -> dict[str, Any]:
-        import socket
-
         from autograder.protocol import read_message, write_message
 
         with self.lock:
             if self.broken:
-                raise WorkerLost("the fork server failed before")
+                raise WorkerLost("the sandbox's fork server failed before")
             try:
                 self._wait_ready()
                 socket.send_fds(self.sock, [b"F"], fds)
@@ -225,92 +205,78 @@ class Zygote:
             time.sleep(pause)
             pause = min(2 * pause, 0.01)
 
+    def kill(self, pid: int) -> None:
+        """SIGKILL a worker's process group (the whole sandbox if the fork server fails)."""
+        try:
+            self._ask({"op": "kill", "pid": pid}, [], 5.0)
+        except Exception:  # noqa: BLE001 - whatever failed, the sandbox goes
+            self.close()
+
     def alive(self) -> bool:
-        """The fork server can still be asked (its process runs, no request of ours failed)."""
-        return not self.broken and (self.proc is None or self.proc.poll() is None)
+        """The fork server can still be asked (its sandbox runs, no request of ours failed)."""
+        return not self.broken and self.proc.poll() is None
 
     def close(self) -> None:
-        """Stop the fork server if this client started it, else disconnect."""
-        if self.proc is not None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        """End the sandbox: bwrap is killed and its PID namespace with everything in it."""
+        self.broken = True
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        try:
             self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
         self.sock.close()
-        if self.cwd is not None:
-            shutil.rmtree(self.cwd, ignore_errors=True)
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
 
-_ZYGOTE: dict[str, Zygote | None] = {}
+_CURRENT: list[Zygote] = []
+atexit.register(lambda: close_sandbox())
 
 
-def _keep(python: str, z: Zygote | None) -> Zygote | None:
-    old = _ZYGOTE.get(python)
-    if old is not None and old is not z:
-        old.close()
-    _ZYGOTE[python] = z
-    if z is not None:
-        import atexit
-
-        atexit.register(z.close)
-    return z
+def close_sandbox() -> None:
+    """End this process's current sandbox, if any."""
+    while _CURRENT:
+        _CURRENT.pop().close()
 
 
-def zygote(python: str, seconds: float) -> Zygote | None:
-    """Return this process's fork server for ``python`` (started on first use), or None.
+def student_sandbox(folder: str | None, *, sandboxed: bool = True,
+                    seconds: float = STARTUP_SECONDS, preimport: list[str] | None = None,
+                    wait: bool = True) -> Zygote:
+    """Return this process's sandbox for the student whose submission folder is ``folder``.
 
-    ``seconds`` bounds the wait for a new one's ``ready``; None if it cannot run.
+    The current one is kept while it is that student's and alive; otherwise
+    it is closed and a new one started (``wait``: and waited for, up to
+    ``seconds``). ``preimport``: modules the fork server imports before
+    ``ready``.
+
+    Raises
+    ------
+    WorkerLost
+        If the new sandbox does not start.
+    SandboxUnavailable
+        If bubblewrap cannot run (``sandboxed``).
     """
     from autograder.protocol import ProtocolError, Timeout
 
-    z = _ZYGOTE.get(python)
-    if z is not None and z.alive():
-        return z
-    if python in _ZYGOTE and z is None:
-        return None  # failed before: do not retry for every notebook
+    if _CURRENT:
+        z = _CURRENT[0]
+        if z.folder == folder and z.sandboxed == sandboxed and z.alive():
+            return z
+        close_sandbox()
     try:
-        z = Zygote.start(python, seconds)
-    except OSError:
-        return _keep(python, None)
-    try:
-        with z.lock:
-            z._wait_ready()
-    except (WorkerLost, OSError, Timeout, ProtocolError):
-        z.close()
-        z = None
-    return _keep(python, z)
-
-
-def start_fork_server(python: str, seconds: float = STARTUP_SECONDS, *, shared: bool = False,
-                      preimport: list[str] | None = None) -> Zygote | None:
-    """Start this process's fork server now, without waiting for it (None if it cannot start).
-
-    Meant for the start of a batch: the fork server imports and warms up
-    while the caller prepares inputs (:func:`autograder.supervisor.prepare`);
-    ``shared=True`` lets the batch's other supervisor processes
-    :func:`use_fork_server` it; ``preimport`` as in :meth:`Zygote.start`. A
-    running one (shareable, if ``shared``) is kept, and ``preimport`` sent to
-    it if it was started without.
-    """
-    z = _ZYGOTE.get(python)
-    if z is not None and z.alive() and (z.address is not None or not shared):
-        if preimport is not None:
-            try:
-                z.begin(preimport)
-            except OSError:
-                z.broken = True
-        return z
-    try:
-        z = Zygote.start(python, seconds, shared=shared, preimport=preimport)
-    except OSError:
-        return None
-    return _keep(python, z)
-
-
-def use_fork_server(python: str, address: str) -> None:
-    """Make the shared fork server at ``address`` this process's (a private one if it fails)."""
-    try:
-        _keep(python, Zygote.connect(address))
-    except OSError:
-        pass
+        z = Zygote.start(folder, sandboxed=sandboxed, seconds=seconds, preimport=preimport)
+    except OSError as err:
+        msg = f"the sandbox could not be started ({err})"
+        raise WorkerLost(msg) from err
+    _CURRENT.append(z)
+    if wait:
+        try:
+            with z.lock:
+                z._wait_ready()
+        except (OSError, Timeout, ProtocolError) as err:
+            close_sandbox()
+            msg = f"the sandbox did not start within {seconds:g} s ({err})"
+            raise WorkerLost(msg) from err
+    return z

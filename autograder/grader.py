@@ -16,12 +16,15 @@ are rebuilt from all results, also atomically.
 
 Units are graded by supervisors (:mod:`autograder.supervisor`): this process
 and, with ``jobs > 1``, a pool of ``jobs - 1`` more, which take units from
-the front while this one takes them from the back (:mod:`autograder.pool`). Before the first unit,
-this process starts the fork server the workers are forked from (one for the
-whole batch: the pool's supervisors connect to it; ``python -m autograder
-grade`` launches it even earlier, before importing this module) and, while
-it imports and warms up, builds the inputs of the checks (the pool's
-supervisors adopt them); so that start-up is paid once, beside other work.
+the front while this one takes them from the back (:mod:`autograder.pool`).
+Units are ordered by student, so a supervisor keeps the sandbox of the
+student it is grading (:func:`autograder.forkserver.student_sandbox`) for
+that student's consecutive units, and ends it when the next unit is another
+student's. Before the first unit, this process checks that bubblewrap runs
+(:func:`autograder.sandbox.check`; ``--unsandboxed`` skips the sandbox, for
+trusted code only, and every result records it), builds the sandbox's
+runtime once, starts its first student's sandbox and, while that imports,
+builds the inputs of the checks (the pool's supervisors adopt them).
 """
 
 from __future__ import annotations
@@ -38,7 +41,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from autograder import sandbox
 from autograder.contract import Contract, load_contract
+from autograder.errors import GraderError
+from autograder.feedback import render_feedback
 from autograder.notebook import NotebookFormatError, detect_notebook, read_notebook
 from autograder.pool import run_pool
 from autograder.scoring import FunctionResult, failed
@@ -50,11 +56,15 @@ _FIXTURES_CACHE: dict[str, Any] = {}
 
 @dataclass(frozen=True)
 class Unit:
-    """One student's one assignment; ``path`` is None when it was not submitted."""
+    """One student's one assignment; ``path`` is None when it was not submitted.
+
+    ``folder`` is the student's submission folder (mounted in their sandbox).
+    """
 
     student: str
     notebook: str
     path: str | None
+    folder: str | None = None
 
 
 def _atomic_text(path: Path, text: str) -> None:
@@ -108,7 +118,8 @@ def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list
             else:
                 found[nb] = path
         for nb in contract.notebooks:
-            units.append(Unit(sdir.name, nb, str(found[nb]) if nb in found else None))
+            units.append(Unit(sdir.name, nb, str(found[nb]) if nb in found else None,
+                              str(sdir)))
     return units, notes
 
 
@@ -138,12 +149,14 @@ def _zero_all(contract: Contract, notebook: str, reason: str) -> list[FunctionRe
 def _fixtures() -> dict[tuple[str, str], Any]:
     if "data" not in _FIXTURES_CACHE:
         from autograder.fixtures import load_fixtures
-        from autograder.supervisor import protect_fixtures
 
-        protect_fixtures()
         _FIXTURES_CACHE["data"] = load_fixtures()
     data: dict[tuple[str, str], Any] = _FIXTURES_CACHE["data"]
     return data
+
+
+#: The note every result of an ``--unsandboxed`` run carries.
+UNSANDBOXED_NOTE = "graded without the sandbox (--unsandboxed: for trusted code only)"
 
 
 def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str) -> dict[str, Any]:
@@ -151,11 +164,11 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
     from autograder.supervisor import GradeConfig, grade_code
 
     contract = load_contract()
-    config = GradeConfig(**{**config_dict,
-                            "allow_reference": frozenset(config_dict["allow_reference"])})
+    config = GradeConfig(**config_dict)
     start = time.monotonic()
     notes: list[str] = []
     output = ""
+    internal: list[str] = []
     if unit.path is None:
         functions = _zero_all(contract, unit.notebook, f"{unit.notebook} was not submitted")
     else:
@@ -165,17 +178,25 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
             functions = _zero_all(contract, unit.notebook, f"{err}: 0 points")
         else:
             try:
-                functions, notes, output = grade_code(code, unit.notebook, config, _fixtures())
+                graded = grade_code(code, unit.notebook, config, _fixtures(),
+                                    folder=unit.folder, path=unit.path)
             except Exception as err:  # a bug of the grader must not stop the batch
-                reason = f"internal error of the grader: {type(err).__name__}: {err}"
+                internal = [f"{type(err).__name__}: {err}"]
+                reason = "the grader failed on this notebook (not your fault; it will be regraded)"
                 functions, notes = _zero_all(contract, unit.notebook, reason), [reason]
+            else:
+                functions, notes, output = graded.functions, graded.notes, graded.output
+                internal = graded.internal_errors
+    if not config.sandboxed:
+        notes = [*notes, UNSANDBOXED_NOTE]
     result = {
         "student": unit.student, "notebook": unit.notebook, "path": unit.path,
         "sha256": _sha256(unit.path), "fixtures": version,
         "points": sum(f.points for f in functions),
         "max_points": sum(f.max_points for f in functions),
         "functions": [f.to_dict() for f in functions], "notes": notes, "output": output,
-        "internal_error": any(n.startswith("internal error of the grader") for n in notes),
+        "internal_error": bool(internal), "internal_errors": internal,
+        "sandboxed": config.sandboxed,
         "seconds": round(time.monotonic() - start, 3),
     }
     _atomic_text(result_path(out, unit), json.dumps(result, indent=1) + "\n")
@@ -183,14 +204,15 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
             "max_points": result["max_points"], "seconds": result["seconds"]}
 
 
-def _is_done(out: Path, unit: Unit, version: str) -> bool:
+def _is_done(out: Path, unit: Unit, version: str, sandboxed: bool) -> bool:
     path = result_path(out, unit)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
     return (data.get("fixtures") == version and data.get("sha256") == _sha256(unit.path)
-            and not data.get("internal_error"))
+            and data.get("internal_error") is False
+            and data.get("sandboxed") in (True, sandboxed))
 
 
 # --------------------------------------------------------------------------- reports
@@ -204,24 +226,6 @@ def _load_results(out: Path, units: Iterable[Unit]) -> list[dict[str, Any]]:
         except (OSError, ValueError):
             continue
     return results
-
-
-def _feedback(student: str, results: list[dict[str, Any]], notes: list[str]) -> str:
-    total = sum(r["points"] for r in results)
-    top = sum(r["max_points"] for r in results)
-    lines = [f"# Feedback for {student}", "", f"Total: **{total:g} / {top:g}** points", ""]
-    lines += [f"- {n}" for n in notes]
-    for r in results:
-        lines += ["", f"## {r['notebook']}: {r['points']:g} / {r['max_points']:g}", ""]
-        lines += [f"- note: {n}" for n in r.get("notes", [])]
-        for f in r["functions"]:
-            fr = FunctionResult.from_dict(f)
-            mark = "full marks" if fr.points >= fr.max_points else "points lost"
-            lines.append(f"- **{fr.name}**: {fr.points:g} / {fr.max_points:g} ({mark})")
-            lines += [f"  - {n}" for n in fr.notes]
-            lines += [f"  - {c.message} (-{c.max_points - c.points:g})"
-                      for c in fr.checks if not c.passed and c.message]
-    return "\n".join(lines) + "\n"
 
 
 def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> Path:
@@ -239,7 +243,7 @@ def write_reports(out: Path, units: list[Unit], notes: dict[str, list[str]]) -> 
     for student in sorted({u.student for u in units}):
         mine = [r for r in results if r["student"] == student]
         _atomic_text(out / "feedback" / f"{student}.md",
-                     _feedback(student, mine, notes.get(student, [])))
+                     render_feedback(student, mine, notes.get(student, [])))
     return csv_path
 
 
@@ -261,20 +265,22 @@ def _imports(todo: list[Unit]) -> list[str]:
     return sorted(out)
 
 
-def _launch(config: Any, todo: list[Unit], *, shared: bool) -> str | None:
-    """Start the fork server (or tell the one already started what the notebooks import).
+def _launch(config: Any, todo: list[Unit]) -> None:
+    """Start the sandbox of this process's first student (without waiting for it).
 
-    The fork server imports what the notebooks import right away, not when a
-    worker asks. Returns the address the pool's supervisors connect to (if
-    ``shared``).
+    Its fork server imports what the batch's notebooks import while this
+    process builds the inputs of the checks.
     """
-    from autograder.forkserver import start_fork_server
+    from autograder.forkserver import student_sandbox
 
-    if not config.fork_server or all(u.path is None for u in todo):
-        return None
-    server = start_fork_server(config.python, config.startup_seconds, shared=shared,
-                               preimport=_imports(todo))
-    return server.address if server is not None else None
+    mine = [u for u in todo if u.path is not None]
+    if not mine:
+        return
+    try:
+        student_sandbox(mine[0].folder, sandboxed=config.sandboxed,
+                        seconds=config.startup_seconds, preimport=_imports(todo), wait=False)
+    except GraderError:  # noqa: S110 - the unit reports it when it is graded
+        pass
 
 
 def _inputs(todo: list[Unit]) -> dict[Any, Any]:
@@ -288,8 +294,7 @@ def _inputs(todo: list[Unit]) -> dict[Any, Any]:
 
 
 def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = False,
-                config: Any = None, progress: bool = True,
-                allow_by_student: dict[str, frozenset[str]] | None = None) -> Path:
+                config: Any = None, progress: bool = True) -> Path:
     """Grade every submission under ``submissions`` into ``out``; returns the CSV path.
 
     Parameters
@@ -303,25 +308,25 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
         Limits (default: the contract's).
     progress : bool
         Show a tqdm progress bar (on stderr).
-    allow_by_student : dict, optional
-        Per-student ``allow_reference`` (the zoo fills each entry's other
-        functions with the reference); overrides ``config.allow_reference``.
+
+    Raises
+    ------
+    SandboxUnavailable
+        If ``config.sandboxed`` and bubblewrap cannot run here (nothing is graded).
     """
     from autograder.fixtures import fixtures_version
+    from autograder.forkserver import close_sandbox
     from autograder.supervisor import GradeConfig
 
     contract = load_contract()
     cfg = config or GradeConfig.from_contract(contract)
+    if cfg.sandboxed:
+        sandbox.check()
+    sandbox.runtime()  # built once, before the pool's processes need it
     units, notes = discover(submissions, contract)
     version = fixtures_version()
-    todo = [u for u in units if force or not _is_done(out, u, version)]
+    todo = [u for u in units if force or not _is_done(out, u, version, cfg.sandboxed)]
     cfg_dict = asdict(cfg)
-    cfg_dict["allow_reference"] = sorted(cfg.allow_reference)
-    per_student = {k: {**cfg_dict, "allow_reference": sorted(v)}
-                   for k, v in (allow_by_student or {}).items()}
-
-    def config_of(unit: Unit) -> dict[str, Any]:
-        return per_student.get(unit.student, cfg_dict)
 
     bar = None
     if progress:
@@ -335,16 +340,18 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
             bar.set_postfix_str(f"{summary['student']}/{summary['notebook']}")
             bar.update(1)
 
-    if jobs <= 1:
-        _launch(cfg, todo, shared=False)
-        _inputs(todo)
-        for unit in todo:
-            done(grade_unit(unit, out, config_of(unit), version))
-    elif todo:
-        address = _launch(cfg, todo, shared=True)
-        run_pool([(u, out, config_of(u), version) for u in todo], grade_unit, jobs, done,
-                 python=cfg.python, address=address, inputs=lambda: _inputs(todo),
-                 wait_inputs=cfg.startup_seconds)
+    try:
+        if jobs <= 1:
+            _launch(cfg, todo)
+            _inputs(todo)
+            for unit in todo:
+                done(grade_unit(unit, out, cfg_dict, version))
+        elif todo:
+            _launch(cfg, todo[::-1])  # this process grades from the back
+            run_pool([(u, out, cfg_dict, version) for u in todo], grade_unit, jobs, done,
+                     inputs=lambda: _inputs(todo), wait_inputs=cfg.startup_seconds)
+    finally:
+        close_sandbox()
     if bar is not None:
         bar.close()
     return write_reports(out, units, notes)

@@ -7,10 +7,13 @@ ahead, so no supervisor waits for another to queue work, and they finish
 within one unit of each other. A pool process sends each result on a queue;
 this process reports them (the progress bar) between its own units.
 
-Start-up overlaps: the pool processes are started (``spawn``) first; they
-connect to the batch's fork server and then wait for the inputs of the
-checks, which this process builds meanwhile and sends them (a pool process
-that gets none builds its own, as each check needs them).
+Start-up overlaps: the pool processes are started (``spawn``) first and
+wait for the inputs of the checks, which this process builds meanwhile and
+sends them (a pool process that gets none builds its own, as each check
+needs them). Each supervisor keeps the sandbox of the student it grades
+(:func:`autograder.forkserver.student_sandbox`); since units are ordered by
+student and claimed one at a time from either end, consecutive claims of a
+supervisor are mostly the same student's.
 
 A pool process that dies loses only the unit it was grading (claimed, no
 result): this process goes on claiming from the back past the point where
@@ -54,18 +57,16 @@ def _claim(claims: Any, *, front: bool) -> int | None:
 
 
 def _pool_main(tasks: Sequence[tuple[Any, ...]], grade: Grade, claims: Any, results: Any,
-               inputs: Any, python: str, address: str | None, wait_inputs: float,
-               parent: int) -> None:
-    """A pool process: use the batch's fork server and inputs, grade from the front, exit fast.
+               inputs: Any, wait_inputs: float, parent: int) -> None:
+    """A pool process: adopt the batch's inputs, grade from the front, exit fast.
 
-    It ends with the grader (``parent``), even one killed outright.
+    It ends with the grader (``parent``), even one killed outright, and its
+    sandbox with it (bwrap's ``--die-with-parent``).
     """
     from autograder import supervisor
-    from autograder.forkserver import die_with_parent, use_fork_server
+    from autograder.forkserver import close_sandbox, die_with_parent
 
     die_with_parent(parent)
-    if address is not None:
-        use_fork_server(python, address)
     try:
         supervisor.adopt(inputs.get(timeout=wait_inputs))
     except Exception:  # noqa: BLE001, S110 - none came: each check builds its own inputs
@@ -75,14 +76,15 @@ def _pool_main(tasks: Sequence[tuple[Any, ...]], grade: Grade, claims: Any, resu
             results.put((i, grade(*tasks[i]), None))
         except Exception:  # noqa: BLE001 - raised in the grader's process, with the unit
             results.put((i, None, traceback.format_exc(limit=8)))
+    close_sandbox()
     results.close()
     results.join_thread()  # every result is in the pipe
-    os._exit(0)  # skip tearing down the heap (~0.2 s); the fork server client closes with us
+    os._exit(0)  # skip tearing down the heap (~0.2 s)
 
 
 def _round(tasks: Sequence[tuple[Any, ...]], grade: Grade, processes: int,
-           on_done: Callable[[dict[str, Any]], None], python: str, address: str | None,
-           inputs: Callable[[], dict[Any, Any]], wait_inputs: float) -> list[int]:
+           on_done: Callable[[dict[str, Any]], None], inputs: Callable[[], dict[Any, Any]],
+           wait_inputs: float) -> list[int]:
     """Grade ``tasks`` with one pool of ``processes`` and this process; the indices lost."""
     ctx = multiprocessing.get_context("spawn")
     claims = ctx.Array("q", [0, len(tasks)])
@@ -90,8 +92,8 @@ def _round(tasks: Sequence[tuple[Any, ...]], grade: Grade, processes: int,
     procs = []
     for _ in range(processes):
         proc = ctx.Process(target=_pool_main, daemon=True,
-                           args=(tasks, grade, claims, results, inputs_queue, python, address,
-                                 wait_inputs, os.getpid()))
+                           args=(tasks, grade, claims, results, inputs_queue, wait_inputs,
+                                 os.getpid()))
         try:
             proc.start()
         except OSError:
@@ -132,7 +134,7 @@ def _round(tasks: Sequence[tuple[Any, ...]], grade: Grade, processes: int,
 
 
 def run_pool(tasks: Sequence[tuple[Any, ...]], grade: Grade, jobs: int,
-             on_done: Callable[[dict[str, Any]], None], *, python: str, address: str | None,
+             on_done: Callable[[dict[str, Any]], None], *,
              inputs: Callable[[], dict[Any, Any]], wait_inputs: float = 60.0) -> None:
     """Call ``grade(*task)`` for every task with ``jobs`` supervisors; ``on_done`` each result.
 
@@ -147,10 +149,6 @@ def run_pool(tasks: Sequence[tuple[Any, ...]], grade: Grade, jobs: int,
         Supervisors in all, >= 2: ``jobs - 1`` pool processes and this one.
     on_done : callable
         Called in this process with each summary, in the order they finish.
-    python : str
-        Interpreter of the batch's fork server (the key of its client).
-    address : str or None
-        The shared fork server's socket (None: each pool process starts its own).
     inputs : callable
         Builds the inputs of the checks (called once, while the pool starts).
     wait_inputs : float
@@ -172,8 +170,7 @@ def run_pool(tasks: Sequence[tuple[Any, ...]], grade: Grade, jobs: int,
     for _ in range(_ROUNDS):
         if not left:
             return
-        lost = _round([tasks[i] for i in left], grade, jobs - 1, on_done, python, address,
-                      once, wait_inputs)
+        lost = _round([tasks[i] for i in left], grade, jobs - 1, on_done, once, wait_inputs)
         left = [left[k] for k in lost]
     for i in left:  # the pool keeps dying on these: grade them here
         on_done(grade(*tasks[i]))

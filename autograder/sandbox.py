@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import os
 import platform
 import shutil
@@ -181,30 +180,20 @@ def _fingerprint() -> str:
     files += [REPO / "autograder" / "contract.json", Path(__file__)]
     files += [AUTOGRADER_DIR / f for f in RUNNER_FILES]
     for path in files:
-        h.update(str(path.relative_to(REPO)).encode())
+        h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:20]
 
 
 def _build_stripped(dest: Path) -> None:
-    from labkit import bundle
+    from labkit.bundle import build_stripped_labkit
+    from labkit.errors import BundleError
 
-    build = getattr(bundle, "build_stripped_labkit", None)
-    if build is not None:
-        build(dest)
-        return
-    # Until labkit.bundle.build_stripped_labkit lands: the bundle's own copy-and-strip.
-    graded = bundle.graded_functions()
-    pkg = dest / "labkit"
-    bundle._copy_tree(REPO / "labkit", pkg)  # noqa: SLF001 - temporary, see above
-    bundle._strip_package(pkg, graded)  # noqa: SLF001
-    functions = {n: nb for names in graded.values() for n, nb in names.items()}
-    (pkg / "stripped.json").write_text(json.dumps({"functions": functions}, indent=1) + "\n",
-                                       encoding="utf-8")
-    problems = bundle.verify_bundle(dest, graded)
-    if problems:
-        msg = f"the stripped labkit in {dest} is not fit to grade with: {problems[0]}"
-        raise SandboxUnavailable(msg)
+    try:
+        build_stripped_labkit(dest, repo=REPO)
+    except BundleError as err:
+        msg = f"the stripped labkit for the sandbox cannot be built: {err}"
+        raise SandboxUnavailable(msg) from err
 
 
 _WARMUP = """
@@ -280,7 +269,7 @@ def _warm_numba(rt: Runtime, work: Path) -> None:
     # final paths while compiling: a sandbox binds them there (trusted code: the stripped
     # labkit is the instructor's), the cache writable.
     bwrap = bwrap_path()
-    env = {**sandbox_env(rt), "NUMBA_CACHE_DIR": rt.numba_cache}
+    env = {**sandbox_env(rt, numba_cache=rt.numba_cache), "LABKIT_NUMBA_SEED": ""}
     binds = [(str(work / "lib"), rt.labkit_root), (str(work / "runner"), rt.runner)]
     rw = [(str(work / "numba"), rt.numba_cache)]
     cmd = python_argv(rt, _WARMUP)
@@ -298,26 +287,33 @@ def _warm_numba(rt: Runtime, work: Path) -> None:
 # --------------------------------------------------------------------------- commands
 
 
-def sandbox_env(rt: Runtime, home: str = "/tmp") -> dict[str, str]:
-    """The environment inside (nothing of the grader's own): one thread each, Agg, numba cache."""
+def sandbox_env(rt: Runtime, home: str = "/tmp",
+                numba_cache: str = NUMBA_CACHE_INSIDE) -> dict[str, str]:
+    """The environment inside (nothing of the grader's own): one thread each, Agg, numba cache.
+
+    ``numba_cache``: the writable directory numba uses, seeded from
+    :attr:`Runtime.numba_cache` when Python starts (:func:`python_argv`).
+    """
     return {"PATH": "/usr/bin:/bin", "HOME": home, "MPLBACKEND": "Agg",
             "MPLCONFIGDIR": os.path.join(home, ".matplotlib"), "OMP_NUM_THREADS": "1",
             "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
             "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1", "LANG": "C.UTF-8",
-            "NUMBA_CACHE_DIR": NUMBA_CACHE_INSIDE}
+            "NUMBA_CACHE_DIR": numba_cache, "LABKIT_NUMBA_SEED": rt.numba_cache}
 
 
 def python_argv(rt: Runtime, code: str, *args: str) -> list[str]:
     """``python -I -S -c ...`` running ``code`` with :meth:`Runtime.sys_path`.
 
-    ``args`` become ``sys.argv[1:]``. The boot code first copies numba's cache
-    to :data:`NUMBA_CACHE_INSIDE` when the environment points numba there.
+    ``args`` become ``sys.argv[1:]``. The boot code first copies numba's
+    cache from ``$LABKIT_NUMBA_SEED`` (read-only) to ``$NUMBA_CACHE_DIR``
+    (writable) when both are set, as :func:`sandbox_env` does.
     """
-    copy = f"shutil.copytree({rt.numba_cache!r}, {NUMBA_CACHE_INSIDE!r}, dirs_exist_ok=True)"
     boot = (f"import sys; sys.path[:] = {rt.sys_path()!r}\n"
-            f"import os, shutil\n"
-            f"if os.environ.get('NUMBA_CACHE_DIR') == {NUMBA_CACHE_INSIDE!r}:\n"
-            f"    {copy}\n")
+            "import os\n"
+            "if os.environ.get('LABKIT_NUMBA_SEED') and os.environ.get('NUMBA_CACHE_DIR'):\n"
+            "    import shutil\n"
+            "    shutil.copytree(os.environ['LABKIT_NUMBA_SEED'], os.environ['NUMBA_CACHE_DIR'],"
+            " dirs_exist_ok=True)\n")
     return [rt.python, "-I", "-S", "-B", "-c", boot + code, *args]
 
 

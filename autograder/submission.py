@@ -2,39 +2,63 @@ r"""Building submission notebooks from source strings (tests, the bug zoo, hosti
 
 A zoo entry is a dict ``{function_name: cell_source}``; :func:`write_submission`
 turns it into a student folder with one notebook per assignment, filling every
-other graded function with a stub or with labkit's reference, and returns the
-names filled from the reference (pass them as ``GradeConfig.allow_reference``
-so that only the entry's own functions are judged on their merits)::
+other graded function with the instructor's solution cell for it (from
+``solutions/NN/NN.ipynb``: trusted code in the submission, run in the same
+sandbox as the entry's own) or with the student's untouched stub::
 
-    allowed = write_submission(tmp / "subs", "degrees_bug",
-                               {"se2_exp": "def se2_exp(xi):\\n    ..."})
-    grade_batch(tmp / "subs", tmp / "out",
-                config=GradeConfig(allow_reference=allowed))
+    write_submission(tmp / "subs", "degrees_bug", {"se2_exp": "def se2_exp(xi):\\n    ..."})
+    grade_batch(tmp / "subs", tmp / "out")
+
+Notebook ``05_mcl``'s ``mcl_step`` calls functions of notebooks 1, 2 and 4:
+its notebook holds, in helper solution cells, the entry's own versions of
+them or the instructor's.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import json
 from pathlib import Path
 from typing import Any, Literal
 
 from autograder.contract import load_contract
 
-__all__ = ["SETUP", "make_notebook", "reference_cell", "stub_cell", "write_submission"]
+__all__ = ["SETUP", "make_notebook", "solution_cell", "stub_cell", "write_submission"]
 
 SETUP = "import numpy as np\nfrom labkit.checks import check, todo\n"
+SOLUTIONS = Path(__file__).resolve().parents[1] / "solutions"
 
-# Graded functions that mcl_step calls; notebook 05 defines them in its own cells.
-MCL_HELPERS = ("sample_motion_model_velocity", "scan_log_likelihood", "normalize_log_weights",
-               "resample")
+# The notebooks whose functions 05_mcl's mcl_step calls; notebook 05 defines them itself.
+MCL_SOURCES = ("01_motion", "02_beam_model", "04_resampling")
 
-Fill = Literal["reference", "stub"]
+Fill = Literal["solution", "stub"]
 
 
-def reference_cell(name: str) -> str:
-    """A solution cell that takes labkit's reference (allowed only when configured)."""
-    module = load_contract().function(name).reference
-    return f"from {module} import {name}\n"
+@functools.cache
+def _solution_cells(notebook: str) -> tuple[str, dict[str, str]]:
+    """The imports of a solution notebook's setup cell, and its solution cells by grade_id."""
+    data = json.loads((SOLUTIONS / notebook / f"{notebook}.ipynb").read_text(encoding="utf-8"))
+    imports: list[str] = []
+    cells: dict[str, str] = {}
+    for cell in data["cells"]:
+        meta = cell.get("metadata", {}).get("nbgrader", {})
+        src = cell.get("source", "")
+        src = "".join(src) if isinstance(src, list) else str(src)
+        if meta.get("grade_id") == "setup":
+            tree = ast.parse(src)
+            imports += [ast.get_source_segment(src, n) or "" for n in tree.body
+                        if isinstance(n, ast.Import | ast.ImportFrom)]
+        elif meta.get("solution") and cell.get("cell_type") == "code":
+            cells[str(meta.get("grade_id"))] = src
+    return "\n".join(imports) + "\n", cells
+
+
+def solution_cell(name: str) -> str:
+    """The instructor's solution cell of graded function ``name``, with its notebook's imports."""
+    notebook = load_contract().function(name).notebook
+    imports, cells = _solution_cells(notebook)
+    return f"{imports}\n{cells[name]}\n"
 
 
 def stub_cell(name: str) -> str:
@@ -78,7 +102,7 @@ def make_notebook(notebook: str, sources: dict[str, str], setup: str = SETUP,
 
 
 def write_submission(root: Path, student: str, sources: dict[str, str] | None = None,
-                     fill: Fill = "reference", notebooks: tuple[str, ...] | None = None,
+                     fill: Fill = "solution", notebooks: tuple[str, ...] | None = None,
                      setup: str = SETUP) -> frozenset[str]:
     """Write ``root/student/<notebook>.ipynb`` for every assignment.
 
@@ -86,19 +110,19 @@ def write_submission(root: Path, student: str, sources: dict[str, str] | None = 
     ----------
     sources : dict
         ``{function: cell source}``; every other graded function is filled.
-    fill : {"reference", "stub"}
-        What the other functions get.
+    fill : {"solution", "stub"}
+        What the other functions get: the instructor's solution cell, or the stub.
     notebooks : tuple of str, optional
         Only these assignments (default: all five).
 
     Returns
     -------
     frozenset of str
-        Graded names filled from labkit's reference (to allow while grading).
+        Graded names filled with the instructor's solution.
     """
     contract = load_contract()
     given = dict(sources or {})
-    allowed: set[str] = set()
+    filled: set[str] = set()
     folder = root / student
     folder.mkdir(parents=True, exist_ok=True)
     for nb in notebooks or contract.notebooks:
@@ -106,18 +130,17 @@ def write_submission(root: Path, student: str, sources: dict[str, str] | None = 
         for f in contract.of_notebook(nb):
             if f.name in given:
                 cells[f.name] = given[f.name]
-            elif fill == "reference":
-                cells[f.name] = reference_cell(f.name)
-                allowed.add(f.name)
+            elif fill == "solution":
+                cells[f.name] = solution_cell(f.name)
+                filled.add(f.name)
             else:
                 cells[f.name] = stub_cell(f.name)
         helpers = None
         if nb == "05_mcl":
             helpers = {}
-            for h in MCL_HELPERS:
-                helpers[f"helper_{h}"] = given.get(h, reference_cell(h))
-                if h not in given:
-                    allowed.add(h)
+            for source_nb in MCL_SOURCES:
+                for f in contract.of_notebook(source_nb):
+                    helpers[f"helper_{f.name}"] = given.get(f.name) or solution_cell(f.name)
         text = json.dumps(make_notebook(nb, cells, setup, helpers), indent=1)
         (folder / f"{nb}.ipynb").write_text(text, encoding="utf-8")
-    return frozenset(allowed)
+    return frozenset(filled)

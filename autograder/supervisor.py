@@ -1,16 +1,19 @@
-"""Grading one submission notebook: drive a sandboxed worker, judge what it returns.
+"""Grading one submission notebook: drive a worker in the student's sandbox, judge its outputs.
 
-The supervisor holds the known outputs and never runs student code. It
-starts a worker (:mod:`autograder.worker`), has it run the notebook's setup
-and solution cells one at a time, then sends it the inputs of every check
-of every graded function and judges the arrays that come back
+The supervisor holds the known outputs and never runs student code. It has
+the student's sandbox (:func:`autograder.forkserver.student_sandbox`: bwrap,
+the stripped labkit, the submission folder read-only) fork a worker
+(:mod:`autograder.worker`), has it run the notebook's setup and solution
+cells one at a time, then sends it the inputs of every check of every
+graded function and judges the arrays that come back
 (:func:`autograder.scoring.score_check`).
 
 Failure handling (a worker that hangs, dies, floods or lies costs the
 submission points, never the batch):
 
 * every request has a deadline; a worker that misses it is killed
-  (SIGKILL to its process group) and the request fails with the reason;
+  (SIGKILL to its process group, by the sandbox's fork server; the whole
+  sandbox if that does not answer) and the request fails with the reason;
 * a worker that exits or crashes (``os._exit``, a signal, the memory limit)
   fails the request it was serving, with its exit status;
 * output on stdout/stderr beyond ``output_bytes`` kills the worker ("flooded");
@@ -25,23 +28,19 @@ from __future__ import annotations
 import json
 import os
 import select
-import shutil
 import signal
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from numpy.typing import NDArray
 
 from autograder.cases import CaseImpl, load_all
 from autograder.contract import Contract, FunctionSpec, load_contract
-from autograder.forkserver import STARTUP_SECONDS, WorkerLost, worker_env, zygote
-from autograder.notebook import Cell, NotebookCode, reference_imports
+from autograder.errors import WorkerLost
+from autograder.forkserver import STARTUP_SECONDS, Zygote, student_sandbox
+from autograder.notebook import Cell, NotebookCode
 from autograder.protocol import Closed, ProtocolError, Timeout, read_message
 from autograder.scoring import (
     CallFailed,
@@ -53,14 +52,8 @@ from autograder.scoring import (
 )
 from labkit.checks.spec import encode
 
-__all__ = ["GradeConfig", "WorkerLost", "adopt", "grade_code", "notebook_imports", "prepare"]
-
-ROOT = Path(__file__).resolve().parents[1]
-AUTOGRADER_DIR = Path(__file__).resolve().parent
-_LAUNCH = (
-    "import sys; sys.path.insert(0, {root!r}); "
-    "from autograder.worker import main; main({req}, {resp})"
-)
+__all__ = ["GradeConfig", "NotebookGrade", "WorkerLost", "adopt", "grade_code",
+           "notebook_imports", "prepare"]
 
 
 @dataclass(frozen=True)
@@ -76,15 +69,10 @@ class GradeConfig:
     output_bytes : int
         stdout + stderr a worker may print before it is stopped.
     processes : int
-        Extra processes/threads the worker's uid may have.
-    allow_reference : frozenset of str
-        Graded functions whose labkit reference a submission may use (tests
-        and the bug zoo fill the other functions of a notebook with it).
-    python : str
-        Interpreter of the workers.
-    fork_server : bool
-        Fork workers from a pre-imported fork server (fast start) instead of
-        starting each one from scratch.
+        Extra processes/threads a worker may start.
+    sandboxed : bool
+        Run student code in bubblewrap (False: ``grade --unsandboxed``, for
+        trusted code only, where bwrap cannot run).
     """
 
     call_seconds: float = 10.0
@@ -94,9 +82,7 @@ class GradeConfig:
     memory_mb: int = 2048
     output_bytes: int = 2 * 2**20
     processes: int = 64
-    allow_reference: frozenset[str] = frozenset()
-    python: str = sys.executable
-    fork_server: bool = True
+    sandboxed: bool = True
 
     @classmethod
     def from_contract(cls, contract: Contract, **overrides: Any) -> GradeConfig:
@@ -114,32 +100,11 @@ class GradeConfig:
         return cls(**base)
 
 
-def _unprivileged() -> tuple[int, int]:
-    if os.geteuid() != 0:
-        return -1, -1
-    try:
-        import pwd
-
-        pw = pwd.getpwnam("nobody")
-        return pw.pw_uid, pw.pw_gid
-    except KeyError:
-        return 65534, 65534
-
-
 def _signal_name(code: int) -> str:
     try:
         return signal.Signals(-code).name
     except ValueError:
         return f"signal {-code}"
-
-
-def protect_fixtures(path: Path = AUTOGRADER_DIR / "fixtures") -> None:
-    """Make the fixtures directory unreadable to anyone but its owner (best effort)."""
-    try:
-        if path.is_dir() and path.stat().st_uid == os.geteuid():
-            path.chmod(0o700)
-    except OSError:
-        pass
 
 
 def prepare(notebooks: list[str]) -> dict[tuple[str, str], list[Any]]:
@@ -169,54 +134,48 @@ def adopt(inputs: dict[tuple[str, str], list[Any]]) -> None:
 
 
 class Worker:
-    """One sandboxed worker process and its pipes (forked by the fork server, or spawned)."""
+    """One worker forked in the student's sandbox, and its pipes.
 
-    def __init__(self, config: GradeConfig, init: dict[str, Any]) -> None:
+    Parameters
+    ----------
+    config : GradeConfig
+    init : dict
+        The worker's ``init`` message.
+    folder : str or None
+        The student's submission folder (which sandbox to fork in).
+    """
+
+    def __init__(self, config: GradeConfig, init: dict[str, Any], folder: str | None) -> None:
         self.config = config
         self.init = init
         self.output = bytearray()
         self.output_total = 0
         self.flooded = False
-        self.cwd = tempfile.mkdtemp(prefix="labkit-worker-")
-        os.chmod(self.cwd, 0o755)
+        self.zygote: Zygote = student_sandbox(folder, sandboxed=config.sandboxed,
+                                              seconds=config.startup_seconds,
+                                              preimport=list(init.get("preimport", [])))
+        if isinstance(init.get("cwd_host"), str):
+            self.init = {**init, "cwd": self.zygote.inside(init["cwd_host"])}
         req_r, self.req_w = os.pipe()
         self.resp_r, resp_w = os.pipe()
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.zygote = (zygote(config.python, config.startup_seconds) if config.fork_server
-                       else None)
-        if self.zygote is not None:
-            self.out_r, out_w = os.pipe()
-            try:
-                self.pid = self.zygote.fork([req_r, resp_w, out_w], init)
-            except (WorkerLost, OSError, Timeout, ProtocolError):
-                self.zygote = None
-            finally:
-                os.close(out_w)
-            if self.zygote is None:
-                os.close(self.out_r)
-        if self.zygote is None:
-            code = _LAUNCH.format(root=str(ROOT), req=req_r, resp=resp_w)
-            self.proc = subprocess.Popen(
-                [config.python, "-I", "-c", code], stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, pass_fds=(req_r, resp_w),
-                cwd=self.cwd, env=worker_env(self.cwd), start_new_session=True,
-            )
-            assert self.proc.stdout is not None
-            self.pid = self.proc.pid
-            self.out_r = self.proc.stdout.fileno()
-        os.close(req_r)
-        os.close(resp_w)
+        self.out_r, out_w = os.pipe()
+        try:
+            self.pid = self.zygote.fork([req_r, resp_w, out_w], self.init)
+        except (WorkerLost, OSError, Timeout, ProtocolError) as err:
+            self.zygote.close()
+            for fd in (req_r, resp_w, out_w, self.req_w, self.resp_r, self.out_r):
+                os.close(fd)
+            msg = f"could not be started in the sandbox ({err})"
+            raise WorkerLost(msg) from err
+        finally:
+            if self.zygote.alive():
+                for fd in (req_r, resp_w, out_w):
+                    os.close(fd)
         os.set_blocking(self.req_w, False)
         self._drain = threading.Thread(target=self._drain_output, daemon=True)
         self._drain.start()
 
     def _wait(self, seconds: float) -> int | None:
-        if self.proc is not None:
-            try:
-                return self.proc.wait(timeout=seconds)
-            except subprocess.TimeoutExpired:
-                return None
-        assert self.zygote is not None
         try:
             return self.zygote.status(self.pid, seconds)
         except (OSError, Timeout, ProtocolError, WorkerLost):
@@ -231,13 +190,12 @@ class Worker:
             raise WorkerLost(msg)
 
     def _drain_output(self) -> None:
-        """Read the worker's output until it is gone; a forked worker's pipe is closed here then."""
+        """Read the worker's output until it is gone; its pipe is closed here then."""
         fd = self.out_r
         try:
             self._drain_until_eof(fd)
-        finally:
-            if self.proc is None:  # the only reader: nobody else may close it (or reuse its number)
-                os.close(fd)
+        finally:  # the only reader: nobody else may close it (or reuse its number)
+            os.close(fd)
 
     def _drain_until_eof(self, fd: int) -> None:
         while True:
@@ -306,33 +264,23 @@ class Worker:
         return f"exited with status {code} while {doing}"
 
     def kill(self) -> None:
-        """SIGKILL the worker's whole process group."""
-        try:
-            os.killpg(self.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        """SIGKILL the worker's whole process group (through the sandbox's fork server)."""
+        self.zygote.kill(self.pid)
 
     def close(self) -> None:
         """Stop the worker and release everything.
 
-        A forked worker is not waited for: tearing down its address space
-        takes the kernel 5-10 ms, which the next worker's start overlaps. Its
-        output pipe is closed by the drain thread when it is gone, and the
-        fork server reaps it. A spawned worker (no fork server) is waited for.
+        The worker is not waited for: tearing down its address space takes the
+        kernel 5-10 ms, which the next worker's start overlaps. Its output pipe
+        is closed by the drain thread when it is gone, and the fork server
+        reaps it.
         """
         self.kill()
-        if self.proc is not None:
-            self._wait(10.0)
         for fd in (self.req_w, self.resp_r):
             try:
                 os.close(fd)
             except OSError:
                 pass
-        if self.proc is not None:
-            self._drain.join(timeout=2)
-            if self.proc.stdout is not None:
-                self.proc.stdout.close()
-        shutil.rmtree(self.cwd, ignore_errors=True)
 
 
 @dataclass
@@ -343,6 +291,7 @@ class Session:
     init: dict[str, Any]
     cells: list[Cell]
     deadline: float
+    folder: str | None = None
     worker: Worker | None = None
     excluded: set[int] = field(default_factory=set)
     cell_errors: dict[int, str] = field(default_factory=dict)
@@ -371,7 +320,11 @@ class Session:
             if self.left() <= 0:
                 raise WorkerLost("the notebook's time limit was reached")
             self.started += 1
-            worker = Worker(self.config, self.init)
+            try:
+                worker = Worker(self.config, self.init, self.folder)
+            except WorkerLost as err:
+                self.notes.append(f"a worker failed to start: it {err}")
+                raise
             try:
                 worker.start()
             except WorkerLost as err:
@@ -412,10 +365,6 @@ class Session:
         except WorkerLost:
             self._retire()
             raise
-        used = reply.get("reference_used")
-        if isinstance(used, list) and used:
-            names = ", ".join(str(u) for u in used[:5])
-            raise ReferenceUsedError(names)
         if reply.get("ok") is True and len(outs) == 1:
             return outs[0]
         if reply.get("ok") is True:
@@ -425,10 +374,6 @@ class Session:
     def close(self) -> None:
         """Retire the worker."""
         self._retire()
-
-
-class ReferenceUsedError(Exception):
-    """A call reached labkit's reference of a graded function."""
 
 
 def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
@@ -463,47 +408,16 @@ def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
             result.checks.append(failed(check, f"{spec.name} [{check.id}] "
                                                f"{check.description}: the worker {err}"))
             continue
-        except ReferenceUsedError as err:
-            zero = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
-            zero.zero(f"{spec.name} calls labkit's reference implementation of {err}; "
-                      "a submission must implement it itself: 0 points")
-            return zero
         expected = fixtures.get((spec.name, check.id), [])
         result.checks.append(score_check(spec, check, impl, outcomes, expected))
     collapse_not_implemented(result)
     return result
 
 
-def static_reference_use(code: NotebookCode, functions: tuple[FunctionSpec, ...],
-                         contract: Contract, allowed: frozenset[str]) -> dict[str, str]:
-    """``{function: reason}`` for graded functions of this notebook that import the reference."""
-    by_module: dict[str, set[str]] = {}
-    for f in contract.functions:
-        by_module.setdefault(f.reference, set()).add(f.name)
-    mine = {f.name for f in functions}
-    zeroed: dict[str, str] = {}
-    for cell in code.cells:
-        found = reference_imports(cell.source, by_module) - allowed
-        if not found:
-            continue
-        defined = {n for n in mine if f"def {n}(" in cell.source}
-        for name in sorted((found & mine) | (defined if found else set())):
-            zeroed.setdefault(name, f"{name}: the notebook imports labkit's reference "
-                                    f"implementation of {', '.join(sorted(found))} "
-                                    f"(cell '{cell.label}'): 0 points")
-    return zeroed
-
-
-def _warmups(functions: tuple[FunctionSpec, ...], contract: Contract,
-             allowed: frozenset[str]) -> list[str]:
-    """Numba kernels and caches the worker must prepare before its sandbox closes."""
+def _warmups(functions: tuple[FunctionSpec, ...]) -> list[str]:
+    """The numba kernels the fork server loads (from the cache) before forking the worker."""
     names = {f.name for f in functions}
     out = []
-    modules = {contract.function(n).reference for n in allowed if n in contract.graded_names}
-    if modules & {"labkit.resampling", "labkit.mcl"}:
-        out.append("resampling")
-    if modules & {"labkit.sensor", "labkit.mcl"}:
-        out.append("sensor")
     if "mcl_step" in names:
         out.append("raycast")
     if "likelihood_field_log_likelihood" in names:
@@ -530,42 +444,52 @@ def notebook_imports(code: NotebookCode) -> list[str]:
     return mods
 
 
-def grade_code(
-    code: NotebookCode, notebook: str, config: GradeConfig,
-    fixtures: dict[tuple[str, str], list[NDArray[Any]]],
-) -> tuple[list[FunctionResult], list[str], str]:
-    """Grade the runnable cells of one notebook.
+@dataclass
+class NotebookGrade:
+    """What grading one notebook gave.
 
-    Returns
-    -------
-    (functions, notes, output)
-        Per-function results in contract order, notes about the notebook
-        (cells that failed, lost workers) and the first 8 KiB it printed.
+    Attributes
+    ----------
+    functions : list of FunctionResult
+        Per-function results in contract order.
+    notes : list of str
+        About the notebook: cells that failed, lost workers.
+    output : str
+        The first 8 KiB it printed.
+    internal_errors : list of str
+        Failures of the grader itself (its own inputs); the unit is regraded.
+    """
+
+    functions: list[FunctionResult]
+    notes: list[str]
+    output: str
+    internal_errors: list[str]
+
+
+def grade_code(code: NotebookCode, notebook: str, config: GradeConfig,
+               fixtures: dict[tuple[str, str], list[NDArray[Any]]], *,
+               folder: str | None = None, path: str | None = None) -> NotebookGrade:
+    """Grade the runnable cells of one notebook in the sandbox of the student's ``folder``.
+
+    ``path``: the notebook file (its folder is the worker's working directory).
     """
     contract = load_contract()
     cases = load_all()
     functions = contract.of_notebook(notebook)
-    uid, gid = _unprivileged()
-    init = {
-        "op": "init", "uid": uid, "gid": gid,
+    init: dict[str, Any] = {
+        "op": "init",
         "limits": {"memory_mb": config.memory_mb, "processes": config.processes,
                    "cpu_seconds": int(config.notebook_seconds) + 30},
-        "deny": [str(ROOT)], "allow": [sys.prefix, sys.base_prefix],
-        "graded": {f.name: f.reference for f in contract.functions},
-        "allow_reference": sorted(config.allow_reference),
         "preimport": notebook_imports(code),
-        "warmup": _warmups(functions, contract, config.allow_reference),
+        "warmup": _warmups(functions),
     }
-    session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds)
-    zeroed = static_reference_use(code, functions, contract, config.allow_reference)
+    if path is not None:
+        init["cwd_host"] = os.path.dirname(os.path.abspath(path))
+    session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds,
+                      folder)
     results: list[FunctionResult] = []
     try:
         for spec in functions:
-            if spec.name in zeroed:
-                r = FunctionResult(spec.name, spec.points, [failed(c, "") for c in spec.checks])
-                r.zero(zeroed[spec.name])
-                results.append(r)
-                continue
             try:
                 results.append(_grade_function(session, spec, contract, cases, fixtures))
             except WorkerLost as err:
@@ -576,7 +500,6 @@ def grade_code(
         session.close()
     notes = list(code.notes) + [session.cell_errors[k] for k in sorted(session.cell_errors)]
     notes += session.notes
-    notes += [f"internal error of the grader: {e}" for e in session.internal]
     text = bytes(session.output).decode("utf-8", errors="replace")
-    return results, notes, text
+    return NotebookGrade(results, notes, text, list(session.internal))
 

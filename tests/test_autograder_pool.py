@@ -44,7 +44,7 @@ def _run(tags: list[str], tmp_path: Path) -> list[dict]:
     marker = str(tmp_path / "died")
     done: list[dict] = []
     run_pool([(t, marker, os.getpid()) for t in tags], _grade, 2, done.append,
-             python="python", address=None, inputs=dict, wait_inputs=5.0)
+             inputs=dict, wait_inputs=5.0)
     return done
 
 

@@ -7,9 +7,9 @@ replaces, and what the grader must conclude::
           {"se2_exp": "def se2_exp(xi):\\n    ..."},
           loses={"se2_exp": "off"})          # substring of the feedback
 
-Every function an entry does not replace is filled with labkit's reference
-(:func:`autograder.submission.write_submission`), so an entry is judged on
-its own functions only. :func:`grade_entries` writes the entries as student
+Every function an entry does not replace is filled with the instructor's
+solution cell for it (:func:`autograder.submission.write_submission`), so an
+entry is judged on its own functions only. :func:`grade_entries` writes the entries as student
 folders, grades them in one batch, and returns the per-student results for
 a test to assert on.
 
@@ -150,12 +150,11 @@ def grade_entries(entries: list[Entry], root: Path, *, jobs: int = 1, config: An
     from autograder.supervisor import GradeConfig
 
     subs, out = root / "subs", root / "out"
-    allowed: dict[str, frozenset[str]] = {}
     for e in entries:
-        allowed[e.name] = write_submission(subs, e.name, {**(base or {}), **e.sources},
-                                           notebooks=notebooks, setup=e.setup or SETUP)
+        write_submission(subs, e.name, {**(base or {}), **e.sources}, notebooks=notebooks,
+                         setup=e.setup or SETUP)
     cfg = config or GradeConfig.from_contract(load_contract())
-    grade_batch(subs, out, jobs=jobs, config=cfg, progress=False, allow_by_student=allowed)
+    grade_batch(subs, out, jobs=jobs, config=cfg, progress=False)
     results: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "results").glob("*/*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
