@@ -899,7 +899,7 @@ def grade_own_notebooks(entries: list[Entry], root: Path, *, jobs: int = 2,
         allowed[e.name] = write_submission(subs, e.name, e.sources, notebooks=own[e.name],
                                            setup=e.setup or SETUP)
     cfg = config or GradeConfig.from_contract(load_contract())
-    grade_batch(subs, out, jobs=jobs, config=cfg, progress=False, allow_by_student=allowed)
+    grade_batch(subs, out, jobs=jobs, config=cfg, progress=False)
     results: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "results").glob("*/*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
