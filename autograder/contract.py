@@ -2,7 +2,9 @@
 
 ``contract.json`` is the one authoritative list. Each function has its
 notebook (assignment id), the labkit module holding its reference, a
-signature line, its points (the sum of its checks' points) and its checks;
+signature line, its points (the sum of its checks' points), the graded
+functions it ``uses`` (a student's version calls the student's own, so the
+feedback can say that a failing one explains its lost points) and its checks;
 each check has an ``id``, a ``kind`` (exact / edge / invariant /
 statistical), ``points``, an optional ``tolerance`` (``atol``, ``rtol``,
 ``angles``: indices of the last axis compared as wrapped angles, or
@@ -44,6 +46,7 @@ class FunctionSpec:
     signature: str
     points: float
     checks: tuple[CheckSpec, ...]
+    uses: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,7 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
     for f in raw["functions"]:
         checks = tuple(_check(c, f["name"]) for c in f["checks"])
         spec = FunctionSpec(f["name"], f["notebook"], f["reference"], f["signature"],
-                            float(f["points"]), checks)
+                            float(f["points"]), checks, tuple(str(u) for u in f.get("uses", ())))
         if spec.notebook not in notebooks:
             msg = f"{spec.name}: notebook {spec.notebook!r} is not in {notebooks}"
             raise ValueError(msg)
@@ -107,6 +110,12 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
     if len({f.name for f in functions}) != len(functions):
         msg = "a graded function is listed twice"
         raise ValueError(msg)
+    order = {f.name: k for k, f in enumerate(functions)}
+    for f in functions:
+        for u in f.uses:
+            if order.get(u, len(functions)) >= order[f.name]:
+                msg = f"{f.name}: uses {u!r}, which is not a graded function listed before it"
+                raise ValueError(msg)
     limits = {k: float(v) for k, v in raw.get("limits", {}).items()}
     return Contract(notebooks, tuple(functions), limits, raw)
 

@@ -3,11 +3,22 @@
 Shared by the batch grader's supervisor and by the nbgrader hook's judge
 process, so that both give the same points for the same outputs. Nothing here
 runs student code: it sees plain arrays and error descriptions only.
+
+Judging is strict: an output whose shape or dtype kind differs from the
+known output's fails (no broadcasting, no size-one stand-in for a scalar),
+and a NaN or inf fails unless the known output has the same non-finite
+value in the same place (:mod:`labkit.checks._compare`); a check judged by
+its own score function gets finite outputs only. Every result carries a
+typed :class:`Status`, and every text that came from the submission (an
+exception's type, message and place) is quoted with
+:func:`autograder.feedback.quote` where it enters a message.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -15,33 +26,63 @@ from numpy.typing import NDArray
 
 from autograder.cases import CaseImpl, Context
 from autograder.contract import CheckSpec, FunctionSpec
-from labkit.checks._compare import Verdict, compare_close, compare_equal
+from autograder.feedback import quote
+from labkit.checks._compare import Verdict, compare_close, compare_equal, finite_verdict
 
 __all__ = [
     "CallFailed",
     "CheckResult",
     "FunctionResult",
     "Outcome",
+    "Status",
     "collapse_not_implemented",
     "failed",
     "score_check",
 ]
 
+_NAME = re.compile(r"[^A-Za-z0-9_.]")
+
+
+class Status(StrEnum):
+    """What became of one check (stored in the results as its value)."""
+
+    PASSED = "passed"
+    FAILED = "failed"  # outputs judged wrong
+    RAISED = "raised"  # a call raised (or could not be made)
+    NOT_IMPLEMENTED = "not_implemented"  # a call raised NotImplementedError: still the stub
+    NOT_RUN = "not_run"  # never called (the worker was lost twice, the function zeroed)
+    WORKER_LOST = "worker_lost"  # the worker died, hung or misbehaved during the check
+    INTERNAL = "internal"  # the grader's own fault (regraded on the next run)
+
+
+def error_name(name: object) -> str:
+    """An exception class name from the worker, reduced to identifier characters (100 at most)."""
+    return _NAME.sub("?", str(name))[:100] or "Error"
+
 
 @dataclass(frozen=True)
 class CallFailed:
-    """A call that raised (or could not be made): the exception's name, MRO names and message."""
+    """A call that raised (or could not be made): the exception's name, MRO names and message.
+
+    Every field comes from the worker, so from the submission: ``text()``
+    reduces the type to identifier characters and quotes the rest.
+    """
 
     error_type: str
     message: str
     mro: tuple[str, ...] = ()
     where: str = ""
 
+    @property
+    def not_implemented(self) -> bool:
+        """The call raised NotImplementedError (the function is still the stub)."""
+        return self.error_type == "NotImplementedError" or "NotImplementedError" in self.mro
+
     def text(self) -> str:
-        """One line for feedback."""
-        loc = f" ({self.where})" if self.where else ""
-        return f"raised {self.error_type}: {self.message}{loc}" if self.message else \
-            f"raised {self.error_type}{loc}"
+        """One line for feedback: ``raised Name: `message` (`where`)``."""
+        loc = f" ({quote(self.where)})" if self.where else ""
+        msg = f": {quote(self.message)}" if self.message else ""
+        return f"raised {error_name(self.error_type)}{msg}{loc}"
 
     @classmethod
     def from_header(cls, h: dict[str, Any]) -> CallFailed:
@@ -60,13 +101,17 @@ Outcome = NDArray[Any] | CallFailed
 
 @dataclass
 class CheckResult:
-    """Points of one check and the feedback when points were lost."""
+    """Points of one check, its status and the feedback when points were lost."""
 
     id: str
     kind: str
     points: float
     max_points: float
     message: str = ""
+    status: Status = Status.PASSED
+
+    def __post_init__(self) -> None:
+        self.status = Status(self.status)
 
     @property
     def passed(self) -> bool:
@@ -93,6 +138,8 @@ class FunctionResult:
         for c in self.checks:
             c.points = 0.0
             c.message = ""
+            if c.status is Status.PASSED:
+                c.status = Status.NOT_RUN
         if reason not in self.notes:
             self.notes.append(reason)
 
@@ -100,18 +147,25 @@ class FunctionResult:
         """JSON-able form."""
         d = asdict(self)
         d["points"] = self.points
+        for c in d["checks"]:
+            c["status"] = str(c["status"])
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FunctionResult:
-        """Inverse of :meth:`to_dict`."""
-        checks = [CheckResult(**c) for c in d["checks"]]
+        """Inverse of :meth:`to_dict` (a result written before statuses existed gets one)."""
+        checks = []
+        for c in d["checks"]:
+            c = dict(c)
+            if "status" not in c:
+                c["status"] = Status.PASSED if c["points"] >= c["max_points"] else Status.FAILED
+            checks.append(CheckResult(**c))
         return cls(d["name"], float(d["max_points"]), checks, list(d.get("notes", [])))
 
 
-def failed(check: CheckSpec, message: str) -> CheckResult:
+def failed(check: CheckSpec, message: str, status: Status = Status.FAILED) -> CheckResult:
     """A check that earned nothing."""
-    return CheckResult(check.id, check.kind, 0.0, check.points, message)
+    return CheckResult(check.id, check.kind, 0.0, check.points, message, status)
 
 
 def _compare(check: CheckSpec, got: NDArray[Any], expected: NDArray[Any]) -> Verdict:
@@ -127,6 +181,11 @@ def _compare(check: CheckSpec, got: NDArray[Any], expected: NDArray[Any]) -> Ver
 def _verdict(impl: CaseImpl, check: CheckSpec, outputs: list[NDArray[Any]],
              expected: list[NDArray[Any]]) -> Verdict:
     if impl.score is not None:
+        for k, out in enumerate(outputs):
+            v = finite_verdict(out)
+            if not v.ok:
+                where = f"call {k + 1} of {len(outputs)}: " if len(outputs) > 1 else ""
+                return Verdict(False, where + v.detail)
         ctx = Context(outputs, expected, impl.calls, check.tolerance)
         return impl.score(ctx)
     if len(expected) != len(outputs):
@@ -154,19 +213,25 @@ def score_check(
     """
     prefix = f"{function.name} [{check.id}] {check.description}"
     errors = [o for o in outcomes if isinstance(o, CallFailed)]
+    stub = Status.NOT_IMPLEMENTED if any(e.not_implemented for e in errors) else Status.RAISED
     if impl.expect_error is not None:
         if errors and all(impl.expect_error in e.mro or e.error_type == impl.expect_error
                           for e in errors) and len(errors) == len(outcomes):
             return CheckResult(check.id, check.kind, check.points, check.points)
-        what = errors[0].text() if errors else "returned normally"
-        return failed(check, f"{prefix}: expected {impl.expect_error}, but it {what}")
+        if errors:
+            bad = next(e for e in errors
+                       if not (impl.expect_error in e.mro or e.error_type == impl.expect_error))
+            return failed(check, f"{prefix}: expected {impl.expect_error}, but it {bad.text()}",
+                          stub)
+        return failed(check, f"{prefix}: expected {impl.expect_error}, but it returned normally")
     if errors:
-        return failed(check, f"{prefix}: {errors[0].text()}")
+        return failed(check, f"{prefix}: {errors[0].text()}", stub)
     outputs = [np.asarray(o) for o in outcomes]
     try:
         v = _verdict(impl, check, outputs, expected)
     except Exception as err:  # an odd output must not break grading
-        v = Verdict(False, f"output could not be checked ({type(err).__name__}: {err})")
+        v = Verdict(False, f"output could not be checked ({error_name(type(err).__name__)}: "
+                           f"{quote(err)})")
     if v.ok:
         return CheckResult(check.id, check.kind, check.points, check.points)
     return failed(check, f"{prefix}: {v.detail}")
@@ -174,7 +239,7 @@ def score_check(
 
 def collapse_not_implemented(result: FunctionResult) -> None:
     """One note instead of one message per check when a function is still a stub."""
-    if result.checks and all("raised NotImplementedError" in c.message for c in result.checks):
+    if result.checks and all(c.status is Status.NOT_IMPLEMENTED for c in result.checks):
         for c in result.checks:
             c.message = ""
         result.notes.append(f"{result.name} is not implemented yet (raises NotImplementedError)")

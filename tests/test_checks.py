@@ -135,7 +135,44 @@ def test_compare_close_nan_and_shape():
     assert "NaN where a number" in compare_close(np.array([np.nan, np.nan]), e, atol=0,
                                                  rtol=0).detail
     assert "shape (3,)" in compare_close(np.zeros(3), e, atol=0, rtol=0).detail
-    assert compare_close(np.array([2.0]), np.array(2.0), atol=0, rtol=0).ok
+
+
+@pytest.mark.parametrize(("got", "expected", "symptom"), [
+    (np.array([2.0]), np.array(2.0), "shape (1,)"),  # no size-one stand-in for a scalar
+    (np.array(2.0), np.array([2.0]), "shape ()"),
+    (np.ones((1, 3)), np.ones(3), "shape (1, 3)"),  # broadcasting never passes
+    (np.ones(3), np.ones((2, 3)), "shape (3,)"),
+    (np.array([1, 2]), np.array([1.0, 2.0]), "returned integers"),
+    (np.array([True]), np.array([1.0]), "returned booleans"),
+    (np.array([np.inf, 1.0]), np.array([1e308, 1.0]), "infinite"),
+    (np.array([-np.inf]), np.array([np.inf]), "infinite"),
+    (np.array([np.nan]), np.array([np.inf]), "NaN where"),
+    (np.array([1e308]), np.array([-1e308]), "largest difference"),  # the difference overflows
+])
+def test_compare_close_is_strict(got, expected, symptom):
+    """Do shape, dtype kind and non-finite values have to match exactly, whatever the tolerance?"""
+    v = compare_close(got, expected, atol=1e300, rtol=1e300)
+    if symptom == "largest difference":
+        v = compare_close(got, expected, atol=1.0, rtol=0.0)
+    assert not v.ok
+    assert symptom in v.detail
+
+
+def test_compare_close_accepts_matching_non_finite_values():
+    """Do NaN and infinities pass exactly where the expected value holds the same one?"""
+    e = np.array([np.nan, np.inf, -np.inf, 1.0])
+    assert compare_close(e.copy(), e, atol=0, rtol=0).ok
+    assert not compare_close(np.array([np.nan, -np.inf, -np.inf, 1.0]), e, atol=0, rtol=0).ok
+
+
+def test_finite_verdict_names_the_non_finite_values():
+    """Are NaN and inf in an output judged without known outputs reported, integers accepted?"""
+    from labkit.checks._compare import finite_verdict
+
+    assert finite_verdict(np.array([1.0, 2.0])).ok
+    assert finite_verdict(np.array([1, 2])).ok
+    assert "NaN at 1 of 2" in finite_verdict(np.array([np.nan, 1.0])).detail
+    assert "inf at 2 of 2" in finite_verdict(np.array([np.inf, -np.inf])).detail
 
 
 def test_compare_close_does_not_print_expected_values():
@@ -150,6 +187,8 @@ def test_compare_close_does_not_print_expected_values():
 def test_compare_equal_dtype_and_values():
     """Are float indices refused and the first wrong element located?"""
     assert not compare_equal(np.array([1.0, 2.0]), np.array([1, 2])).ok
+    assert not compare_equal(np.array([[1, 2]]), np.array([1, 2])).ok
+    assert compare_equal(np.array([1, 2], dtype=np.uint8), np.array([1, 2])).ok
     v = compare_equal(np.array([[1, 2], [3, 5]]), np.array([[1, 2], [3, 4]]))
     assert not v.ok
     assert "index [1, 1]" in v.detail

@@ -5,6 +5,13 @@ autograder, so a student sees the same verdict in both places. Each
 comparison returns a :class:`Verdict`; its ``detail`` names the size and the
 place of the largest difference but never prints the expected values
 (:func:`describe_values` does, for the *public* cases only).
+
+Comparisons are strict: the shape must be the expected shape exactly (no
+broadcasting, no ``(1,)`` for a scalar) and the dtype of the same kind
+(floats for floats, integers, signed or not, for integers, booleans for
+booleans); a NaN or an infinity passes only where the expected value holds
+the same one. Every test is written so that NaN fails it (``not ok <=
+tol``, never ``err > tol``).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Verdict", "compare_close", "compare_equal", "describe_values"]
+__all__ = ["Verdict", "compare_close", "compare_equal", "describe_values", "finite_verdict"]
 
 
 @dataclass(frozen=True)
@@ -26,12 +33,31 @@ class Verdict:
     detail: str = ""
 
 
+_KINDS = {"f": "floats", "i": "integers", "u": "integers", "b": "booleans"}
+
+
 def _shape_verdict(got: NDArray[Any], expected: NDArray[Any]) -> Verdict | None:
-    if got.shape == expected.shape:
-        return None
-    if expected.shape == () and got.size == 1:
-        return None
-    return Verdict(False, f"returned shape {got.shape}, expected shape {expected.shape}")
+    if got.shape != expected.shape:
+        return Verdict(False, f"returned shape {got.shape}, expected shape {expected.shape}")
+    kind_g, kind_e = _KINDS.get(got.dtype.kind, str(got.dtype)), \
+        _KINDS.get(expected.dtype.kind, str(expected.dtype))
+    if kind_g != kind_e:
+        return Verdict(False, f"returned {kind_g} (dtype {got.dtype}), expected {kind_e}")
+    return None
+
+
+def finite_verdict(got: NDArray[Any]) -> Verdict:
+    """Every value of ``got`` is finite (outputs judged without known outputs must be)."""
+    arr = np.asarray(got)
+    if arr.dtype.kind not in "fc":
+        return Verdict(True)
+    bad = ~np.isfinite(arr)
+    if not np.any(bad):
+        return Verdict(True)
+    n_nan = int(np.sum(np.isnan(arr)))
+    what = "NaN" if n_nan == int(bad.sum()) else ("inf" if n_nan == 0 else "NaN or inf")
+    return Verdict(False, f"{what} at {int(bad.sum())} of {arr.size} element(s) "
+                          "(every value should be finite)")
 
 
 def _where(index: tuple[int, ...]) -> str:
@@ -52,7 +78,7 @@ def compare_close(
     Parameters
     ----------
     got, expected : ndarray
-        Same shape (a size-one ``got`` is accepted for a 0-d ``expected``).
+        Same shape, both floats.
     atol, rtol : float
         Absolute and relative tolerance.
     angles : tuple of int
@@ -76,7 +102,7 @@ def compare_close(
     bad = _shape_verdict(got, expected)
     if bad is not None:
         return bad
-    g = np.asarray(got, dtype=np.float64).reshape(expected.shape)
+    g = np.asarray(got, dtype=np.float64)
     e = np.asarray(expected, dtype=np.float64)
     nan_g, nan_e = np.isnan(g), np.isnan(e)
     if np.any(nan_g & ~nan_e):
@@ -98,7 +124,7 @@ def compare_close(
             for k in angles:
                 diff[..., k] = np.mod(diff[..., k] + np.pi, 2 * np.pi) - np.pi
         excess = np.abs(diff) - (atol + rtol * np.abs(np.where(finite, e, 0.0)))
-    if diff.size == 0 or not np.any(excess > 0):
+    if np.all(excess <= 0):
         return Verdict(True)
     worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(excess)), diff.shape))
     size = float(np.abs(diff[worst]))
@@ -116,6 +142,7 @@ def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = 
     Parameters
     ----------
     got, expected : ndarray
+        Same shape and dtype kind.
     integer : bool
         Also require an integer (or boolean) dtype in ``got``.
 
@@ -128,8 +155,7 @@ def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = 
         return bad
     if integer and got.dtype.kind not in "biu":
         return Verdict(False, f"returned dtype {got.dtype}, expected integers")
-    g = got.reshape(expected.shape)
-    wrong = g != expected
+    wrong = got != expected
     if not np.any(wrong):
         return Verdict(True)
     first = tuple(int(i) for i in np.argwhere(wrong)[0]) if wrong.ndim else ()
