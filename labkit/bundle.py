@@ -10,18 +10,20 @@ The bundle
 ``labkit-student/`` holds the student notebooks, the shipped datasets, a
 ``pyproject.toml`` and a README, and a copy of labkit in which the body of
 every graded function (listed, with the module of its reference, in
-``autograder/contract.json``) is replaced by ``raise NotImplementedError``.
-Signatures, docstrings, parameter dataclasses and helpers stay; the
-autograder, the instructor solutions and any hidden fixture are left out.
-The replacement is done on the source text with the ``ast`` module's
-line numbers, so everything else in a module stays byte for byte.
-:func:`verify_bundle` re-reads the result and lists any graded function
-whose body is not the stub.
+``autograder/contract.json``), every private helper or compiled kernel that
+computes one, and every helper built on one, is replaced by ``raise
+NotImplementedError`` naming the graded function and its notebook
+(:mod:`labkit.stripping`). Signatures, docstrings, parameter dataclasses and
+the other helpers stay; the autograder, the instructor solutions and any
+hidden fixture are left out. The replacement is done on the source text
+with the ``ast`` module's line numbers, so everything else in a module
+stays byte for byte. :func:`verify_bundle` re-reads the result and proves
+it from the call graph of the full reference.
 
-Helpers that call a graded function (for instance anything composing poses
-with ``se2_compose``) raise the same ``NotImplementedError`` in the bundle:
-the notebooks only call helpers that do not, and pass the student's own
-functions wherever a graded one is needed.
+Helpers that need a graded function take it as an argument (for instance
+``odometry_twists(series, exp, compose)``): the notebooks and demos pass
+the student's own functions in the bundle, the reference in the
+instructor's checkout.
 """
 
 from __future__ import annotations
@@ -40,6 +42,13 @@ from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from labkit.errors import BundleError, InputError, LabkitError
+from labkit.stripping import (
+    is_stub,
+    plan_stripping,
+    strip_graded,
+    strip_package,
+    verify_stripped,
+)
 
 __all__ = [
     "BUNDLE_NAME",
@@ -103,95 +112,7 @@ def assignments(source: Path | str = REPO / "solutions") -> list[str]:
 
 
 # -- stripping ------------------------------------------------------------------------------
-def _stub_line(name: str, notebook: str) -> str:
-    message = (
-        f"{name} is a graded function: the student bundle has no reference of it, "
-        f"write your own in notebook {notebook}"
-    )
-    return f"raise NotImplementedError({message!r})"
-
-
-def _has_docstring(func: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
-    first = func.body[0]
-    return (
-        isinstance(first, ast.Expr)
-        and isinstance(first.value, ast.Constant)
-        and isinstance(first.value.value, str)
-    )
-
-
-def strip_graded(source: str, graded: Mapping[str, str], *, filename: str = "<module>") -> str:
-    r"""Replace the bodies of the top-level functions named in ``graded`` by a stub.
-
-    Parameters
-    ----------
-    source : str
-        Python source of a module.
-    graded : mapping of str to str
-        Function name to the notebook where students write it (used in the message).
-    filename : str
-        Shown in the error when ``source`` does not parse.
-
-    Returns
-    -------
-    str
-        The source with each graded function's body (after its docstring,
-        which stays) replaced by ``raise NotImplementedError("...")``; every
-        other line unchanged.
-
-    Raises
-    ------
-    BundleError
-        If the source does not parse, or a graded name is missing from it.
-
-    Examples
-    --------
-    >>> src = "def f(x):\n    'Doc.'\n    return x + 1\n\ny = 2\n"
-    >>> print(strip_graded(src, {"f": "01_motion"}))  # doctest: +ELLIPSIS
-    def f(x):
-        'Doc.'
-        raise NotImplementedError('f is a graded function: ... notebook 01_motion')
-    <BLANKLINE>
-    y = 2
-    <BLANKLINE>
-    """
-    try:
-        tree = ast.parse(source, filename=filename)
-    except SyntaxError as err:
-        msg = f"{filename} does not parse: {err}"
-        raise BundleError(msg) from err
-    lines = source.splitlines(keepends=True)
-    found = {}
-    for node in tree.body:
-        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.name in graded:
-            found[node.name] = node
-    missing = sorted(set(graded) - set(found))
-    if missing:
-        msg = f"{filename} has no top-level function(s) {', '.join(missing)}"
-        raise BundleError(msg)
-    # splice from the bottom up so that earlier line numbers stay valid
-    for node in sorted(found.values(), key=lambda n: n.lineno, reverse=True):
-        body = node.body
-        # keep the docstring; drop everything after it, comments included
-        start = body[0].lineno
-        if _has_docstring(node):
-            start = (body[0].end_lineno or start) + 1
-        end = node.end_lineno or node.lineno
-        indent = " " * body[0].col_offset
-        lines[start - 1 : end] = [indent + _stub_line(node.name, graded[node.name]) + "\n"]
-    return "".join(lines)
-
-
-def is_stub(func: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
-    """Tell whether a body is just an optional docstring and ``raise NotImplementedError(...)``."""
-    body = list(func.body)
-    if _has_docstring(func):
-        body = body[1:]
-    if len(body) != 1 or not isinstance(body[0], ast.Raise) or body[0].exc is None:
-        return False
-    exc = body[0].exc
-    target = exc.func if isinstance(exc, ast.Call) else exc
-    return isinstance(target, ast.Name) and target.id == "NotImplementedError"
+# (strip_graded, is_stub: see labkit.stripping, which plans and checks what is stubbed)
 
 
 # -- notebooks ------------------------------------------------------------------------------
@@ -286,16 +207,6 @@ def _module_file(root: Path, module: str) -> Path:
     return root.joinpath(*module.split(".")).with_suffix(".py")
 
 
-def _strip_package(pkg: Path, graded: Mapping[str, Mapping[str, str]]) -> None:
-    for module, names in graded.items():
-        path = _module_file(pkg.parent, module)
-        if not path.is_file():
-            msg = f"graded module {module} not found at {path}"
-            raise BundleError(msg)
-        text = path.read_text(encoding="utf-8")
-        path.write_text(strip_graded(text, names, filename=str(path)), encoding="utf-8")
-
-
 def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
     """Write the stripped labkit package, as the student bundle ships it, to ``dest/labkit/``.
 
@@ -319,8 +230,11 @@ def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
 
     Notes
     -----
-    The package also holds ``stripped.json``, ``{"functions": {name:
-    notebook, ...}}``, the graded functions it leaves to the student;
+    What is stubbed is planned by :func:`labkit.stripping.plan_stripping`:
+    the graded functions, their cores and their callers. The package also
+    holds ``stripped.json``, ``{"functions": {name: notebook, ...},
+    "stubbed": {"module:qualname": graded name, ...}}``: the graded
+    functions it leaves to the student, and every stubbed definition;
     :func:`labkit.is_student_edition` is True when that file is beside it.
     """
     src = Path(repo)
@@ -330,12 +244,13 @@ def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
     if pkg.exists():
         shutil.rmtree(pkg)
     _copy_tree(src / "labkit", pkg)
-    _strip_package(pkg, graded)
+    plan = plan_stripping(src, graded)
+    strip_package(pkg, plan)
     flat = {name: nb for funcs in graded.values() for name, nb in sorted(funcs.items())}
-    (pkg / STRIPPED_MANIFEST).write_text(
-        json.dumps({"functions": flat}, indent=1) + "\n", encoding="utf-8"
-    )
-    problems = verify_bundle(target, graded)
+    helpers = {node: graded_name for node, (graded_name, _) in sorted(plan.items())}
+    manifest = {"functions": flat, "stubbed": helpers}
+    (pkg / STRIPPED_MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    problems = verify_bundle(target, graded, reference=src)
     if problems:
         msg = "the stripped labkit failed its checks:\n  " + "\n  ".join(problems)
         raise BundleError(msg)
@@ -455,14 +370,32 @@ _MARKERS = tuple(
 )
 
 
-def verify_bundle(root: Path | str, graded: Mapping[str, Mapping[str, str]] | None = None
-                  ) -> list[str]:  # fmt: skip
+def verify_bundle(
+    root: Path | str,
+    graded: Mapping[str, Mapping[str, str]] | None = None,
+    *,
+    reference: Path | str | None = REPO,
+) -> list[str]:
     """List what is wrong with a bundle folder (empty when it is fit to hand out).
 
-    Checks: every graded function in its module is a stub (:func:`is_stub`);
-    no other labkit module defines a function of a graded name that is not a
-    stub; no ``autograder`` or ``solutions`` folder; no nbgrader solution or
-    hidden-test marker in any notebook.
+    Parameters
+    ----------
+    root : path
+        The bundle (or :func:`build_stripped_labkit`'s ``dest``): holds ``labkit/``.
+    graded : mapping, optional
+        ``{module: {name: notebook}}`` (default: from the contract).
+    reference : path or None
+        Folder of the full reference labkit to prove the stripping against
+        with :func:`labkit.stripping.verify_stripped` (call graph: cores and
+        callers of graded functions stubbed, no copies); None skips that proof.
+
+    Returns
+    -------
+    list of str
+        One line per problem: the call-graph offenders, any graded function
+        (in its module or under its name elsewhere) that is not a stub or is
+        missing, an ``autograder`` or ``solutions`` folder, an nbgrader
+        solution or hidden-test marker in a notebook.
     """
     base = Path(root)
     graded = graded if graded is not None else graded_functions()
@@ -474,6 +407,8 @@ def verify_bundle(root: Path | str, graded: Mapping[str, Mapping[str, str]] | No
     for module, funcs in graded.items():
         defined = _top_level_functions(_module_file(base, module))
         problems += [f"{module}.{n} is missing" for n in funcs if n not in defined]
+    if reference is not None:
+        problems += verify_stripped(reference, base, graded)
     for nb in sorted((base / "notebooks").rglob("*.ipynb")):
         text = nb.read_text(encoding="utf-8")
         problems += [f"{nb.name} contains {m!r}" for m in _MARKERS if m in text]

@@ -24,6 +24,7 @@ limit ``omega -> 0`` (straight-line motion) is exact to machine precision.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -132,21 +133,33 @@ def se2_exp(xi: Any) -> FloatArray:
     return np.stack([a * vx - b * vy, b * vx + a * vy, wrap_angle(w)], axis=-1)
 
 
-def se2_log(pose: Any) -> FloatArray:
-    """Logarithm of SE(2): the inverse of :func:`se2_exp` for ``theta`` in ``[-pi, pi)``.
+def se2_log(pose: Any, exp: Callable[[FloatArray], Any]) -> FloatArray:
+    """Logarithm of SE(2): the inverse of the exponential map ``exp``, ``theta`` in ``[-pi, pi)``.
 
     Parameters
     ----------
     pose : (..., 3) array_like [m, m, rad]
+    exp : callable
+        The exponential map to invert, ``(..., 3) -> (..., 3)`` (:func:`se2_exp`,
+        or a student's).
 
     Returns
     -------
     (..., 3) ndarray
-        Twist ``[v_x, v_y, omega]`` with ``se2_exp(se2_log(p)) == p``.
+        Twist ``[v_x, v_y, omega]`` with ``exp(se2_log(p, exp)) == p``.
+
+    Notes
+    -----
+    ``Exp`` is linear in ``(v_x, v_y)`` for a fixed ``omega``: ``exp([1, 0,
+    omega])`` gives its first column ``(A, B)``, the second is ``(-B, A)``, and
+    the log solves that 2 x 2 system. Nothing of ``exp``'s closed form is
+    written here.
     """
     p = as_poses(pose, "pose")
     w = wrap_angle(p[..., 2])
-    a, b = _exp_coefficients(w)
+    unit = np.stack([np.ones_like(w), np.zeros_like(w), w], axis=-1)
+    column = np.asarray(exp(unit), dtype=np.float64)
+    a, b = column[..., 0], column[..., 1]
     det = a * a + b * b
     x, y = p[..., 0], p[..., 1]
     return np.stack([(a * x + b * y) / det, (-b * x + a * y) / det, w], axis=-1)
@@ -197,9 +210,12 @@ def se2_inverse(a: Any) -> FloatArray:
     return np.stack([x, y, wrap_angle(-p[..., 2])], axis=-1)
 
 
-def relative_pose(a: Any, b: Any) -> FloatArray:
-    """Pose of ``b`` expressed in the frame of ``a``: ``a^-1 . b``."""
-    return se2_compose(se2_inverse(a), b)
+def relative_pose(a: Any, b: Any, compose: Callable[[FloatArray, FloatArray], Any]) -> FloatArray:
+    """Pose of ``b`` expressed in the frame of ``a``: ``compose(a^-1, b)``.
+
+    ``compose`` is :func:`se2_compose` (or a student's).
+    """
+    return np.asarray(compose(se2_inverse(a), b), dtype=np.float64)
 
 
 def transform_points(pose: Any, points: Any) -> FloatArray:

@@ -37,6 +37,7 @@ chapter 5, Tables 5.1-5.6.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -473,7 +474,7 @@ def integrate_trapezoid(x0: Any, twists: Any, dts: Any) -> FloatArray:
     return _accumulate(p, 0.5 * d[:, None] * (tw[:, :2] + end), phi)
 
 
-def integrate_exact(x0: Any, twists: Any, dts: Any) -> FloatArray:
+def integrate_exact(x0: Any, twists: Any, dts: Any, exp: Callable[[FloatArray], Any]) -> FloatArray:
     """Integrate a sequence of twists exactly: ``x_{k+1} = x_k . Exp(dts[k] twists[k])``.
 
     Parameters
@@ -481,6 +482,9 @@ def integrate_exact(x0: Any, twists: Any, dts: Any) -> FloatArray:
     x0 : (3,) array_like [m, m, rad]
     twists : (T, 3) array_like [m/s, m/s, rad/s]
     dts : (T,) array_like [s]
+    exp : callable
+        The SE(2) exponential map, ``(T, 3) -> (T, 3)``
+        (:func:`labkit.geometry.se2_exp`, or a student's).
 
     Returns
     -------
@@ -497,8 +501,8 @@ def integrate_exact(x0: Any, twists: Any, dts: Any) -> FloatArray:
     Probabilistic Robotics, eq. 5.9 (exact circular arcs).
     """
     p, tw, d = _check_sequence(x0, twists, dts)
-    local = se2_exp(d[:, None] * tw)
-    # the heading increment is d * omega unwrapped (se2_exp wraps its heading)
+    local = np.asarray(exp(d[:, None] * tw), dtype=np.float64).reshape(-1, 3)
+    # the heading increment is d * omega unwrapped (Exp wraps its heading)
     return _accumulate(p, local[:, :2], d * tw[:, 2])
 
 

@@ -290,3 +290,116 @@ def test_build_stripped_labkit_writes_the_student_edition(tmp_path: Path) -> Non
     where, edition = run.stdout.splitlines()
     assert Path(where).resolve().is_relative_to(tmp_path.resolve())
     assert edition == "True"
+
+
+# -- the call-graph proof --------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def stripped(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A freshly built stripped package (build_stripped_labkit runs verify_bundle itself)."""
+    from labkit.bundle import build_stripped_labkit
+
+    return build_stripped_labkit(tmp_path_factory.mktemp("stripped"))
+
+
+def _copy(stripped: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    shutil.copytree(stripped / "labkit", tmp_path / "labkit")
+    return tmp_path
+
+
+def _graded() -> dict[str, dict[str, str]]:
+    return graded_functions()
+
+
+def test_verify_stripped_passes_on_a_fresh_build(stripped: Path) -> None:
+    """Does the call-graph proof find nothing in what build_stripped_labkit wrote, and does
+    it stub the cores the held-out zoo named (coefficients, kernels and their py_func,
+    resamplers, the mapping kernel, helpers built on graded functions)?"""
+    from labkit.stripping import verify_stripped
+
+    assert verify_stripped(REPO, stripped, _graded()) == []
+    stubbed = json.loads((stripped / "labkit" / "stripped.json").read_text())["stubbed"]
+    for core in [
+        "labkit.geometry:_exp_coefficients", "labkit.sensor:_beam_loglik_nb",
+        "labkit.sensor:_field_loglik_nb", "labkit.sensor:_zz", "labkit.sensor:_responsibilities",
+        "labkit.resampling:_multinomial", "labkit.resampling:_systematic",
+        "labkit.resampling:_stratified", "labkit.resampling:_residual",
+        "labkit.motion:_cov_factor", "labkit.mapping:_integrate_kernel",
+        "labkit.raycast:random_free_poses", "labkit.mapping:OccupancyMapper.probabilities",
+        "labkit.mapping:OccupancyMapper.to_grid",
+    ]:  # fmt: skip
+        assert core in stubbed, core
+    code = (
+        "from labkit import sensor, geometry\n"
+        "for f in (sensor._beam_loglik_nb, geometry._exp_coefficients):\n"
+        "    f = getattr(f, 'py_func', f)\n"
+        "    try:\n        f(*[0.0] * f.__code__.co_argcount)\n"
+        "    except NotImplementedError as err:\n        print(err)\n"
+    )
+    run = _isolated(stripped, code)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert lines[0].startswith("_beam_loglik_nb is built on the graded function scan_log_lik")
+    assert lines[1].startswith("_exp_coefficients is built on the graded function se2_exp")
+
+
+def _plant(root: Path, module: str, text: str) -> None:
+    path = root / "labkit" / f"{module}.py"
+    path.write_text(path.read_text(encoding="utf-8") + "\n\n" + text, encoding="utf-8")
+
+
+def test_verify_stripped_catches_a_copied_private_helper(stripped: Path, tmp_path: Path) -> None:
+    """Is a graded core copied under a new name (and called by nothing) named as a copy?"""
+    from labkit.stripping import verify_stripped
+
+    root = _copy(stripped, tmp_path)
+    source = (REPO / "labkit" / "geometry.py").read_text(encoding="utf-8")
+    start = source.index("def _exp_coefficients")
+    body = source[start : source.index("\n\n\n", start)]
+    _plant(root, "geometry", body.replace("_exp_coefficients", "_coefficients_again"))
+    problems = verify_stripped(REPO, root, _graded())
+    assert problems == [
+        "labkit.geometry:_coefficients_again has the body of the stubbed "
+        "labkit.geometry:_exp_coefficients"
+    ]
+
+
+def test_verify_stripped_catches_a_kernel_left_whole(stripped: Path, tmp_path: Path) -> None:
+    """Is a numba kernel whose py_func is the pure-Python core, left unstubbed, caught with
+    the chain of calls from its graded function, and so is a helper calling a stub?"""
+    from labkit.stripping import verify_stripped
+
+    root = _copy(stripped, tmp_path)
+    ref = (REPO / "labkit" / "sensor.py").read_text(encoding="utf-8")
+    path = root / "labkit" / "sensor.py"
+    text = path.read_text(encoding="utf-8")
+    start = ref.index("@njit(cache=True)\ndef _beam_loglik_nb")
+    kernel = ref[start : ref.index("\n\n\n", start)]
+    s0 = text.index("def _beam_loglik_nb")
+    path.write_text(text[:s0] + kernel.split("\n", 1)[1] + text[text.index("\n\n\n", s0) :])
+    _plant(root, "motion", "def leak(x):\n    return propagate(x, x, 1.0)\n")
+    problems = verify_stripped(REPO, root, _graded())
+    assert any(
+        p.startswith("labkit.sensor:_beam_loglik_nb computes part of scan_log_likelihood")
+        and "labkit.sensor:scan_log_likelihood -> labkit.sensor:_beam_loglik_nb" in p
+        for p in problems
+    ), problems
+    assert "labkit.motion:leak is not stubbed but calls the stub(s) labkit.motion:propagate" in (
+        problems
+    )
+
+
+def test_shared_building_blocks_reach_no_graded_function() -> None:
+    """Does every shared building block have a reason, and reach no graded function?"""
+    from labkit.callgraph import build_call_graph
+    from labkit.stripping import SHARED
+
+    graph = build_call_graph(REPO)
+    graded = {f"{m}:{n}" for m, fs in _graded().items() for n in fs}
+    assert all(reason.strip() for reason in SHARED.values())
+    import fnmatch
+
+    for name in graph.defs:
+        if any(fnmatch.fnmatchcase(name, p) for p in SHARED):
+            assert not graph.reachable([name]) & graded, name

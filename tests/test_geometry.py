@@ -77,9 +77,7 @@ def test_exp_matches_integrated_kinematics_special(xi: tuple[float, float, float
 
 def test_exp_matches_integrated_kinematics_random(rng: np.random.Generator) -> None:
     """Does Exp equal the integrated kinematics for random twists?"""
-    xis = np.column_stack(
-        [rng.uniform(-2, 2, 20), rng.uniform(-1, 1, 20), rng.uniform(-4, 4, 20)]
-    )
+    xis = np.column_stack([rng.uniform(-2, 2, 20), rng.uniform(-1, 1, 20), rng.uniform(-4, 4, 20)])
     got = geo.se2_exp(xis)
     want = np.array([_integrate_kinematics(x) for x in xis])
     _assert_poses_close(got, want, 1e-10)
@@ -121,13 +119,13 @@ def test_log_of_exp_is_identity(rng: np.random.Generator) -> None:
         [rng.normal(size=200), rng.normal(size=200), rng.uniform(-np.pi, np.pi, 200)]
     )
     xis[:3, 2] = [0.0, 1e-9, -np.pi]
-    assert_allclose(geo.se2_log(geo.se2_exp(xis)), xis, rtol=0.0, atol=1e-11)
+    assert_allclose(geo.se2_log(geo.se2_exp(xis), geo.se2_exp), xis, rtol=0.0, atol=1e-11)
 
 
 def test_exp_of_log_is_identity(rng: np.random.Generator) -> None:
     """Is exp(log(p)) = p for random poses?"""
     p = _random_poses(rng, 200)
-    _assert_poses_close(geo.se2_exp(geo.se2_log(p)), p, 1e-11)
+    _assert_poses_close(geo.se2_exp(geo.se2_log(p, geo.se2_exp)), p, 1e-11)
 
 
 def test_exp_of_scaled_twist_is_a_one_parameter_group(rng: np.random.Generator) -> None:
@@ -188,7 +186,7 @@ def test_compose_broadcasts_like_a_loop(rng: np.random.Generator) -> None:
 def test_relative_pose_inverts_compose(rng: np.random.Generator) -> None:
     """Does relative_pose(a, a . d) return d?"""
     a, d = _random_poses(rng, 50), _random_poses(rng, 50)
-    _assert_poses_close(geo.relative_pose(a, geo.se2_compose(a, d)), d, 1e-11)
+    _assert_poses_close(geo.relative_pose(a, geo.se2_compose(a, d), geo.se2_compose), d, 1e-11)
 
 
 def test_pose2mat_mat2pose_round_trip(rng: np.random.Generator) -> None:
@@ -309,11 +307,11 @@ def test_angle_diff_crosses_the_cut() -> None:
         (geo.se2_exp, (1.0,)),
         (geo.se2_exp, ([1.0, np.nan, 0.0],)),
         (geo.se2_exp, ("abc",)),
-        (geo.se2_log, (np.zeros((3, 4)),)),
+        (geo.se2_log, (np.zeros((3, 4)), geo.se2_exp)),
         (geo.se2_compose, (np.zeros(3), np.zeros(2))),
         (geo.se2_compose, (np.zeros((2, 3)), np.zeros((4, 3)))),
         (geo.se2_inverse, (np.zeros(4),)),
-        (geo.relative_pose, (np.zeros(3), [np.inf, 0.0, 0.0])),
+        (geo.relative_pose, (np.zeros(3), [np.inf, 0.0, 0.0], geo.se2_compose)),
         (geo.transform_points, (np.zeros(3), np.zeros(2))),
         (geo.transform_points, (np.zeros(3), np.zeros((5, 3)))),
         (geo.transform_points, (np.zeros((4, 3)), np.zeros((2, 5, 2)))),

@@ -11,7 +11,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from labkit.errors import InputError, LogFormatError, MapFormatError
-from labkit.geometry import angle_diff, relative_pose
+from labkit.geometry import angle_diff, relative_pose, se2_compose
 from labkit.io.logs import (
     CARMEN_RANGE_MAX,
     WEAN_RANGE_MAX,
@@ -70,8 +70,11 @@ def test_wean_odometry_merges_o_and_l_poses_by_time(tmp_path: Path) -> None:
     odom = rec.odom
     assert odom is not None
     assert_array_equal(odom.stamps, [10 * MS, 25_466_000, 40 * MS, 1_500_000_000])
-    assert_allclose(odom.poses, [[1.0, -0.5, 0.5], [1.1, -0.4, 0.6], [1.2, -0.3, 0.7],
-                                 [1.3, -0.2, 0.8]], atol=1e-12)
+    assert_allclose(
+        odom.poses,
+        [[1.0, -0.5, 0.5], [1.1, -0.4, 0.6], [1.2, -0.3, 0.7], [1.3, -0.2, 0.8]],
+        atol=1e-12,
+    )
     assert_allclose(interpolate_poses(odom, rec.scans.stamps), odom.poses[[1, 3]], atol=1e-12)
     assert odom.twists is None
 
@@ -177,18 +180,24 @@ def test_wean_map_format_errors(tmp_path: Path, text: str, match: str) -> None:
 # --------------------------------------------------------------------------- CARMEN
 
 
-def flaser(ranges: list[float], laser: tuple[float, float, float],
-           odom: tuple[float, float, float], ts: str) -> str:
+def flaser(
+    ranges: list[float],
+    laser: tuple[float, float, float],
+    odom: tuple[float, float, float],
+    ts: str,
+) -> str:
     values = " ".join(str(v) for v in [*ranges, *laser, *odom])
     return f"FLASER {len(ranges)} {values} {ts} pippo {ts}\n"
 
 
 def test_carmen_flaser_lines(tmp_path: Path) -> None:
     """Are ranges, stamps, corrected and odometry poses and counts read from FLASER lines?"""
-    text = ("# comment\nODOM 0 0 0 0 0 0 0.1 pippo 0.1\n"
-            + flaser([1.0] * 181, (1.0, 2.0, 0.5), (1.1, 2.1, 0.6), "21.0199")
-            + "NEFF 3\n"
-            + flaser([2.0] * 181, (1.5, 2.5, -3.0), (1.6, 2.6, -2.9), "1.13486e+09"))
+    text = (
+        "# comment\nODOM 0 0 0 0 0 0 0.1 pippo 0.1\n"
+        + flaser([1.0] * 181, (1.0, 2.0, 0.5), (1.1, 2.1, 0.6), "21.0199")
+        + "NEFF 3\n"
+        + flaser([2.0] * 181, (1.5, 2.5, -3.0), (1.6, 2.6, -2.9), "1.13486e+09")
+    )
     rec = read_carmen_log(write(tmp_path / "c.log.gz", text, gz=True))
     s = rec.scans
     assert_array_equal(s.stamps, [21_019_900_000, 1_134_860_000_000_000_000])
@@ -204,14 +213,18 @@ def test_carmen_flaser_lines(tmp_path: Path) -> None:
     assert rec.topics == {"#": 1, "ODOM": 1, "FLASER": 2, "NEFF": 1}
 
 
-@pytest.mark.parametrize(("n", "params", "kw", "increment"), [
-    (180, "", {}, np.pi / 180),  # 180 beams at 1 deg stop short of +90 deg
-    (361, "", {}, np.pi / 360),  # 361 beams include both ends
-    (361, "PARAM laser_front_laser_resolution 0.25 b21 0\n", {}, np.deg2rad(0.25)),
-    (100, "", {"fov": np.pi / 2, "angle_increment": 0.01}, 0.01),
-])
-def test_carmen_beam_angles(tmp_path: Path, n: int, params: str, kw: dict[str, float],
-                            increment: float) -> None:
+@pytest.mark.parametrize(
+    ("n", "params", "kw", "increment"),
+    [
+        (180, "", {}, np.pi / 180),  # 180 beams at 1 deg stop short of +90 deg
+        (361, "", {}, np.pi / 360),  # 361 beams include both ends
+        (361, "PARAM laser_front_laser_resolution 0.25 b21 0\n", {}, np.deg2rad(0.25)),
+        (100, "", {"fov": np.pi / 2, "angle_increment": 0.01}, 0.01),
+    ],
+)
+def test_carmen_beam_angles(
+    tmp_path: Path, n: int, params: str, kw: dict[str, float], increment: float
+) -> None:
     """Is the angle increment taken from the arguments, then PARAM, then the beam count?"""
     text = params + flaser([1.0] * n, (0, 0, 0), (0, 0, 0), "1.0")
     s = read_carmen_log(write(tmp_path / "c.log", text), **kw).scans  # type: ignore[arg-type]
@@ -221,8 +234,10 @@ def test_carmen_beam_angles(tmp_path: Path, n: int, params: str, kw: dict[str, f
 
 def test_carmen_laser_offset_moves_the_base_pose(tmp_path: Path) -> None:
     """With a front-laser offset, is the base pose the laser pose moved back along its heading?"""
-    text = ("PARAM robot_frontlaser_offset 0.2 nohost 0\nPARAM robot_front_laser_max 30 nohost 0\n"
-            + flaser([1.0] * 180, (1.0, 1.0, np.pi / 2), (0, 0, 0), "5"))
+    text = (
+        "PARAM robot_frontlaser_offset 0.2 nohost 0\nPARAM robot_front_laser_max 30 nohost 0\n"
+        + flaser([1.0] * 180, (1.0, 1.0, np.pi / 2), (0, 0, 0), "5")
+    )
     rec = read_carmen_log(write(tmp_path / "c.log", text))
     assert rec.ground_truth is not None
     assert_allclose(rec.laser_pose, [0.2, 0.0, 0.0])
@@ -253,8 +268,10 @@ def test_carmen_refuses_bad_arguments_and_empty_logs(tmp_path: Path) -> None:
         read_carmen_log(path)
     with pytest.raises(InputError, match="range_max"):
         read_carmen_log(path, range_max=0.0)
-    bad = write(tmp_path / "p.log", "PARAM robot_front_laser_max fifty h 0\n"
-                + flaser([1.0], (0, 0, 0), (0, 0, 0), "1"))
+    bad = write(
+        tmp_path / "p.log",
+        "PARAM robot_front_laser_max fifty h 0\n" + flaser([1.0], (0, 0, 0), (0, 0, 0), "1"),
+    )
     with pytest.raises(LogFormatError, match="robot_front_laser_max must be a number"):
         read_carmen_log(bad)
 
@@ -265,8 +282,9 @@ def test_carmen_refuses_bad_arguments_and_empty_logs(tmp_path: Path) -> None:
 def raw_l_lines(path: Path) -> np.ndarray:
     """Independent parse of the L lines: (T, 187) floats in cm / rad."""
     with gzip.open(path, "rt") as f:
-        return np.array([[float(v) for v in line.split()[1:]] for line in f
-                         if line.startswith("L")])
+        return np.array(
+            [[float(v) for v in line.split()[1:]] for line in f if line.startswith("L")]
+        )
 
 
 @pytest.mark.real_data
@@ -278,7 +296,7 @@ def test_real_wean_log(shared_datasets: Path) -> None:
     assert (len(rec.scans), rec.scans.n_beams) == (713, 180)
     raw = raw_l_lines(path)
     robot, laser = raw[:, 0:3] * [0.01, 0.01, 1], raw[:, 3:6] * [0.01, 0.01, 1]
-    offset = relative_pose(robot, laser)
+    offset = relative_pose(robot, laser, se2_compose)
     assert_allclose(offset[:, 0], rec.laser_pose[0], atol=0.01)
     assert_allclose(offset[:, 1:], 0.0, atol=0.01)
     assert_allclose(rec.scans.ranges, raw[:, 6:186] / 100.0, rtol=1e-6)
@@ -295,8 +313,10 @@ def test_real_wean_map_has_thin_occupied_walls(shared_datasets: Path) -> None:
     assert grid.shape == (800, 800)
     assert grid.resolution == pytest.approx(0.1)
     kernel = np.ones((5, 5), np.uint8)
-    survive = {name: cv2.erode(m.astype(np.uint8), kernel).sum() / m.sum()
-               for name, m in (("occupied", grid.occupied), ("free", grid.free))}
+    survive = {
+        name: cv2.erode(m.astype(np.uint8), kernel).sum() / m.sum()
+        for name, m in (("occupied", grid.occupied), ("free", grid.free))
+    }
     assert grid.free.sum() > 2 * grid.occupied.sum()
     assert survive["occupied"] < 0.35  # walls are a few cells thick
     assert survive["free"] > 0.5  # corridors are wide
@@ -304,10 +324,13 @@ def test_real_wean_map_has_thin_occupied_walls(shared_datasets: Path) -> None:
 
 
 @pytest.mark.real_data
-@pytest.mark.parametrize(("name", "n_scans", "n_beams", "res_deg"), [
-    ("intel", 910, 180, 1.0), ("aces", 440, 180, 1.0), ("csail", 406, 361, 0.5)])
-def test_real_carmen_logs(shared_datasets: Path, name: str, n_scans: int, n_beams: int,
-                          res_deg: float) -> None:
+@pytest.mark.parametrize(
+    ("name", "n_scans", "n_beams", "res_deg"),
+    [("intel", 910, 180, 1.0), ("aces", 440, 180, 1.0), ("csail", 406, 361, 0.5)],
+)
+def test_real_carmen_logs(
+    shared_datasets: Path, name: str, n_scans: int, n_beams: int, res_deg: float
+) -> None:
     """Do the corrected CARMEN logs read with their counts, 180-deg beams and sorted stamps?"""
     rec = read_carmen_log(shared_datasets / f"carmen-corrected/{name}-corrected.log.gz")
     assert (len(rec.scans), rec.scans.n_beams) == (n_scans, n_beams)

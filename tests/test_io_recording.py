@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from labkit.errors import InputError
-from labkit.geometry import angle_diff
+from labkit.geometry import angle_diff, se2_compose, se2_exp
 from labkit.io.recording import (
     CMD_TIMEOUT,
     PoseSeries,
@@ -26,7 +26,11 @@ S = 1_000_000_000
 
 def make_scans(t: int = 3, k: int = 5, **kw: object) -> Scans:
     args: dict[str, object] = {
-        "angle_min": -1.0, "angle_increment": 0.5, "range_min": 0.1, "range_max": 4.0}
+        "angle_min": -1.0,
+        "angle_increment": 0.5,
+        "range_min": 0.1,
+        "range_max": 4.0,
+    }
     args.update(kw)
     return Scans(np.arange(t) * 200 * MS, np.ones((t, k), np.float32), **args)  # type: ignore[arg-type]
 
@@ -37,8 +41,7 @@ def make_scans(t: int = 3, k: int = 5, **kw: object) -> Scans:
 def test_scans_keep_raw_ranges_as_float32() -> None:
     """Are 0.0, inf, NaN and out-of-limit ranges kept untouched, in float32?"""
     raw = np.array([[0.0, np.inf, np.nan, 9.0, 1.25]])
-    s = Scans(np.array([7]), raw, angle_min=0.0, angle_increment=0.1, range_min=0.12,
-              range_max=3.5)
+    s = Scans(np.array([7]), raw, angle_min=0.0, angle_increment=0.1, range_min=0.12, range_max=3.5)
     assert s.ranges.dtype == np.float32
     assert_array_equal(s.ranges, raw.astype(np.float32))
     assert s.stamps.dtype == np.int64
@@ -56,8 +59,9 @@ def test_scans_angles_follow_angle_min_and_increment() -> None:
 def test_scans_are_read_only_copies() -> None:
     """Are the scan arrays read-only copies, unaffected by later changes to the input?"""
     ranges = np.ones((2, 3), np.float32)
-    s = Scans(np.array([0, 1]), ranges, angle_min=0.0, angle_increment=0.1,
-              range_min=0.0, range_max=2.0)
+    s = Scans(
+        np.array([0, 1]), ranges, angle_min=0.0, angle_increment=0.1, range_min=0.0, range_max=2.0
+    )
     ranges[0, 0] = 5.0
     assert s.ranges[0, 0] == 1.0
     with pytest.raises(ValueError, match="read-only"):
@@ -186,8 +190,9 @@ def test_interpolate_poses_hits_samples_and_takes_the_short_arc() -> None:
 
 def test_interpolate_poses_with_duplicate_stamps_uses_the_later_pose() -> None:
     """Is a duplicated stamp resolved to the later pose, without division by zero?"""
-    series = PoseSeries(np.array([0, 10, 10, 20]),
-                        np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]]))
+    series = PoseSeries(
+        np.array([0, 10, 10, 20]), np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]])
+    )
     assert_allclose(interpolate_poses(series, [10, 15])[:, 0], [2.0, 2.5], atol=1e-15)
 
 
@@ -244,8 +249,13 @@ def arc(p0: np.ndarray, v: float, w: float, t: float) -> np.ndarray:
     th = p0[2] + w * t
     if abs(w) < 1e-12:
         return np.array([p0[0] + v * t * np.cos(p0[2]), p0[1] + v * t * np.sin(p0[2]), th])
-    return np.array([p0[0] + v / w * (np.sin(th) - np.sin(p0[2])),
-                     p0[1] - v / w * (np.cos(th) - np.cos(p0[2])), th])
+    return np.array(
+        [
+            p0[0] + v / w * (np.sin(th) - np.sin(p0[2])),
+            p0[1] - v / w * (np.cos(th) - np.cos(p0[2])),
+            th,
+        ]
+    )
 
 
 def test_odometry_twists_recover_constant_arcs(rng: np.random.Generator) -> None:
@@ -257,7 +267,7 @@ def test_odometry_twists_recover_constant_arcs(rng: np.random.Generator) -> None
     for (v, w), dt in zip(vw, dts, strict=True):
         poses.append(arc(poses[-1], v, w, dt * 1e-9))
     stamps = np.concatenate([[10 * S], 10 * S + np.cumsum(dts)])
-    got = odometry_twists(PoseSeries(stamps, np.array(poses)))
+    got = odometry_twists(PoseSeries(stamps, np.array(poses)), se2_exp, se2_compose)
     assert_array_equal(got.stamps, stamps[:-1])
     assert_allclose(got.twists[:, 0], vw[:, 0], rtol=0, atol=1e-9)
     assert_allclose(got.twists[:, 1], 0.0, atol=1e-9)
@@ -267,7 +277,8 @@ def test_odometry_twists_recover_constant_arcs(rng: np.random.Generator) -> None
 def test_odometry_twists_drop_zero_length_intervals() -> None:
     """Are intervals between equal stamps dropped, and a single pose giving no twist?"""
     poses = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0, 0], [0.3, 0, 0]])
-    got = odometry_twists(PoseSeries(np.array([0, S, S, 2 * S]), poses))
+    got = odometry_twists(PoseSeries(np.array([0, S, S, 2 * S]), poses), se2_exp, se2_compose)
     assert_array_equal(got.stamps, [0, S])
     assert_allclose(got.twists[:, 0], [0.1, 0.2], atol=1e-12)
-    assert len(odometry_twists(PoseSeries(np.array([0]), np.zeros((1, 3))))) == 0
+    one = PoseSeries(np.array([0]), np.zeros((1, 3)))
+    assert len(odometry_twists(one, se2_exp, se2_compose)) == 0

@@ -31,6 +31,11 @@ ALPHAS_O = np.array([0.05, 0.01, 0.02, 0.01])
 Z = 6.0
 
 
+def _exact(x0: object, twists: object, dts: object) -> np.ndarray:
+    """integrate_exact on the reference Exp."""
+    return mo.integrate_exact(x0, twists, dts, se2_exp)
+
+
 def _ode_pose(x0: np.ndarray, twists: np.ndarray, dts: np.ndarray) -> np.ndarray:
     """Integrate xdot = R(theta) v, thetadot = omega through piecewise-constant twists."""
     state = np.array(x0, dtype=float)
@@ -110,7 +115,7 @@ def test_propagate_bad_input(args: tuple) -> None:
 
 
 def _recover_noise(x0: np.ndarray, x: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
-    return se2_log(relative_pose(x0, x)) / dt - twist
+    return se2_log(relative_pose(x0, x, se2_compose), se2_exp) / dt - twist
 
 
 def test_velocity_sampler_recovers_noise_mean_and_covariance(rng: np.random.Generator) -> None:
@@ -298,7 +303,7 @@ def test_integrators_converge_with_expected_order(rng: np.random.Generator) -> N
     twists = np.column_stack([rng.uniform(0.1, 0.5, 5), rng.uniform(-0.1, 0.1, 5),
                               rng.uniform(-2, 2, 5)])  # fmt: skip
     dts = rng.uniform(0.2, 0.6, 5)
-    exact = mo.integrate_exact(x0, twists, dts)[-1]
+    exact = _exact(x0, twists, dts)[-1]
     err_e, err_t = [], []
     for k in (8, 16, 32, 64):
         tw, d = _substeps(twists, dts, k)
@@ -316,14 +321,14 @@ def test_integrators_headings_are_exact(rng: np.random.Generator) -> None:
     """Do all three integrators give the same, exact heading sequence?"""
     tw, d = rng.normal(size=(30, 3)), rng.uniform(0, 0.5, 30)
     want = angle_diff(2.0 + np.concatenate([[0], np.cumsum(d * tw[:, 2])]), 0.0)
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, mo.integrate_exact):
+    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
         assert_allclose(angle_diff(f([0, 0, 2.0], tw, d)[:, 2], want), 0.0, atol=1e-12)
 
 
 def test_exact_integration_equals_repeated_propagate(rng: np.random.Generator) -> None:
     """Is integrate_exact the same as calling propagate step by step?"""
     x0, tw, d = np.array([1.0, 2.0, -3.0]), rng.normal(size=(40, 3)), rng.uniform(0, 0.3, 40)
-    got = mo.integrate_exact(x0, tw, d)
+    got = _exact(x0, tw, d)
     x = x0
     _close_poses(got[0], x0, 0.0)
     for k in range(40):
@@ -335,7 +340,7 @@ def test_exact_integration_matches_solve_ivp(rng: np.random.Generator) -> None:
     """Does integrate_exact match solve_ivp through piecewise-constant twists?"""
     x0 = np.array([0.0, 0.0, 3.0])
     tw, d = rng.normal(size=(6, 3)), rng.uniform(0.1, 0.8, 6)
-    _close_poses(mo.integrate_exact(x0, tw, d)[-1], _ode_pose(x0, tw, d), 1e-9)
+    _close_poses(_exact(x0, tw, d)[-1], _ode_pose(x0, tw, d), 1e-9)
 
 
 def test_euler_step_is_the_textbook_formula() -> None:
@@ -346,7 +351,7 @@ def test_euler_step_is_the_textbook_formula() -> None:
 
 def test_integrators_shapes_and_empty_sequence() -> None:
     """Is the output (T+1, 3) with x0 first, and (1, 3) for T = 0?"""
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, mo.integrate_exact):
+    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
         assert f([1, 2, 0.5], np.zeros((0, 3)), np.zeros(0)).tolist() == [[1, 2, 0.5]]
         out = f([1, 2, 0.5], np.ones((4, 3)), np.full(4, 0.1))
         assert out.shape == (5, 3)
@@ -364,7 +369,7 @@ def test_integrators_shapes_and_empty_sequence() -> None:
 )
 def test_integrators_bad_input(args: tuple) -> None:
     """Is an InputError raised for a batched x0, mismatched lengths or negative dts?"""
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, mo.integrate_exact):
+    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
         with pytest.raises(InputError):
             f(*args)
 
@@ -533,7 +538,7 @@ def test_odometry_sampler_without_noise_reproduces_increment(rng: np.random.Gene
     _close_poses(got[0], ODOM_NOW, 1e-14)
     x0 = _random_poses(rng, 20)
     got = mo.sample_motion_model_odometry(x0, ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
-    _close_poses(got, se2_compose(x0, relative_pose(ODOM_PREV, ODOM_NOW)), 1e-13)
+    _close_poses(got, se2_compose(x0, relative_pose(ODOM_PREV, ODOM_NOW, se2_compose)), 1e-13)
 
 
 def test_odometry_sampler_noise_statistics(rng: np.random.Generator) -> None:

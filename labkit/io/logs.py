@@ -12,8 +12,8 @@ A malformed line raises :class:`labkit.errors.LogFormatError` naming the file
 and the 1-based line number. One exception: the last line of a truncated
 file (a gzip stream that ends early, or a final line with no newline that
 does not parse) is skipped, and ``Recording.source`` says so. Blank lines are
-ignored, and so are CARMEN message types other than ``FLASER`` and ``PARAM``
-(they are still counted in ``Recording.topics``).
+ignored, and so are CARMEN message types other than ``FLASER``,
+``ROBOTLASER1`` and ``PARAM`` (they are still counted in ``Recording.topics``).
 
 The Wean Hall map
 -----------------
@@ -42,7 +42,7 @@ import numpy as np
 
 from labkit._checks import FloatArray, positive
 from labkit.errors import LogFormatError, MapFormatError
-from labkit.geometry import se2_compose, se2_inverse
+from labkit.geometry import wrap_angle
 from labkit.grid import OccupancyGrid
 from labkit.io.recording import PoseSeries, Recording, Scans
 
@@ -238,11 +238,22 @@ def read_wean_log(path: str | Path) -> Recording:
         raise LogFormatError(msg)
     st, rr = _sorted(scan_t, ranges)
     ot, op = _sorted(odom_t, odom)
-    scans = Scans(st, rr.astype(np.float32), angle_min=-np.pi / 2,
-                  angle_increment=np.pi / _WEAN_BEAMS, range_min=0.0,
-                  range_max=WEAN_RANGE_MAX, frame_id="laser")
-    return Recording(scans, odom=PoseSeries(ot, op, None, "odom", "base_link"),
-                     laser_pose=np.array(WEAN_LASER_POSE), source=lines.source(), topics=counts)
+    scans = Scans(
+        st,
+        rr.astype(np.float32),
+        angle_min=-np.pi / 2,
+        angle_increment=np.pi / _WEAN_BEAMS,
+        range_min=0.0,
+        range_max=WEAN_RANGE_MAX,
+        frame_id="laser",
+    )
+    return Recording(
+        scans,
+        odom=PoseSeries(ot, op, None, "odom", "base_link"),
+        laser_pose=np.array(WEAN_LASER_POSE),
+        source=lines.source(),
+        topics=counts,
+    )
 
 
 # --------------------------------------------------------------------------- Wean map
@@ -289,8 +300,10 @@ def _wean_values(lines: list[str], start: int, size_x: int, size_y: int, path: P
         raise MapFormatError(msg)
     for k, (no, tokens) in enumerate(rows):
         if len(tokens) != size_y:
-            msg = (f"{path}:{no}: map line {k + 1} of {size_x} has {len(tokens)} values, "
-                   f"expected {size_y}")
+            msg = (
+                f"{path}:{no}: map line {k + 1} of {size_x} has {len(tokens)} values, "
+                f"expected {size_y}"
+            )
             raise MapFormatError(msg)
     try:
         return np.array([tokens for _, tokens in rows], dtype=np.float64)
@@ -359,6 +372,47 @@ def _flaser(tokens: list[str], lines: _Lines, no: int) -> tuple[FloatArray, Floa
     return values[:n], values[n:], _ns(tokens[n + 8], lines, no)
 
 
+#: Fields of a ``ROBOTLASER1`` line besides its ``n`` ranges and ``m`` remissions.
+_RL1_FIXED = 24
+
+
+def _robotlaser1(
+    tokens: list[str], lines: _Lines, no: int
+) -> tuple[FloatArray, FloatArray, int, tuple[float, float, float]]:
+    """Parse a ``ROBOTLASER1`` line into what a FLASER line holds, and its scan geometry.
+
+    ``ROBOTLASER1 laser_type start_angle fov angular_res max_range accuracy
+    remission_mode n r1..rn m e1..em laser_x laser_y laser_theta robot_x
+    robot_y robot_theta tv rv forward_safety side_safety turn_axis ipc_ts
+    host logger_ts``. Returns the ranges, ``[laser pose, robot pose]`` (6,)
+    as FLASER's ``x y theta odom_x odom_y odom_theta``, the stamp [ns] and
+    ``(start_angle, angular_res, max_range)``.
+    """
+    try:
+        n = int(tokens[8])
+        m = int(tokens[9 + n]) if n >= 1 else -1
+    except (IndexError, ValueError) as err:
+        raise lines.error(no, "ROBOTLASER1 needs reading and remission counts") from err
+    if n < 1 or m < 0 or len(tokens) != n + m + _RL1_FIXED:
+        what = f"ROBOTLASER1 with {n} readings and {max(m, 0)} remissions has "
+        raise lines.error(no, what + f"{n + max(m, 0) + _RL1_FIXED} fields, got {len(tokens)}")
+    head = _floats(tokens[2:6], lines, no)
+    ranges = _floats(tokens[9 : 9 + n], lines, no)
+    poses = _floats(tokens[10 + n + m : 16 + n + m], lines, no)
+    stamp = _ns(tokens[n + m + 21], lines, no)
+    return ranges, poses, stamp, (float(head[0]), float(head[2]), float(head[3]))
+
+
+class _CarmenScans:
+    """Scans of one CARMEN line type, in file order."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+        self.ranges: list[FloatArray] = []
+        self.poses: list[FloatArray] = []
+        self.geometry: tuple[float, float, float] | None = None
+
+
 def _carmen_float(params: dict[str, str], key: str, default: float, path: Path) -> float:
     if key not in params:
         return default
@@ -369,8 +423,9 @@ def _carmen_float(params: dict[str, str], key: str, default: float, path: Path) 
         raise LogFormatError(msg) from err
 
 
-def _carmen_angles(n: int, params: dict[str, str], fov: float | None,
-                   increment: float | None, path: Path) -> tuple[float, float]:
+def _carmen_angles(
+    n: int, params: dict[str, str], fov: float | None, increment: float | None, path: Path
+) -> tuple[float, float]:
     """``(angle_min, angle_increment)`` of an ``n``-beam FLASER scan."""
     if fov is None:
         fov = _carmen_float(params, "laser_front_laser_fov", np.pi, path)
@@ -393,7 +448,7 @@ def read_carmen_log(
     angle_increment: float | None = None,
     range_max: float | None = None,
 ) -> Recording:
-    """Read the ``FLASER`` scans of a CARMEN log (Radish / Freiburg "corrected" logs).
+    """Read the laser scans of a CARMEN log (Radish / Freiburg "corrected" logs).
 
     A line ``FLASER n r1 .. rn x y theta odom_x odom_y odom_theta ipc_timestamp
     ipc_hostname logger_timestamp`` holds ``n`` ranges [m] over the field of
@@ -402,6 +457,14 @@ def read_carmen_log(
     ``ipc_timestamp``. ``PARAM`` lines give the laser offset
     (``robot_frontlaser_offset``), range limit, field of view and
     resolution when logged.
+
+    Newer CARMEN logs write ``ROBOTLASER1`` lines instead (``laser_type
+    start_angle fov angular_res max_range accuracy remission_mode n r1..rn
+    m e1..em laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv
+    forward_safety side_safety turn_axis ipc_timestamp host logger_timestamp``);
+    they are read like FLASER lines (laser pose, then the robot's pose as the
+    odometry), with the line's own start angle, resolution and maximum range
+    in place of the PARAM values. A log with both reads its FLASER lines.
 
     Parameters
     ----------
@@ -420,7 +483,8 @@ def read_carmen_log(
     -------
     Recording
         ``ground_truth``: the corrected poses of the base in ``map`` (the
-        laser pose composed with the inverse laser offset); ``odom``: the
+        laser pose moved back by the laser offset along its heading, CARMEN's
+        offset lying on the robot's x axis); ``odom``: the
         odometry poses (identical to the corrected ones in the "corrected"
         logs, which carry no raw odometry); ``laser_pose``
         ``(robot_frontlaser_offset, 0, 0)``; ``topics``: line counts by type.
@@ -428,59 +492,103 @@ def read_carmen_log(
     Raises
     ------
     LogFormatError
-        If the file is missing, has no FLASER line, the reading count changes,
+        If the file is missing, has no FLASER or ROBOTLASER1 line, the reading count changes,
         or a line is malformed (file and line number).
     InputError
         If ``fov``, ``angle_increment`` or ``range_max`` is not a positive number.
     """
-    for value, name in ((fov, "fov"), (angle_increment, "angle_increment"),
-                        (range_max, "range_max")):
+    for value, name in (
+        (fov, "fov"),
+        (angle_increment, "angle_increment"),
+        (range_max, "range_max"),
+    ):
         if value is not None:
             positive(value, name)
     lines = _Lines(Path(path))
     params: dict[str, str] = {}
     counts: dict[str, int] = {}
-    stamps: list[int] = []
-    ranges: list[FloatArray] = []
-    poses: list[FloatArray] = []
+    scans: dict[str, _CarmenScans] = {"FLASER": _CarmenScans(), "ROBOTLASER1": _CarmenScans()}
     for no, tokens in lines:
-        counts[tokens[0]] = counts.get(tokens[0], 0) + 1
-        if tokens[0] == "PARAM":
+        kind = tokens[0]
+        counts[kind] = counts.get(kind, 0) + 1
+        if kind == "PARAM":
             _param(tokens, params)
-        elif tokens[0] == "FLASER":
+        elif kind in scans:
+            into = scans[kind]
             try:
-                r, pose, t = _flaser(tokens, lines, no)
-                if ranges and r.size != ranges[0].size:
-                    what = f"{r.size} readings, but the first FLASER has {ranges[0].size}"
+                if kind == "FLASER":
+                    r, pose, t = _flaser(tokens, lines, no)
+                else:
+                    r, pose, t, geometry = _robotlaser1(tokens, lines, no)
+                    into.geometry = into.geometry or geometry
+                if into.ranges and r.size != into.ranges[0].size:
+                    what = f"{r.size} readings, but the first {kind} has {into.ranges[0].size}"
                     raise lines.error(no, what)
             except LogFormatError:
                 if lines.tolerate(no):
-                    counts["FLASER"] -= 1
+                    counts[kind] -= 1
                     continue
                 raise
-            ranges.append(r)
-            poses.append(pose)
-            stamps.append(t)
-    if not ranges:
-        msg = f"{lines.path} has no FLASER lines (line types: {counts})"
+            into.ranges.append(r)
+            into.poses.append(pose)
+            into.stamps.append(t)
+    found = scans["FLASER"] if scans["FLASER"].ranges else scans["ROBOTLASER1"]
+    if not found.ranges:
+        msg = f"{lines.path} has no FLASER or ROBOTLASER1 lines (line types: {counts})"
         raise LogFormatError(msg)
-    return _carmen_recording(lines, params, stamps, ranges, poses, counts,
-                             fov, angle_increment, range_max)
+    if found.geometry is not None:  # ROBOTLASER1: each line states its own geometry
+        start, res, line_max = found.geometry
+        fov = fov if fov is not None else -2.0 * start
+        angle_increment = angle_increment if angle_increment is not None else res
+        range_max = range_max if range_max is not None else line_max
+    return _carmen_recording(
+        lines,
+        params,
+        found.stamps,
+        found.ranges,
+        found.poses,
+        counts,
+        fov,
+        angle_increment,
+        range_max,
+    )
 
 
-def _carmen_recording(lines: _Lines, params: dict[str, str], stamps: list[int],
-                      ranges: list[FloatArray], poses: list[FloatArray], counts: dict[str, int],
-                      fov: float | None, increment: float | None,
-                      range_max: float | None) -> Recording:
+def _carmen_recording(
+    lines: _Lines,
+    params: dict[str, str],
+    stamps: list[int],
+    ranges: list[FloatArray],
+    poses: list[FloatArray],
+    counts: dict[str, int],
+    fov: float | None,
+    increment: float | None,
+    range_max: float | None,
+) -> Recording:
     path = lines.path
     st, rr, pp = _sorted(stamps, ranges, poses)
     angle_min, inc = _carmen_angles(rr.shape[1], params, fov, increment, path)
-    rmax = range_max if range_max is not None else _carmen_float(
-        params, "robot_front_laser_max", CARMEN_RANGE_MAX, path)
+    rmax = (
+        range_max
+        if range_max is not None
+        else _carmen_float(params, "robot_front_laser_max", CARMEN_RANGE_MAX, path)
+    )
     offset = np.array([_carmen_float(params, "robot_frontlaser_offset", 0.0, path), 0.0, 0.0])
-    scans = Scans(st, rr.astype(np.float32), angle_min=angle_min, angle_increment=inc,
-                  range_min=0.0, range_max=rmax, frame_id="laser")
-    base = se2_compose(pp[:, :3], se2_inverse(offset))
+    scans = Scans(
+        st,
+        rr.astype(np.float32),
+        angle_min=angle_min,
+        angle_increment=inc,
+        range_min=0.0,
+        range_max=rmax,
+        frame_id="laser",
+    )
+    # the base is the laser pose moved back by the offset along the laser's heading
+    # (the offset lies on the robot's x axis, the laser looks along it)
+    heading = pp[:, 2]
+    base = np.column_stack([pp[:, 0] - np.cos(heading) * offset[0],
+                            pp[:, 1] - np.sin(heading) * offset[0],
+                            wrap_angle(heading)])  # fmt: skip
     return Recording(
         scans,
         odom=PoseSeries(st, pp[:, 3:6], None, "odom", "base_link"),

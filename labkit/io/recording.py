@@ -29,7 +29,7 @@ recording cannot be changed behind a reader's back.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -490,7 +490,11 @@ def twists_at(series: TwistSeries, stamps: Any, timeout: float | None = CMD_TIME
 align_twists = twists_at
 
 
-def odometry_twists(series: PoseSeries) -> TwistSeries:
+def odometry_twists(
+    series: PoseSeries,
+    exp: Callable[[FloatArray], Any],
+    compose: Callable[[FloatArray, FloatArray], Any],
+) -> TwistSeries:
     """Body-frame twists that carry each odometry pose to the next.
 
     For consecutive poses ``p_i, p_{i+1}`` with ``dt = t_{i+1} - t_i > 0`` the
@@ -505,6 +509,10 @@ def odometry_twists(series: PoseSeries) -> TwistSeries:
     ----------
     series : PoseSeries
         Odometry whose messages carry no (or unreliable) twists.
+    exp, compose : callable
+        The SE(2) exponential map and composition (:func:`labkit.geometry.se2_exp`
+        and :func:`~labkit.geometry.se2_compose`, or a student's): the twist is
+        ``se2_log(relative_pose(p_i, p_{i+1}, compose), exp) / dt``.
 
     Returns
     -------
@@ -519,7 +527,8 @@ def odometry_twists(series: PoseSeries) -> TwistSeries:
     Examples
     --------
     >>> s = PoseSeries(np.array([0, 500_000_000]), np.array([[0.0, 0, 0], [0.1, 0, 0]]))
-    >>> odometry_twists(s).twists.round(12).tolist()
+    >>> from labkit.geometry import se2_compose, se2_exp
+    >>> odometry_twists(s, se2_exp, se2_compose).twists.round(12).tolist()
     [[0.2, 0.0, 0.0]]
 
     References
@@ -531,6 +540,6 @@ def odometry_twists(series: PoseSeries) -> TwistSeries:
     dt_ns = np.diff(series.stamps)
     keep = dt_ns > 0
     # Straightforward loop: for i with dt > 0: xi = se2_log(relative_pose(p[i], p[i+1])) / dt.
-    rel = relative_pose(series.poses[:-1][keep], series.poses[1:][keep])
-    twists = se2_log(rel) / (dt_ns[keep].astype(np.float64) * 1e-9)[:, None]
+    rel = relative_pose(series.poses[:-1][keep], series.poses[1:][keep], compose)
+    twists = se2_log(rel, exp) / (dt_ns[keep].astype(np.float64) * 1e-9)[:, None]
     return TwistSeries(series.stamps[:-1][keep], twists.reshape(-1, 3))
