@@ -341,3 +341,69 @@ def test_real_carmen_logs(
     # the "corrected" logs carry the corrected pose in both fields
     assert_allclose(rec.ground_truth.poses, rec.odom.poses, atol=1e-12)
     assert np.all(rec.scans.ranges > 0)
+
+
+def robotlaser1(
+    ranges: list[float],
+    laser: tuple[float, float, float],
+    robot: tuple[float, float, float],
+    ts: str,
+    *,
+    start: float = -np.pi / 2,
+    res: float = np.pi / 180,
+    max_range: float = 40.0,
+    remissions: int = 0,
+) -> str:
+    """A ROBOTLASER1 line as CARMEN's logger writes it (carmen/src/logtools/writelog.c)."""
+    head = f"ROBOTLASER1 0 {start!r} {res * (len(ranges) - 1)!r} {res!r} {max_range} 0.01 0"
+    rem = " ".join(["0.5"] * remissions)
+    values = " ".join(str(v) for v in [*laser, *robot])
+    rest = f"{values} 0.1 0.2 0.3 0.4 0.5 {ts} pippo {ts}"
+    return f"{head} {len(ranges)} {' '.join(map(str, ranges))} {remissions} {rem} {rest}\n"
+
+
+def test_carmen_robotlaser1_lines_read_like_flaser(tmp_path: Path) -> None:
+    """Are ROBOTLASER1 lines (newer CARMEN logs) read like FLASER lines: ranges, stamps, laser
+    pose as the corrected pose (moved back by the offset), robot pose as odometry, with the
+    line's own start angle, resolution and maximum range?"""
+    text = (
+        "PARAM robot_frontlaser_offset 0.1 nohost 0\n"
+        + robotlaser1([1.0] * 361, (1.0, 2.0, 0.0), (0.9, 2.0, 0.0), "3.5", res=np.pi / 360)
+        + "ODOM 0 0 0 0 0 0 4.0 pippo 4.0\n"
+        + robotlaser1([2.0] * 361, (1.0, 1.0, np.pi / 2), (1.0, 0.9, np.pi / 2), "4.25",
+                      res=np.pi / 360, remissions=361)
+    )  # fmt: skip
+    rec = read_carmen_log(write(tmp_path / "rl.log", text))
+    s = rec.scans
+    assert_array_equal(s.stamps, [3_500_000_000, 4_250_000_000])
+    assert s.n_beams == 361
+    assert s.angle_min == pytest.approx(-np.pi / 2, rel=1e-12)
+    assert s.angle_increment == pytest.approx(np.pi / 360, rel=1e-12)
+    assert s.range_max == 40.0
+    assert_allclose(s.ranges[1], 2.0)
+    assert rec.ground_truth is not None
+    assert rec.odom is not None
+    assert_allclose(rec.ground_truth.poses, [[0.9, 2.0, 0.0], [1.0, 0.9, np.pi / 2]], atol=1e-12)
+    assert_allclose(rec.odom.poses, [[0.9, 2.0, 0.0], [1.0, 0.9, np.pi / 2]], atol=1e-12)
+    assert rec.topics == {"PARAM": 1, "ROBOTLASER1": 2, "ODOM": 1}
+
+
+def test_carmen_log_with_both_line_types_reads_flaser(tmp_path: Path) -> None:
+    """With FLASER and ROBOTLASER1 lines for the same scans, are the FLASER lines read?"""
+    text = robotlaser1([3.0] * 5, (0, 0, 0), (0, 0, 0), "1.0") + flaser(
+        [1.0] * 180, (0, 0, 0), (0, 0, 0), "1.0"
+    )
+    assert read_carmen_log(write(tmp_path / "c.log", text)).scans.n_beams == 180
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        ("ROBOTLASER1 0 -1.57 3.14 0.01 40 0.01 0 x\n", r"c\.log:1: ROBOTLASER1 needs reading"),
+        ("ROBOTLASER1 0 -1.57 3.14 0.01 40 0.01 0 2 1 1 0 0 0\n", r"c\.log:1: .*has 26 fields"),
+    ],
+)
+def test_carmen_malformed_robotlaser1(tmp_path: Path, bad: str, match: str) -> None:
+    """Is a malformed ROBOTLASER1 line a LogFormatError naming file and line?"""
+    with pytest.raises(LogFormatError, match=match):
+        read_carmen_log(write(tmp_path / "c.log", bad + "NEFF 1\n"))

@@ -414,3 +414,27 @@ def test_save_refuses_what_map_server_would_misread(tmp_path: Path) -> None:
         save_map(grid, tmp_path / "m.yaml", mode="binary")
     with pytest.raises(InputError, match="OccupancyGrid"):
         save_map(grid.data, tmp_path / "m.yaml")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("text", "where"),
+    [
+        ("image: a.pgm\nresolution: 0.05\norigin: [0, 0, 0\nnegate: 0\n", "line 4, column 7"),
+        ("image: a.pgm\n  resolution: 0.05\n", "line 2, column 13"),
+        ('image: "a.pgm\n', "line 2, column 1"),
+    ],
+)
+def test_malformed_yaml_is_one_line_naming_file_and_position(
+    tmp_path: Path, text: str, where: str
+) -> None:
+    """Is YAML that does not parse reported on one line: the file, line and column, and the
+    parser's problem (not PyYAML's four-line message with the quoted line and caret)?"""
+    path = tmp_path / "maps" / "x.yaml"
+    path.parent.mkdir()
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(MapFormatError) as info:
+        labkit.io.maps.read_map_yaml(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: {where}: ")
+    assert "^" not in message

@@ -101,6 +101,20 @@ class MapMetadata:
 # --------------------------------------------------------------------------- yaml
 
 
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """One line for a YAML parser error: ``line L, column C: what was wrong``.
+
+    PyYAML's own message spans four lines (context, the offending line
+    quoted with a caret, the problem); only its position and problem are kept.
+    """
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+    context = getattr(err, "context", None)
+    what = f"{problem} ({context})" if context else str(problem)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return f"{where}{what}".replace("\n", " ")
+
+
 def read_map_yaml(yaml_path: PathLike) -> MapMetadata:
     """Read and check a map_server yaml file (the image is not opened).
 
@@ -126,7 +140,10 @@ def read_map_yaml(yaml_path: PathLike) -> MapMetadata:
     except FileNotFoundError as err:
         msg = f"map yaml {str(path)!r} not found"
         raise MapFormatError(msg) from err
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+    except yaml.YAMLError as err:
+        msg = f"{path}: {_yaml_problem(err)}"
+        raise MapFormatError(msg) from err
+    except (OSError, UnicodeDecodeError) as err:
         msg = f"map yaml {str(path)!r} cannot be parsed: {err}"
         raise MapFormatError(msg) from err
     if not isinstance(doc, dict):
