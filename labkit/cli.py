@@ -14,8 +14,12 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from labkit.errors import LabkitError
+
+if TYPE_CHECKING:
+    from labkit.demos import FunctionSource
 
 __all__ = ["main"]
 
@@ -34,9 +38,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _source(args: argparse.Namespace) -> FunctionSource:
+    from labkit.demos import function_source
+
+    return function_source(args.student)
+
+
+def _print_sources(source: FunctionSource) -> None:
+    whose = "the student's" if source.is_student else "labkit's reference"
+    print(f"graded functions used ({whose}):\n{source.table()}", flush=True)
+
+
 def _cmd_demo_localize(args: argparse.Namespace) -> int:
     from labkit.demos import run_localize_demo
 
+    source = _source(args)
     metrics = run_localize_demo(
         bag=args.bag,
         map_yaml=args.map,
@@ -48,22 +64,34 @@ def _cmd_demo_localize(args: argparse.Namespace) -> int:
         topics=_topics(args),
         progress=not args.no_progress,
         augmented=not args.no_injection,
+        source=source,
+        max_scans=args.max_scans,
     )
+    _print_sources(source)
     print(json.dumps(metrics, indent=2, sort_keys=True))
     return 0
 
 
 def _cmd_demo_map(args: argparse.Namespace) -> int:
-    from labkit.demos import run_map_demo
+    from labkit.demos import MappingFunctions, run_map_demo
+    from labkit.demos.loading import reader_needs_compose
 
+    source = _source(args)
+    bag = args.bag or "arena_mapping"
+    compose = source.get("se2_compose") if reader_needs_compose(bag) else None
+    taken = source.take(*MappingFunctions.names())
     metrics = run_map_demo(
-        bag=args.bag,
+        bag=bag,
         out_dir=Path(args.out),
         resolution=args.resolution,
         topics=_topics(args),
         progress=not args.no_progress,
         pose_source=args.poses,
+        functions=MappingFunctions.from_namespace(taken) if source.is_student else None,
+        se2_compose=compose,
     )
+    metrics["functions"] = dict(source.origins)
+    _print_sources(source)
     print(json.dumps(metrics, indent=2, sort_keys=True))
     return 0
 
@@ -71,14 +99,26 @@ def _cmd_demo_map(args: argparse.Namespace) -> int:
 def _cmd_demo_trials(args: argparse.Namespace) -> int:
     from labkit.demos import run_trials
 
+    source = _source(args)
     summary = run_trials(
         dataset=args.dataset,
         n_seeds=args.seeds,
         n_particles=args.particles,
         progress=not args.no_progress,
+        source=source,
+        max_scans=args.max_scans,
     )
+    _print_sources(source)
     print(json.dumps(summary, indent=2, sort_keys=True))
     return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from labkit.checking import check_notebooks, format_reports
+
+    reports = check_notebooks(args.notebooks, args.student)
+    print(format_reports(reports))
+    return 0 if all(r.ok for r in reports) else 1
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
@@ -100,6 +140,13 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
             print(f"{'ok  ' if ok else 'FAIL'} {name}: {message}")
             failed += not ok
         return 1 if failed else 0
+    status: int = args.build(args)
+    return status
+
+
+def _cmd_datasets_build(args: argparse.Namespace) -> int:
+    from labkit import datasets
+
     datasets.build_datasets(names=[args.name] if args.name else None)
     return 0
 
@@ -137,6 +184,17 @@ def _add_bag_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default="out/demo", help="output folder (created)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_student_option(p)
+
+
+def _add_student_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--student",
+        metavar="DIR",
+        default=None,
+        help="folder of the student's notebooks whose functions to run (student bundle only; "
+        "default there: the bundle's notebooks/; the instructor's checkout runs the reference)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -162,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     loc.add_argument(
         "--no-injection", action="store_true", help="plain MCL: no random-particle injection"
     )
+    loc.add_argument("--max-scans", type=int, default=None, help="stop after this many scans")
     loc.set_defaults(func=_cmd_demo_localize)
 
     mp = demo.add_parser("map", help="log-odds occupancy map with known poses")
@@ -175,12 +234,21 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seeds", type=int, default=20)
     tr.add_argument("--particles", type=int, default=None)
     tr.add_argument("--no-progress", action="store_true")
+    tr.add_argument("--max-scans", type=int, default=None, help="stop each run after this many")
+    _add_student_option(tr)
     tr.set_defaults(func=_cmd_demo_trials)
+
+    chk = sub.add_parser("check", help="run the visible checks of your notebooks' functions")
+    chk.add_argument("notebooks", nargs="*", metavar="NOTEBOOK",
+                     help="notebook names (01_motion) or .ipynb files (default: all)")
+    chk.add_argument("--student", metavar="DIR", default=None,
+                     help="folder of the notebooks (default: the bundle's notebooks/)")
+    chk.set_defaults(func=_cmd_check)
 
     ds = sub.add_parser("datasets", help="the shipped TurtleBot3 recordings")
     ds.add_argument("action", choices=["list", "info", "verify", "build"])
     ds.add_argument("name", nargs="?")
-    ds.set_defaults(func=_cmd_datasets)
+    ds.set_defaults(func=_cmd_datasets, build=_cmd_datasets_build)
 
     bundle = sub.add_parser("bundle", help="build the student bundle (no reference solutions)")
     bundle.add_argument("--out", default="dist")
@@ -196,6 +264,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return func(args)
     except LabkitError as err:
         print(f"labkit: error: {err}", file=sys.stderr)
+        return 2
+    except NotImplementedError as err:  # a stub of the student edition, reached some other way
+        first = str(err).splitlines()[0] if str(err) else "a function is not written yet"
+        print(f"labkit: error: {first}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"labkit: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)

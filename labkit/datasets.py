@@ -358,10 +358,12 @@ def build_map(recording: Recording, world: Any, settings: MapperSettings = MAPPE
         world.grid_shape(settings.resolution), settings.resolution, world.map_origin,
         max_range=settings.max_range, ism=ism,
     )
-    from labkit.demos import integrate_recording
-
-    poses = interpolate_poses(recording.ground_truth, recording.scans.stamps)
-    integrate_recording(mapper, recording, poses, settings.use_range)
+    scans = recording.scans
+    poses = interpolate_poses(recording.ground_truth, scans.stamps)
+    for k in range(len(scans)):
+        z = np.asarray(scans.ranges[k], dtype=np.float64)
+        z[z > settings.use_range] = np.nan  # beyond use_range: skipped (neither hit nor clear)
+        mapper.integrate(poses[k], z, scans.angles, recording.laser_pose, scans.range_min)
     return mapper.to_grid()
 
 

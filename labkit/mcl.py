@@ -38,6 +38,7 @@ from labkit.sensor import (
     BeamModelParams,
     DistanceField,
     LikelihoodFieldParams,
+    beam_endpoints,
     likelihood_field_log_likelihood,
     scan_log_likelihood,
 )
@@ -223,10 +224,14 @@ def mcl_step(
 
 @dataclass(frozen=True)
 class MCLFunctions:
-    """The building blocks :class:`ParticleFilter` calls; defaults are labkit's references.
+    """The building blocks :class:`ParticleFilter` and the demos call; defaults are the references.
 
-    A student's functions replace them with :meth:`from_namespace`, so the
-    demos run on the student's own code.
+    The one seam through which localization calls a graded function: the
+    filter calls every building block through this record, and the demos'
+    scan fit calls its ``beam_endpoints``. A student's functions replace
+    the references with :meth:`from_namespace` (e.g. from
+    ``labkit.student.load_functions(...)`` or ``globals()``), so the filter
+    and the demos run on the student's own code.
     """
 
     initialize_particles_uniform: Callable[..., Any] = initialize_particles_uniform
@@ -239,11 +244,16 @@ class MCLFunctions:
     resample: Callable[..., Any] = resample
     estimate_pose: Callable[..., Any] = estimate_pose
     se2_compose: Callable[..., Any] = se2_compose
+    beam_endpoints: Callable[..., Any] = beam_endpoints
 
     @classmethod
-    def from_namespace(cls, namespace: Mapping[str, Any]) -> MCLFunctions:
+    def from_namespace(cls, namespace: Mapping[str, object]) -> MCLFunctions:
         """Take every building block found (and callable) in ``namespace``, e.g. ``globals()``."""
-        found = {f.name: namespace[f.name] for f in fields(cls) if callable(namespace.get(f.name))}
+        found: dict[str, Callable[..., Any]] = {}
+        for f in fields(cls):
+            value = namespace.get(f.name)
+            if callable(value):
+                found[f.name] = value
         return cls(**found)
 
 

@@ -49,6 +49,7 @@ from labkit.errors import StubFunctionError, StudentCodeError
 __all__ = [
     "STUDENT_DIR_ENV",
     "StudentFunctions",
+    "default_student_dir",
     "find_notebook",
     "graded_notebooks",
     "load_functions",
@@ -84,6 +85,23 @@ def graded_notebooks() -> dict[str, str]:
 
 
 # -- finding ----------------------------------------------------------------------------------
+def default_student_dir() -> Path:
+    """Where the student's notebooks are when no folder is named.
+
+    ``$LABKIT_STUDENT_DIR`` when set, else the ``notebooks/`` folder beside
+    this labkit package (the bundle's, for a bundle installed with ``pip
+    install -e``), else ``notebooks/`` of the working directory, else the
+    working directory.
+    """
+    env = os.environ.get(STUDENT_DIR_ENV)
+    if env:
+        return Path(env)
+    for candidate in (_PKG.parent / "notebooks", Path.cwd() / "notebooks"):
+        if candidate.is_dir():
+            return candidate
+    return Path.cwd()
+
+
 def _candidates(name: str, base: Path) -> list[Path]:
     return [base / f"{name}.ipynb", base / name / f"{name}.ipynb",
             base.parent / name / f"{name}.ipynb"]  # fmt: skip

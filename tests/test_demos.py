@@ -100,7 +100,7 @@ def test_map_demo_agrees_with_the_simulator():
     """Does the map built from the arena mapping drive agree with the true world (>= 97 %)?"""
     mapper, metrics = build_map(load_recording("arena_mapping"))
     assert metrics["pose_source"] == "ground_truth"
-    assert map_agreement(mapper.to_grid(), "arena").fraction >= 0.97
+    assert map_agreement(mapper.trinary_grid(), "arena").fraction >= 0.97
 
 
 @pytest.mark.real_data
@@ -119,7 +119,7 @@ def test_maps_the_real_intel_lab(shared_datasets: Path):
     """Does mapping the first CARMEN Intel scans with corrected poses give a map with walls?"""
     path = shared_datasets / "carmen-corrected" / "intel-corrected.log.gz"
     mapper, metrics = build_map(load_recording(path), resolution=0.1)
-    grid = mapper.to_grid()
+    grid = mapper.trinary_grid()
     assert metrics["pose_source"] == "ground_truth"
     assert grid.occupied.sum() > 1000
     assert grid.occupied.sum() < 0.15 * (grid.data >= 0).sum()  # thin walls, wide free space

@@ -1,0 +1,177 @@
+"""``labkit demo localize`` and ``labkit demo trials``: relocalization on a recording."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+
+from labkit import datasets
+from labkit.demos.loading import load_grid, load_recording, reader_needs_compose
+from labkit.demos.localization import _motion_kind, localization_metrics, localize, with_progress
+from labkit.demos.outputs import write_localization_outputs
+from labkit.demos.sources import FunctionSource
+from labkit.errors import InputError, MapMismatchError
+from labkit.io.recording import Recording
+from labkit.mcl import FilterConfig, MCLFunctions
+
+__all__ = [
+    "DEFAULT_BAG",
+    "DEFAULT_MAP",
+    "MISMATCH_FIT",
+    "localization_needs",
+    "run_localize_demo",
+    "run_trials",
+]
+
+#: Scan fit (fraction of endpoints on walls) below which, after localization, the map is
+#: declared not to match the bag.
+MISMATCH_FIT = 0.65
+DEFAULT_BAG = "arena_relocalization"
+DEFAULT_MAP = "arena_map"
+
+
+def localization_needs(config: FilterConfig) -> list[str]:
+    """The graded functions a relocalization run with ``config`` calls."""
+    names = ["initialize_particles_uniform"]
+    names += ["sample_motion_model_velocity"] if config.motion == "velocity" else []
+    names += (["likelihood_field_log_likelihood"] if config.measurement == "field"
+              else ["se2_compose", "scan_log_likelihood"])  # fmt: skip
+    return [*names, "normalize_log_weights", "effective_sample_size", "resample", "estimate_pose",
+            "beam_endpoints"]  # fmt: skip
+
+
+def _filter_config(recording: Recording, n_particles: int | None, measurement: str, motion: str,
+                   augmented: bool) -> FilterConfig:  # fmt: skip
+    config = FilterConfig(measurement=cast(Any, measurement),
+                          motion=cast(Any, _motion_kind(recording, motion)))  # fmt: skip
+    changes: dict[str, Any] = {}
+    if n_particles is not None:
+        changes["n_particles"] = n_particles
+        changes["n_global"] = max(config.n_global, n_particles)
+    if not augmented:
+        changes["alpha_fast"] = 0.0
+        changes["alpha_slow"] = 0.0
+    return config.with_(**changes)
+
+
+def _read(bag: str | Path, topics: Mapping[str, str | None] | None,
+          source: FunctionSource) -> Recording:  # fmt: skip
+    compose = source.get("se2_compose") if reader_needs_compose(bag) else None
+    return load_recording(bag, topics, se2_compose=compose)
+
+
+def _default_map(bag: str | Path | None) -> str:
+    """The map to localize a bag in when none is given: its world's, for a shipped dataset."""
+    if bag is None:
+        return DEFAULT_MAP
+    if str(bag) in {d["name"] for d in datasets.list_datasets()}:
+        return _map_of(datasets.dataset_info(str(bag)))
+    msg = f"--map is needed to localize {bag} (only shipped datasets have a default map)"
+    raise InputError(msg)
+
+
+def _map_of(info: Mapping[str, Any]) -> str:
+    """The shipped map of a shipped recording's world."""
+    return f"{info['world']}_map"
+
+
+def run_localize_demo(
+    bag: str | Path | None = None,
+    map_yaml: str | Path | None = None,
+    out_dir: Path = Path("out/demo"),
+    *,
+    n_particles: int | None = None,
+    seed: int = 0,
+    measurement: str = "field",
+    motion: str = "auto",
+    topics: Mapping[str, str | None] | None = None,
+    progress: bool = True,
+    augmented: bool = True,
+    source: FunctionSource | None = None,
+    max_scans: int | None = None,
+) -> dict[str, Any]:
+    """``labkit demo localize``: relocalize globally, write pictures and metrics.
+
+    Defaults to the shipped arena relocalization drive and its map.
+    ``source`` says whose graded functions to run (the reference by
+    default); the metrics list, under ``functions``, where each came from.
+
+    Raises
+    ------
+    StubFunctionError
+        Before anything runs, when a needed function is still a stub.
+    MapMismatchError
+        After writing the outputs, when the scans still do not fit the map
+        (the map is not of this bag's world).
+    """
+    src = source or FunctionSource()
+    recording = _read(bag or DEFAULT_BAG, topics, src)
+    map_yaml = map_yaml or _default_map(bag)
+    grid = load_grid(map_yaml)
+    config = _filter_config(recording, n_particles, measurement, motion, augmented)
+    functions = MCLFunctions.from_namespace(src.take(*localization_needs(config)))
+    run = localize(recording, grid, config, np.random.default_rng(seed), functions=functions,
+                   progress=progress, max_scans=max_scans)  # fmt: skip
+    metrics = localization_metrics(run, grid.resolution)
+    metrics.update(bag=str(bag or DEFAULT_BAG), map=str(map_yaml), seed=seed,
+                   particles=config.n_particles, measurement=config.measurement,
+                   motion=config.motion, functions=dict(src.origins))  # fmt: skip
+    write_localization_outputs(run, grid, metrics, out_dir)
+    fit = metrics["scan_fit_final"]
+    if fit is None or fit < MISMATCH_FIT:
+        shown = "no valid beam" if fit is None else f"{100 * fit:.0f} %"
+        msg = (
+            f"the scans of {metrics['bag']} do not fit the map {metrics['map']}: "
+            f"only {shown} of scan endpoints land on its walls after localization "
+            f"(a matching map gives over {100 * MISMATCH_FIT:.0f} %); outputs are in {out_dir}"
+        )
+        raise MapMismatchError(msg)
+    return metrics
+
+
+def run_trials(
+    dataset: str = DEFAULT_BAG,
+    n_seeds: int = 20,
+    *,
+    map_name: str | None = None,
+    n_particles: int | None = None,
+    measurement: str = "field",
+    progress: bool = True,
+    source: FunctionSource | None = None,
+    max_scans: int | None = None,
+) -> dict[str, Any]:
+    """Relocalize one recording with ``n_seeds`` seeds and count successes.
+
+    For a kidnapped-robot recording a success is a recovery after the
+    kidnapping; otherwise it is convergence (errors under 0.2 m and 10
+    degrees from some time to the end). An ambiguous run (two clusters of
+    comparable weight at the end) is never a success.
+    """
+    src = source or FunctionSource()
+    recording = _read(dataset, None, src)
+    grid = load_grid(map_name or _map_of(datasets.dataset_info(dataset)))
+    config = _filter_config(recording, n_particles, measurement, "auto", True)
+    functions = MCLFunctions.from_namespace(src.take(*localization_needs(config)))
+    rows = []
+    for seed in with_progress(range(n_seeds), progress, f"seeds of {dataset}"):
+        run = localize(recording, grid, config, np.random.default_rng(seed), functions=functions,
+                       max_scans=max_scans)  # fmt: skip
+        m = localization_metrics(run, grid.resolution)
+        ok = m.get("recovered", m.get("converged", m["success"])) and not m["ambiguous"]
+        rows.append({"seed": seed, "success": bool(ok), "outcome": m["outcome"],
+                     "convergence_time_s": m.get("convergence_time_s"),
+                     "final_position_error_m": m.get("final_position_error_m")})  # fmt: skip
+    wins = sum(bool(r["success"]) for r in rows)
+    return {
+        "dataset": dataset,
+        "seeds": n_seeds,
+        "successes": wins,
+        "summary": f"{wins}/{n_seeds} seeds succeeded on {dataset}",
+        "runs": rows,
+        "particles": config.n_particles,
+        "measurement": measurement,
+        "functions": dict(src.origins),
+    }
