@@ -145,7 +145,8 @@ class FunctionMapper:
         if not valid.any():
             return
         hit = valid & (z < self.max_range)
-        d_end = np.where(hit, np.minimum(z + self.sensor_model.alpha / 2, self.max_range), self.max_range)
+        half = self.sensor_model.alpha / 2
+        d_end = np.where(hit, np.minimum(z + half, self.max_range), self.max_range)
         offset = np.asarray(sensor_offset, dtype=np.float64).reshape(3)
         sensor = np.asarray(self.fn.beam_endpoints(x, np.zeros(1), np.zeros(1), offset),
                             dtype=np.float64).reshape(2)  # fmt: skip
