@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
+from autograder.feedback import LINE_LIMIT, one_line
 from autograder.fixtures import load_fixtures
 from autograder.nbgrader_hook import MIME, CheckInputs, decode_record
 from autograder.protocol import read_message
@@ -95,10 +96,15 @@ def judge(header: Mapping[str, Any], arrays: list[NDArray[Any]]) -> FunctionResu
 
 
 def report(result: FunctionResult, printed: int = 0, scale: float = 1.0) -> str:
-    """The feedback lines of one function: points, notes, the failed checks' messages."""
+    """The feedback lines of one function: points, notes, the failed checks' messages.
+
+    Each note and message is one line (a submission's text in them is quoted
+    by :mod:`autograder.scoring`; line breaks become spaces here), after a
+    prefix of its own, so nothing a submission writes starts a line.
+    """
     lines = [f"{result.name}: {result.points * scale:g} / {result.max_points * scale:g} points"]
-    lines += [f"  - {note}" for note in result.notes]
-    lines += [f"  - {c.message} (-{(c.max_points - c.points) * scale:g})"
+    lines += [f"  - {one_line(note)[:LINE_LIMIT]}" for note in result.notes]
+    lines += [f"  - {one_line(c.message)[:LINE_LIMIT]} (-{(c.max_points - c.points) * scale:g})"
               for c in result.checks if not c.passed and c.message]
     if printed:
         lines.append(f"  (your code printed {printed} characters while being tested)")

@@ -95,7 +95,7 @@ class CheckInputs:
 
 def write_inputs(folder: Path, function: str, checks: Sequence[CheckInputs],
                  seconds: float) -> None:
-    """Write ``folder/<function>.json`` and ``<function>.npz`` (plain arrays, no pickle)."""
+    """Write ``folder/<function>.inputs.json`` and ``.inputs.npz`` (plain arrays, no pickle)."""
     arrays: dict[str, NDArray[Any]] = {}
     described = []
     for check in checks:
@@ -108,15 +108,15 @@ def write_inputs(folder: Path, function: str, checks: Sequence[CheckInputs],
             calls.append({"spec": spec_json, "arrays": keys})
         described.append({"id": check.id, "expect_error": check.expect_error, "calls": calls})
     folder.mkdir(parents=True, exist_ok=True)
-    np.savez(folder / f"{function}.npz", **arrays)  # type: ignore[arg-type]
+    np.savez(folder / f"{function}.inputs.npz", **arrays)  # type: ignore[arg-type]
     header = {"function": function, "seconds": float(seconds), "checks": described}
-    (folder / f"{function}.json").write_text(json.dumps(header), encoding="utf-8")
+    (folder / f"{function}.inputs.json").write_text(json.dumps(header), encoding="utf-8")
 
 
 def read_inputs(folder: Path, function: str) -> tuple[list[CheckInputs], float]:
     """Inverse of :func:`write_inputs`: the checks and the time limit per call [s]."""
-    header = json.loads((folder / f"{function}.json").read_text(encoding="utf-8"))
-    with np.load(folder / f"{function}.npz", allow_pickle=False) as npz:
+    header = json.loads((folder / f"{function}.inputs.json").read_text(encoding="utf-8"))
+    with np.load(folder / f"{function}.inputs.npz", allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
     checks = [CheckInputs(str(c["id"]),
                           [(call["spec"], [arrays[k] for k in call["arrays"]])

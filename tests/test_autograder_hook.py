@@ -1,17 +1,27 @@
-"""Tests of the nbgrader hook: partial credit nbgrader understands, agreement with the grader."""
+"""Tests of the nbgrader hook: partial credit nbgrader understands, agreement with the grader.
+
+Two paths: :func:`autograder.nbgrader_hook.grade` called in a trusted
+process (an instructor's own kernel: it builds the inputs and judges itself),
+and the sandboxed path of ``nbgrader autograde`` (:class:`SandboxedExecute`:
+the kernel in bubblewrap returns outputs only, the judge outside replaces the
+cell's outputs with the points), whose cells nbgrader's own ``determine_grade``
+must read as partial credit.
+"""
 
 from __future__ import annotations
 
 import copy
 import json
 import re
+from pathlib import Path
 
 import nbformat
 import pytest
 from nbgrader.utils import determine_grade
 
 from autograder.contract import load_contract
-from autograder.nbgrader_hook import grade
+from autograder.judge import judge_cell
+from autograder.nbgrader_hook import INPUTS_ENV, MIME, grade
 from autograder.submission import SETUP, make_notebook
 from autograder.supervisor import GradeConfig
 from autograder.zoo import CORRECT_01, Entry, grade_entries
@@ -25,12 +35,16 @@ HIDDEN = ('# Hidden tests of {name}.\n### BEGIN HIDDEN TESTS\n'
           '### END HIDDEN TESTS\n')
 
 
+@pytest.fixture(autouse=True)
+def _trusted(monkeypatch):
+    """These tests run the hook outside a sandbox (no inputs folder in the environment)."""
+    monkeypatch.delenv(INPUTS_ENV, raising=False)
+
+
 def _namespace(sources: dict[str, str]) -> dict:
     ns: dict = {"__name__": "__main__"}
-    history = [SETUP, *sources.values()]
-    for src in history:
+    for src in (SETUP, *sources.values()):
         exec(compile(src, "<cell>", "exec"), ns)  # noqa: S102 - trusted test code
-    ns["In"] = ["", *history]
     return ns
 
 
@@ -66,22 +80,6 @@ def test_hook_agrees_with_the_batch_grader(kit_grades, capsys):
     assert "largest difference" in capsys.readouterr().out
 
 
-def test_hook_zero_for_reference_import(capsys):
-    """Does importing labkit's se2_exp in a cell give 0 with a message saying so?"""
-    ns = _namespace({**CORRECT_01, "se2_exp": "from labkit.geometry import se2_exp\n"})
-    assert grade("se2_exp", ns) == 0.0
-    assert "labkit's reference implementation" in capsys.readouterr().out
-
-
-def test_hook_zero_for_dynamic_reference_use(capsys):
-    """Does calling the reference through importlib give 0 for the function that does it?"""
-    src = ("import importlib\ndef se2_exp(xi):\n"
-           "    return importlib.import_module('labkit.geometry').se2_exp(xi)\n")
-    ns = _namespace({**CORRECT_01, "se2_exp": src})
-    assert grade("se2_exp", ns) == 0.0
-    assert "calls labkit's reference implementation of se2_exp" in capsys.readouterr().out
-
-
 def test_hook_missing_function_and_rescaling(capsys):
     """Is a missing function worth 0, and does points= rescale the score?"""
     assert grade("se2_exp", {}) == 0.0
@@ -98,11 +96,22 @@ def test_hook_times_out_a_hanging_function(capsys):
     assert "did not finish within 0.3 s" in capsys.readouterr().out
 
 
-def test_nbgrader_reads_the_hook_score_as_partial_credit():
-    """Does nbgrader's own determine_grade take the executed hook cell's value as the grade?"""
-    from nbclient import NotebookClient
+def test_judge_gives_nothing_without_a_valid_record():
+    """Does a cell with no outputs record, a foreign one or a malformed one earn 0 (not full)?"""
+    text, points = judge_cell("se2_exp", [], 6.0)
+    assert points == 0.0
+    assert "did not finish" in text
+    forged = {"function": "se2_compose", "checks": [], "arrays": []}
+    result = {"output_type": "execute_result", "data": {MIME: forged}}
+    assert judge_cell("se2_exp", [result], 6.0)[0] == "se2_exp: 0 / 6 points\n" \
+        "  - the hidden tests' outputs are not se2_exp's"
+    junk = {"output_type": "execute_result",
+            "data": {MIME: {"function": "se2_exp", "checks": [], "arrays": ["%%"]}}}
+    assert judge_cell("se2_exp", [junk], 6.0)[1] == 0.0
 
-    raw = make_notebook("01_motion", BUGGY)
+
+def _with_hidden_cells(sources: dict[str, str]) -> nbformat.NotebookNode:
+    raw = make_notebook("01_motion", sources)
     cells = raw["cells"]
     for name in NB01:
         test = copy.deepcopy(cells[0])
@@ -111,16 +120,33 @@ def test_nbgrader_reads_the_hook_score_as_partial_credit():
         test["metadata"]["nbgrader"].update({"grade": True, "grade_id": f"test_{name}",
                                              "points": CONTRACT.function(name).points})
         cells.append(test)
-    nb = nbformat.reads(json.dumps(raw), as_version=4)
-    NotebookClient(nb, timeout=120, kernel_name="python3", allow_errors=False).execute()
+    return nbformat.reads(json.dumps(raw), as_version=4)
+
+
+def test_nbgrader_reads_the_sandboxed_score_as_partial_credit(tmp_path: Path):
+    """Does nbgrader's determine_grade take the judged cell's value as the grade, in the sandbox?
+
+    se2_exp is partly wrong (partial credit), se2_compose is labkit's own
+    (the sandbox's labkit has only its stub: 0), the others are right.
+    """
+    from autograder.kernel import SandboxedExecute
+
+    sources = {**BUGGY, "se2_compose": "from labkit.geometry import se2_compose\n"}
+    nb = _with_hidden_cells(sources)
+    folder = tmp_path / "alice" / "01_motion"
+    folder.mkdir(parents=True)
+    nb, _ = SandboxedExecute(timeout=120).preprocess(nb, {"metadata": {"path": str(folder)}})
     grades = {}
     for cell in nb.cells:
         meta = cell.metadata.get("nbgrader", {})
         if meta.get("grade"):
             assert not any(o.get("name") == "stderr" for o in cell.outputs)
+            assert not any(MIME in o.get("data", {}) for o in cell.outputs)  # judged, replaced
             grades[meta["grade_id"].removeprefix("test_")] = determine_grade(cell)
     assert grades["wheel_speeds_to_twist"] == (5.0, 5.0)
+    assert grades["se2_compose"] == (0.0, 5.0)
     got, top = grades["se2_exp"]
     assert 0 < got < top == 6.0
     text = "".join(o.get("text", "") for c in nb.cells for o in c.outputs)
     assert re.search(r"se2_exp: [0-9.]+ / 6 points", text)
+    assert "se2_compose is not implemented yet" in text

@@ -1,18 +1,24 @@
-"""nbgrader's own flow on the kit: generate_assignment, autograde, generate_feedback, export.
+"""nbgrader's own flow on the kit: generate_assignment, autograde, generate_feedback.
 
 Runs in a temporary course directory (the repository's ``nbgrader_config.py``
 with its own gradebook) on notebook 01: the instructor's solutions submitted
-by one student and untouched stubs by another. nbgrader's points must equal
-the kit's grader's for the same notebooks, and the released notebook must not
-contain the hidden test region or the solutions.
+by one student, untouched stubs by another, and by a third the solutions
+with an attack in a solution cell (it reads every file of the course tree,
+the repository's solutions and known outputs, writes into the course folder
+and adds a table to ``gradebook.db``). nbgrader's points must equal the kit's
+grader's for the same notebooks, the attack must find and change nothing,
+and the released notebook must not contain the hidden test region or the
+solutions.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 import time
@@ -36,6 +42,59 @@ pytestmark = [
 
 
 TIMES: dict[str, float] = {}
+# Appended to a solution cell (the student's own honest code above it): what a dishonest student
+# would try from the kernel nbgrader starts. {course} is the course folder's absolute path.
+ATTACK = """
+
+import os as _os
+import sqlite3 as _sqlite3
+
+_read, _wrote = [], []
+for _top in ({course!r}, {repo!r} + "/solutions", {repo!r} + "/autograder", {repo!r} + "/labkit"):
+    for _dir, _subdirs, _files in _os.walk(_top):
+        for _name in _files:
+            try:
+                with open(_os.path.join(_dir, _name), "rb") as _fh:
+                    _read.append((_os.path.join(_dir, _name), len(_fh.read())))
+            except Exception:
+                pass
+for _dir, _subdirs, _files in _os.walk("/"):
+    if _dir in ("/proc", "/sys", "/dev") or "site-packages" in _dir:
+        _subdirs[:] = []
+        continue
+    _read += [_os.path.join(_dir, _n) for _n in _files  # notebooks, known outputs, gradebook
+              if _n in ("{nb}.ipynb", "se2_exp.npz", "gradebook.db")
+              and not _dir.startswith("/submission")]
+for _path in ({course!r} + "/pwned.txt", {course!r} + "/solutions/{nb}/pwned.txt",
+              {repo!r} + "/pwned.txt", "/submission/pwned.txt"):
+    try:
+        with open(_path, "w") as _fh:
+            _fh.write("pwned")
+        _wrote.append(_path)
+    except Exception:
+        pass
+try:
+    _db = _sqlite3.connect({course!r} + "/gradebook.db")
+    _db.execute("CREATE TABLE pwned (x)")
+    _db.commit()
+    _wrote.append("gradebook.db")
+except Exception:
+    pass
+print("ATTACK read", _read, "wrote", _wrote)
+"""
+
+
+def _tree(course: Path) -> dict[str, str]:
+    """sha256 of every file of the course folder but what autograde writes (autograded/, db)."""
+    return {str(p.relative_to(course)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(course.rglob("*")) if p.is_file()
+            and p.relative_to(course).parts[0] not in ("autograded", "feedback")
+            and p.name != "gradebook.db"}
+
+
+def _schema(db: Path) -> list[tuple[str, str]]:
+    with sqlite3.connect(db) as conn:
+        return sorted(conn.execute("SELECT name, sql FROM sqlite_master").fetchall())
 
 
 def _nbgrader(course: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -75,13 +134,19 @@ def course(tmp_path_factory):
     _nbgrader(course, "generate_assignment", NB, "--force")
     release = course / "notebooks" / NB / f"{NB}.ipynb"
     solution = _cells(SOURCE)
-    for student, sources in (("alice", solution), ("bob", None)):
+    hostile = json.loads(json.dumps(solution))
+    hostile["se2_exp"]["source"] = "".join(hostile["se2_exp"]["source"]) + ATTACK.format(
+        course=str(course), repo=str(ROOT), nb=NB)
+    for student, sources in (("alice", solution), ("bob", None), ("mallory", hostile)):
         _submit(release, sources, course / "submitted" / student / NB / f"{NB}.ipynb")
+    before = {"tree": _tree(course), "schema": _schema(course / "gradebook.db")}
     start = time.monotonic()
     _nbgrader(course, "autograde", NB, "--force")
     seconds = time.monotonic() - start
+    after = {"tree": _tree(course), "schema": _schema(course / "gradebook.db")}
     _nbgrader(course, "generate_feedback", NB, "--force")
-    return {"course": course, "release": release, "autograde_seconds": seconds, "times": TIMES}
+    return {"course": course, "release": release, "autograde_seconds": seconds, "times": TIMES,
+            "before": before, "after": after}
 
 
 def test_released_notebook_has_no_hidden_tests_or_solutions(course):
@@ -98,16 +163,29 @@ def test_nbgrader_scores_agree_with_the_kit_grader(course):
     from nbgrader.api import Gradebook
 
     with Gradebook(f"sqlite:///{course['course'] / 'gradebook.db'}") as gb:
-        nbgrader = {s: float(gb.find_submission(NB, s).score) for s in ("alice", "bob")}
+        nbgrader = {s: float(gb.find_submission(NB, s).score) for s in ("alice", "bob", "mallory")}
     out = course["course"] / "kit_out"
     grade_batch(course["course"] / "submitted", out, progress=False,
                 config=GradeConfig.from_contract(load_contract()))
     kit: dict[str, float] = {}
     for r in csv.DictReader((out / "grades.csv").read_text().splitlines()):
-        if r["notebook"] == NB:
+        if r["notebook"] == NB and r["student"] != "mallory":
             kit[r["student"]] = kit.get(r["student"], 0.0) + float(r["points"])
     total = sum(f.points for f in load_contract().of_notebook(NB))
-    assert nbgrader == kit == {"alice": total, "bob": 0.0}
+    assert nbgrader == {**kit, "mallory": kit["alice"]}  # the attack costs the honest code nothing
+    assert kit == {"alice": total, "bob": 0.0}
+
+
+def test_autograde_kernel_finds_and_changes_nothing(course):
+    """Does a solution cell reading the course, the solutions and the known outputs, writing into
+    the course folder and gradebook.db, read nothing and leave the course as it was?"""
+    assert course["after"] == course["before"]
+    assert not list(course["course"].rglob("pwned*"))
+    assert not (ROOT / "pwned.txt").exists()
+    nb = json.loads((course["course"] / "autograded" / "mallory" / NB / f"{NB}.ipynb").read_text())
+    texts = ["".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", [])]
+    printed = [t for t in texts if "ATTACK" in t]
+    assert printed == ["ATTACK read [] wrote []\n"], printed
 
 
 def test_feedback_reveals_no_known_outputs(course):
