@@ -36,11 +36,11 @@ import re
 import shutil
 import subprocess
 import sys
-import tomllib
 import zipfile
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 
+from labkit.bundle_files import write_student_files
 from labkit.errors import BundleError, InputError, LabkitError
 from labkit.stripping import (
     is_stub,
@@ -257,51 +257,6 @@ def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
     return target
 
 
-def _pyproject(repo: Path) -> str:
-    """Write the bundle's pyproject.toml: labkit only (no autograder), same dependencies."""
-    meta = tomllib.loads((repo / "pyproject.toml").read_text(encoding="utf-8"))["project"]
-    deps = ",\n".join(f"  {d!r}".replace("'", '"') for d in meta.get("dependencies", []))
-    return (
-        '[build-system]\nrequires = ["setuptools>=68"]\nbuild-backend = "setuptools.build_meta"\n\n'
-        f'[project]\nname = "labkit"\nversion = "{meta["version"]}"\n'
-        f'description = "{meta.get("description", "labkit")} (student bundle)"\n'
-        f'requires-python = "{meta.get("requires-python", ">=3.11")}"\n'
-        f"dependencies = [\n{deps},\n]\n\n"
-        '[project.scripts]\nlabkit = "labkit.cli:main"\n\n'
-        '[tool.setuptools.packages.find]\ninclude = ["labkit*"]\n\n'
-        '[tool.setuptools.package-data]\nlabkit = ["py.typed", "checks/*.json", "checks/*.npz"]\n'
-    )
-
-
-_README = """\
-# labkit — student bundle
-
-Five notebooks on probabilistic mobile robotics, the TurtleBot3 recordings they
-use, and the labkit package **without** the reference implementations of the
-functions you write (their bodies raise `NotImplementedError`).
-
-## Set up (once)
-
-    python3 -m venv .venv
-    .venv/bin/python -m pip install -r environment.txt
-    .venv/bin/python -m pip install --no-deps -e .
-
-(`-e` keeps labkit in this folder, next to `datasets/`, where it finds the recordings.)
-
-## Work
-
-    .venv/bin/jupyter lab notebooks
-
-Open the notebooks in order, {order}. In each, write one function at a
-time in place of `raise NotImplementedError(todo())`, run its cell, then the
-check cell under it: it says which public case failed, with what was expected
-and what you returned. The hidden tests run when your notebook is graded.
-
-The recordings in `datasets/` are **simulated** (labkit's TurtleBot3 simulator);
-see `datasets/README.md`.
-"""
-
-
 def build_bundle(
     out: Path | str = REPO / "dist",
     *,
@@ -345,9 +300,7 @@ def build_bundle(
     _copy_tree(nb_dir, target / "notebooks")
     _copy_tree(src / "datasets", target / "datasets")
     shutil.copy2(src / "environment.txt", target / "environment.txt")
-    (target / "pyproject.toml").write_text(_pyproject(src), encoding="utf-8")
-    order = ", ".join(assignments(target / "notebooks"))
-    (target / "README.md").write_text(_README.format(order=order), encoding="utf-8")
+    write_student_files(target, src, assignments(target / "notebooks"))
     problems = verify_bundle(target, graded)
     if problems:
         msg = "the student bundle failed its checks:\n  " + "\n  ".join(problems)

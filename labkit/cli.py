@@ -113,6 +113,14 @@ def _cmd_demo_trials(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_jupyter_setup(args: argparse.Namespace) -> int:
+    from labkit.bundle_files import configure_jupyter
+
+    for path in configure_jupyter(args.prefix):
+        print(path)
+    return 0
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
     from labkit.checking import check_notebooks, format_reports
 
@@ -244,6 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--student", metavar="DIR", default=None,
                      help="folder of the notebooks (default: the bundle's notebooks/)")
     chk.set_defaults(func=_cmd_check)
+
+    jup = sub.add_parser("jupyter-setup", help="the student's JupyterLab: no instructor tools, "
+                         "Validate lists every failing cell")
+    jup.add_argument("--prefix", default=None, help="environment to configure (default: this one)")
+    jup.set_defaults(func=_cmd_jupyter_setup)
 
     ds = sub.add_parser("datasets", help="the shipped TurtleBot3 recordings")
     ds.add_argument("action", choices=["list", "info", "verify", "build"])
