@@ -241,7 +241,7 @@ def test_secretly_systematic_multinomial_loses_the_spread_check():
         return ref(w, rng, "systematic")
 
     lost = _lost("resample", comb)
-    assert set(lost) == {"spread_multinomial"}, lost
+    assert set(lost) == {"spread_multinomial", "unknown_method"}, lost
     assert "vary far less than multinomial draws" in lost["spread_multinomial"]
 
 

@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autograder.cases import Call, Context
 from labkit.checks._compare import Verdict
+from labkit.checks.spec import rng_global
 
 ALPHA = 1e-7
 
@@ -110,6 +112,32 @@ def binom_interval(n: int, p: Any, alpha: float) -> tuple[FloatArray, FloatArray
     lo = np.argmax(cdf >= alpha / 2, axis=1).astype(float)
     hi = np.argmax(sf <= alpha / 2, axis=1).astype(float)
     return np.reshape(lo - 1, shape), np.reshape(hi + 1, shape)
+
+
+def binom_interval_large(n: int, p: Any, alpha: float) -> tuple[FloatArray, FloatArray]:
+    """:func:`binom_interval` for large ``n``: the same quantiles, found by bisection.
+
+    ``P(X <= k)`` is increasing in ``k``, so the smallest ``k`` with
+    ``P(X <= k) >= alpha / 2`` (and the smallest with ``P(X > k) <= alpha / 2``)
+    is found exactly with about ``log2(n)`` evaluations of the binomial CDF
+    instead of ``n``.
+    """
+    from scipy import special
+
+    shape = np.shape(p)
+    q = np.reshape(np.asarray(p, dtype=float), -1)
+
+    def smallest(test: Any) -> FloatArray:
+        lo, hi = np.full(q.shape, -1.0), np.full(q.shape, float(n))  # test(lo) False, test(hi) True
+        while np.any(hi - lo > 1):
+            mid = np.floor((lo + hi) / 2)
+            ok = test(mid)
+            hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
+        return hi
+
+    lo_q = smallest(lambda k: special.bdtr(k, n, q) >= alpha / 2)
+    hi_q = smallest(lambda k: special.bdtrc(k, n, q) <= alpha / 2)
+    return np.reshape(lo_q - 1, shape), np.reshape(hi_q + 1, shape)
 
 
 def binom_pmf(n: int, p: float) -> FloatArray:
@@ -210,3 +238,34 @@ def gaussian_noise_verdict(dv: FloatArray, cov: FloatArray, alpha: float) -> Ver
                 f"shared by several particles?); pair statistic {ss / half:.3g} (expected ~1)",
             )
     return Verdict(True)
+
+
+# --------------------------------------------------------------------------- generators
+
+
+def uses_its_rng(ctx: Context) -> Verdict:
+    """Outputs of the four calls of :func:`rng_calls`: the generator, and nothing else, decides.
+
+    Calls 1 and 2 get generators of the same seed (numpy's global state
+    seeded differently before each): their outputs must be equal. Calls 3 and
+    4 get other seeds: their outputs must differ from call 1's.
+    """
+    a, b, c, d = ctx.outputs
+    if not (a.shape == b.shape and np.array_equal(a, b)):
+        return Verdict(False, "two calls with generators of the same seed gave different outputs "
+                              "(draw every random number from the rng argument, nothing from "
+                              "np.random or a generator of your own)")
+    if (c.shape == a.shape and np.array_equal(a, c)) or (d.shape == a.shape
+                                                         and np.array_equal(a, d)):
+        return Verdict(False, "generators with different seeds gave the same output (is the rng "
+                              "argument ignored, or a fixed seed used?)")
+    return Verdict(True)
+
+
+def rng_calls(before: tuple[Any, ...], after: tuple[Any, ...] = (), *, seed: int) -> list[Call]:
+    """Four calls ``f(*before, rng, *after)`` for :func:`uses_its_rng`.
+
+    Numpy's global state is seeded before each call is made: 1, 2, 1, 1.
+    """
+    seeds = [(seed, 1), (seed, 2), (seed + 1, 1), (seed + 2, 1)]
+    return [Call((*before, rng_global(s, g), *after)) for s, g in seeds]

@@ -53,9 +53,11 @@ def _beam_poses(seed: int, n: int) -> np.ndarray:
 @case("beam_endpoints", "no_offset")
 def _ends_plain() -> list[Call]:
     g = gen(601)
-    return [Call((_beam_poses(602, 6), g.uniform(0.2, 3.4, 9), np.linspace(-np.pi, np.pi, 9,
-                                                                            endpoint=False),
-                  np.zeros(3)))]
+    angles = np.linspace(-np.pi, np.pi, 9, endpoint=False)
+    poses, ranges = _beam_poses(602, 6), g.uniform(0.2, 3.4, 9)
+    turns = poses + np.array([0.0, 0.0, 1.0])[None, :] * (2 * np.pi * np.arange(-7, 11, 3))[:, None]
+    return [Call((poses, ranges, angles, np.zeros(3))),
+            Call((turns, ranges, angles, np.zeros(3)))]  # headings of many turns
 
 
 @case("beam_endpoints", "sensor_offset")
@@ -81,6 +83,15 @@ def _hit_values() -> list[Call]:
     return [Call((z, 1.7, 0.2, Z_MAX)), Call((z, 0.4, 0.05, Z_MAX))]
 
 
+@case("p_hit", "tails")
+def _hit_tails() -> list[Call]:
+    sd = np.array([3.0, 5.0, 8.0, 12.0, 17.0, 24.0])
+    far = np.concatenate([-sd[::-1], sd])
+    return [Call((1.5 + 0.05 * far, 1.5, 0.05, Z_MAX)),  # 3 to 24 sigma either side
+            Call((np.array([0.0, 0.3, 0.6, 0.9]), 0.05, 0.02, Z_MAX)),  # z* near 0: eta < 1
+            Call((np.array([2.4, 3.0, 3.3, 3.5]), 3.45, 0.04, Z_MAX))]  # z* near z_max
+
+
 def _hit_integral(ctx: Context) -> Verdict:
     return _integral_verdict(ctx, "p_hit")
 
@@ -93,7 +104,8 @@ def _hit_norm() -> list[Call]:
 
 @case("p_hit", "outside")
 def _hit_outside() -> list[Call]:
-    return [Call((np.array([-0.1, 3.6, 10.0]), 3.45, 0.2, Z_MAX))]
+    z = np.array([-0.1, -1e-12, 0.0, Z_MAX, Z_MAX + 1e-12, 3.6, 10.0])  # 0 and z_max inside
+    return [Call((z, 3.45, 0.2, Z_MAX)), Call((z, 0.05, 0.2, Z_MAX))]
 
 
 @case("p_hit", "broadcast")
@@ -123,7 +135,8 @@ def _short_trunc() -> list[Call]:
 
 @case("p_short", "beyond_z_star")
 def _short_beyond() -> list[Call]:
-    return [Call((np.array([1.21, 2.0, 3.4, -0.1]), 1.2, 1.5))]
+    z = np.array([1.21, 2.0, 3.4, -0.1, -1e-12, 0.0, 1.25, 1.25 + 1e-12])  # 0 and z* inside
+    return [Call((z, 1.2, 1.5)), Call((z, 1.25, 1.5))]
 
 
 @case("p_short", "broadcast")
@@ -138,7 +151,10 @@ def _short_broadcast() -> list[Call]:
 @case("p_max", "values")
 def _max_values() -> list[Call]:
     z = np.array([0.0, 1.0, Z_MAX - 0.03, Z_MAX - 0.015, Z_MAX - 0.001, Z_MAX, Z_MAX + 0.1])
-    return [Call((z, Z_MAX, 0.02)), Call((np.array([4.9, 5.0, 4.0]), 5.0, 0.2))]
+    # both ends exactly (binary fractions: every way of writing the test agrees)
+    ends = np.array([3.74, 3.75 - 2**-40, 3.75, 3.8, 4.0, 4.0 + 2**-40, 4.1])
+    return [Call((z, Z_MAX, 0.02)), Call((np.array([4.9, 5.0, 4.0]), 5.0, 0.2)),
+            Call((ends, 4.0, 0.25))]
 
 
 def _max_integral(ctx: Context) -> Verdict:
@@ -152,8 +168,10 @@ def _max_norm() -> list[Call]:
 
 @case("p_rand", "values")
 def _rand_values() -> list[Call]:
+    # z = 0 and z = z_max are inside, the nearest floats beyond them outside
+    ends = np.array([0.0, Z_MAX, np.nextafter(0.0, -1.0), np.nextafter(Z_MAX, 4.0)])
     return [Call((np.array([0.0, 0.5, 2.0, 3.49, -0.2, 3.7]), Z_MAX)),
-            Call((np.array([1.0, 7.9, 8.5]), 8.0))]
+            Call((np.array([1.0, 7.9, 8.0, 8.5]), 8.0)), Call((ends, Z_MAX))]
 
 
 def _rand_integral(ctx: Context) -> Verdict:
@@ -176,10 +194,13 @@ def _mix_default() -> list[Call]:
 
 @case("beam_mixture", "custom_params")
 def _mix_custom() -> list[Call]:
-    p = beam_params(w_hit=0.6, w_short=0.2, w_max=0.1, w_rand=0.1, sigma_hit=0.1,
+    # four distinct weights, so that any two swapped show
+    p = beam_params(w_hit=0.55, w_short=0.25, w_max=0.15, w_rand=0.05, sigma_hit=0.1,
                     lambda_short=2.0, z_max=4.0, max_width=0.05)
     g = gen(631)
-    return [Call((g.uniform(0, 4.0, 8), g.uniform(0.5, 3.9, (3, 8)), p))]
+    z = g.uniform(0, 4.0, 8)
+    z[[2, 5]] = [4.0, 3.97]  # at z_max, and inside the p_max band
+    return [Call((z, g.uniform(0.5, 3.9, (3, 8)), p))]
 
 
 def _mix_integral(ctx: Context) -> Verdict:
@@ -207,17 +228,31 @@ def _sll_values() -> list[Call]:
     return [Call((z, zs, beam_params()))]
 
 
+@case("scan_log_likelihood", "many_beams")
+def _sll_many() -> list[Call]:
+    """360 (an LDS-01 scan) and 720 beams: sums far below -745, where exp underflows."""
+    out = []
+    for seed, k, n in ((646, 360, 4), (647, 720, 3)):
+        z, zs = _scan(seed, k, n)
+        zs[0] = np.clip(z + gen(seed + 10).normal(0.0, 0.3, k), 0.2, Z_MAX)
+        out.append(Call((z, zs, beam_params())))
+    return out
+
+
 @case("scan_log_likelihood", "invalid_beams")
 def _sll_invalid() -> list[Call]:
-    z, zs = _scan(642, 10, 4)
-    z[[1, 3, 5, 7, 9]] = [np.nan, 0.0, np.inf, 0.05, 3.6]
+    z, zs = _scan(642, 11, 4)
+    z[[1, 3, 5, 7, 9, 10]] = [np.nan, 0.0, np.inf, 0.05, 3.6, 0.12]  # 0.12 = range_min: valid
     return [Call((z, zs, beam_params()))]
 
 
 @case("scan_log_likelihood", "all_invalid")
 def _sll_all_invalid() -> list[Call]:
     zs = gen(643).uniform(0.3, 3.0, (3, 4))
-    return [Call((np.array([np.nan, 0.0, np.inf, 0.01]), zs, beam_params()))]
+    z = np.array([np.nan, 0.0, np.inf, 0.01])
+    one = z.copy()
+    one[2] = 1.0  # one valid beam among them: its log p alone
+    return [Call((z, zs, beam_params())), Call((one, zs, beam_params()))]
 
 
 @case("scan_log_likelihood", "max_range")
@@ -231,7 +266,9 @@ def _sll_max_range() -> list[Call]:
 @case("scan_log_likelihood", "single_particle")
 def _sll_single() -> list[Call]:
     z, zs = _scan(645, 6, 1)
-    return [Call((z, zs, beam_params(sigma_hit=0.1, w_hit=0.7, w_short=0.2)))]
+    z[1] = Z_MAX  # w_max and w_rand both show at z_max
+    return [Call((z, zs, beam_params(sigma_hit=0.1, w_hit=0.7, w_short=0.2, w_max=0.07,
+                                     w_rand=0.03)))]
 
 
 # --------------------------------------------------------------------------- likelihood field
@@ -251,7 +288,11 @@ def _room_poses(seed: int, n: int) -> np.ndarray:
 @case("likelihood_field_log_likelihood", "values")
 def _lf_values() -> list[Call]:
     z, a = _lf_scan(651, 16)
-    return [Call((_room_poses(652, 6), z, a, field(room_grid()), lf_params()))]
+    poses = _room_poses(652, 6)
+    turns = poses.copy()
+    turns[:, 2] += 2 * np.pi * np.array([-9.0, -4.0, 3.0, 5.0, 12.0, 40.0])  # many turns
+    return [Call((poses, z, a, field(room_grid()), lf_params())),
+            Call((turns, z, a, field(room_grid()), lf_params()))]
 
 
 @case("likelihood_field_log_likelihood", "max_range_skipped")

@@ -56,8 +56,8 @@ def _ilogit_monotone(ctx: Context) -> Verdict:
         return Verdict(False, f"returned shape {p.shape} for 401 log-odds")
     if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(p > 1):
         return Verdict(False, "probabilities outside [0, 1] (or NaN)")
-    if np.any(np.diff(p) < 0):
-        return Verdict(False, "not increasing in the log-odds")
+    if not np.all(np.diff(p) > 0):
+        return Verdict(False, "not increasing in the log-odds (strictly, for |l| <= 20)")
     sym = float(np.max(np.abs(p + p[::-1] - 1.0)))
     if sym > 1e-12:
         return Verdict(False, f"p(l) + p(-l) differs from 1 by {sym:.3g}")
@@ -81,7 +81,9 @@ def _w2c_values() -> list[Call]:
 @case("world_to_cell", "negative")
 def _w2c_negative() -> list[Call]:
     pts = np.array([[-0.01, 0.33], [0.26, -0.04], [-1.23, -0.77], [-0.1 + 1e-9, 0.0]])
-    return [Call((pts, np.zeros(3), 0.1))]
+    # exactly on cell edges (binary fractions): a point on an edge is in the cell it starts
+    edges = np.array([[0.75, -0.5], [-0.25, 1.0], [0.0, -0.75], [-1.0, 0.25]])
+    return [Call((pts, np.zeros(3), 0.1)), Call((edges, np.zeros(3), 0.25))]
 
 
 @case("world_to_cell", "origin")
@@ -166,6 +168,11 @@ def _bres_reverse_score(ctx: Context) -> Verdict:
     half = len(ctx.outputs) // 2
     for k in range(half):
         a, b = ctx.outputs[k], ctx.outputs[half + k]
+        r0, c0, r1, c1 = ctx.calls[k].args
+        if a.ndim != 2 or a.shape[1:] != (2,) or len(a) == 0 or tuple(a[0]) != (r0, c0) \
+                or tuple(a[-1]) != (r1, c1):
+            return Verdict(False, f"line {ctx.calls[k].args} does not run from its start to its "
+                                  "end cell")
         if a.shape != b.shape or not np.array_equal(a[::-1], b):
             return Verdict(False, f"line {ctx.calls[k].args} drawn backwards gives other cells")
     return Verdict(True)
@@ -191,8 +198,12 @@ def _ism_hit() -> list[Call]:
 
 @case("inverse_sensor_model", "max_range")
 def _ism_max() -> list[Call]:
+    # binary fractions, so that every way of writing the comparisons agrees at the boundaries
+    near = np.array([3.0, 3.3125, 3.4375, 3.5, 3.5625, 3.75])
     return [Call((_ranges(), 3.5, 3.5, ism())), Call((_ranges(), np.inf, 3.5, ism())),
-            Call((_ranges(), 5.0, 3.5, ism()))]
+            Call((_ranges(), 5.0, 3.5, ism())),
+            Call((near, 3.5, 3.5, ism(alpha=0.25))),  # a cell exactly at z_max is cleared
+            Call((near, 3.4375, 3.5, ism(alpha=0.25)))]  # a hit within alpha/2 of z_max
 
 
 @case("inverse_sensor_model", "prior")
@@ -204,7 +215,9 @@ def _ism_prior() -> list[Call]:
 @case("inverse_sensor_model", "thickness")
 def _ism_thickness() -> list[Call]:
     r = np.array([0.9, 0.96, 0.974, 0.99, 1.0, 1.02, 1.024, 1.04, 1.2])
-    return [Call((r, 1.0, 3.5, ism(alpha=0.05)))]
+    # cells exactly at z - alpha/2 and z + alpha/2 (binary fractions): occupied
+    exact = np.array([0.5, 0.875 - 2**-30, 0.875, 1.0, 1.125, 1.125 + 2**-30, 1.25])
+    return [Call((r, 1.0, 3.5, ism(alpha=0.05))), Call((exact, 1.0, 3.5, ism(alpha=0.25)))]
 
 
 # --------------------------------------------------------------------------- update_log_odds
@@ -238,8 +251,12 @@ def _ulo_monotone(ctx: Context) -> Verdict:
     seq = ctx.outputs[0]
     if seq.shape != (200,):
         return Verdict(False, f"returned shape {seq.shape} for 200 cells")
-    if np.any(np.diff(seq) < -1e-12):
+    if not np.all(np.diff(seq) >= -1e-12):
         return Verdict(False, "more prior log-odds gave less posterior log-odds (not monotone)")
+    inside = (seq[:-1] > -10.0) & (seq[1:] < 10.0)
+    if not (seq[0] == -10.0 and seq[-1] == 10.0 and np.all(np.diff(seq)[inside] > 0)):
+        return Verdict(False, "the posterior log-odds do not rise with the prior between the "
+                              "limits, or are not clamped at -10 and 10")
     return Verdict(True)
 
 
@@ -262,7 +279,11 @@ def _tri_values() -> list[Call]:
 @case("to_trinary", "thresholds")
 def _tri_thresholds() -> list[Call]:
     lo = np.array([[_L_OCC + 1e-6, _L_OCC - 1e-6, _L_FREE + 1e-6, _L_FREE - 1e-6, 0.0]])
-    return [Call((lo,))]
+    # exactly at a threshold: logit(0.5) = 0 whichever way it is computed; p > 0.5 and
+    # p < 0.5 are strict, so log-odds 0 stay unknown
+    at = np.array([[0.0, 0.01, -0.01], [0.0, 1e-9, -1e-9]])
+    return [Call((lo,)), Call((at, 0.5, 0.5)), Call((at,), {"occupied_thresh": 0.5,
+                                                              "free_thresh": 0.2})]
 
 
 @case("to_trinary", "custom_thresholds")

@@ -7,7 +7,14 @@ from typing import Any
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
-from autograder.cases._util import ALPHA, binom_interval, hoeffding, wrap
+from autograder.cases._util import (
+    ALPHA,
+    binom_interval,
+    hoeffding,
+    rng_calls,
+    uses_its_rng,
+    wrap,
+)
 from autograder.cases.beam import room_grid
 from labkit.checks._compare import Verdict
 from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng
@@ -57,12 +64,18 @@ def _in_free_score(ctx: Context) -> Verdict:
     inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
     ok = np.zeros_like(inside)
     ok[inside] = _free_mask()[row[inside], col[inside]]
-    if np.all(ok):
-        return Verdict(True)
-    n_bad = int(np.sum(~ok))
-    where = "outside the map" if np.any(~inside) else "in occupied or unknown cells"
-    return Verdict(False, f"{n_bad} of {_N_INIT} particles are {where} (mind the map origin "
-                          f"and the [row, col] = [y, x] convention)")
+    if not np.all(ok):
+        n_bad = int(np.sum(~ok))
+        where = "outside the map" if np.any(~inside) else "in occupied or unknown cells"
+        return Verdict(False, f"{n_bad} of {_N_INIT} particles are {where} (mind the map origin "
+                              f"and the [row, col] = [y, x] convention)")
+    # 20000 draws over 13 free cells: a cell left empty has probability below 1e-690
+    hit = np.zeros(_free_mask().shape, dtype=bool)
+    hit[row, col] = True
+    missed = int(np.sum(_free_mask() & ~hit))
+    if missed:
+        return Verdict(False, f"{missed} free cell(s) got no particle at all out of {_N_INIT}")
+    return Verdict(True)
 
 
 def _uniform_score(ctx: Context) -> Verdict:
@@ -113,18 +126,38 @@ def _init_uniform() -> list[Call]:
 
 
 def _single_score(ctx: Context) -> Verdict:
-    bad = _init_shape(ctx, 1)
-    if bad:
-        return bad
-    row, col, _, _ = _cells(ctx.outputs[0])
-    if _free_mask()[row[0], col[0]] if 0 <= row[0] < 5 and 0 <= col[0] < 7 else False:
-        return Verdict(True)
-    return Verdict(False, "the single particle is not in a free cell")
+    for k, out in enumerate(ctx.outputs):
+        bad = _init_shape(Context([out], [], ctx.calls, ctx.tolerance), 1)
+        if bad:
+            return bad
+        row, col, _, _ = _cells(out)
+        if not (_free_mask()[row[0], col[0]] if 0 <= row[0] < 5 and 0 <= col[0] < 7 else False):
+            return Verdict(False, f"call {k + 1}: the single particle is not in a free cell")
+    if np.array_equal(ctx.outputs[0], ctx.outputs[1]):
+        return Verdict(False, "two generators of other seeds put the single particle at the "
+                              "same pose")
+    return Verdict(True)
 
 
 @case("initialize_particles_uniform", "single_particle", store=False, score=_single_score)
 def _init_single() -> list[Call]:
-    return [_init_call(1003, 1)]
+    return [_init_call(1003, 1), _init_call(1005, 1)]
+
+
+def _init_uses_rng(ctx: Context) -> Verdict:
+    return uses_its_rng(ctx)
+
+
+@case("initialize_particles_uniform", "seeded", store=False, score=_init_uses_rng)
+def _init_seeded() -> list[Call]:
+    return rng_calls((grid(_init_data(), _INIT_RES, _INIT_ORIGIN), 100), seed=1006)
+
+
+@case("initialize_particles_uniform", "no_free_cell", store=False, expect_error="ValueError")
+def _init_no_free() -> list[Call]:
+    data = np.full((3, 4), 100, dtype=np.int8)
+    data[1, 1:3] = -1  # unknown is not free
+    return [Call((grid(data, 0.5, (0.0, 0.0, 0.0)), 10, rng(1007)))]
 
 
 def _heading_range(ctx: Context) -> Verdict:
@@ -132,9 +165,13 @@ def _heading_range(ctx: Context) -> Verdict:
     if bad:
         return bad
     t = ctx.outputs[0][:, 2]
-    if np.all((t >= -np.pi) & (t <= np.pi)):
-        return Verdict(True)
-    return Verdict(False, f"headings outside [-pi, pi): range {t.min():.3g}..{t.max():.3g}")
+    if not np.all((t >= -np.pi) & (t <= np.pi)):
+        return Verdict(False, f"headings outside [-pi, pi): range {t.min():.3g}..{t.max():.3g}")
+    # 500 uniform headings: a quarter of the circle left empty has probability below 1e-61
+    quarters = np.bincount(np.clip(((t + np.pi) // (np.pi / 2)).astype(int), 0, 3), minlength=4)
+    if np.any(quarters == 0):
+        return Verdict(False, "headings do not cover [-pi, pi): a quarter of it got none of 500")
+    return Verdict(True)
 
 
 @case("initialize_particles_uniform", "heading_range", store=False, score=_heading_range)
@@ -161,9 +198,12 @@ def _est_values() -> list[Call]:
 @case("estimate_pose", "wraparound")
 def _est_wrap() -> list[Call]:
     n = 40
+    turns = _cloud(1104, 11, (1.0, -0.5, 0.3), 0.1)
+    turns[:, 2] += 2 * np.pi * np.arange(-5, 6)  # the same headings, of many turns
     return [Call((_cloud(1103, n, (0.5, 0.5, np.pi - 0.05), 0.2), np.full(n, 1 / n))),
             Call((np.array([[0.0, 0.0, np.pi - 0.2], [3.0, 1.0, -np.pi + 0.1]]),
-                  np.array([0.4, 0.6])))]
+                  np.array([0.4, 0.6]))),
+            Call((turns, np.full(11, 1 / 11)))]
 
 
 @case("estimate_pose", "weighted")
@@ -191,7 +231,7 @@ def _rc() -> dict[str, Any]:
     return raycaster(room_grid(), _Z_MAX)
 
 
-def _cast(sensor_poses: np.ndarray) -> np.ndarray:
+def _cast(sensor_poses: np.ndarray, angles: np.ndarray = _ANGLES) -> np.ndarray:
     """Expected ranges ``(N, K)`` on the room map, by labkit's exact oracle (trusted).
 
     ``raycast_exact`` is plain Python and equals the fast ``Raycaster`` bit for
@@ -202,10 +242,11 @@ def _cast(sensor_poses: np.ndarray) -> np.ndarray:
     from labkit.raycast import raycast_exact
 
     spec, arrays = encode(room_grid())
-    return raycast_exact(decode(spec, arrays), np.atleast_2d(sensor_poses), _ANGLES, _Z_MAX)
+    return raycast_exact(decode(spec, arrays), np.atleast_2d(sensor_poses), angles, _Z_MAX)
 
 
-def _true_scan(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
+def _true_scan(pose: np.ndarray, offset: np.ndarray,
+               angles: np.ndarray = _ANGLES) -> np.ndarray:
     """Ranges seen from ``pose`` after the motion, with the laser at ``offset`` (an input)."""
     from labkit.motion import propagate
 
@@ -213,13 +254,14 @@ def _true_scan(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
     c, s = np.cos(moved[2]), np.sin(moved[2])
     sensor = moved + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1],
                                offset[2]])
-    return np.asarray(_cast(sensor)[0])
+    return np.asarray(_cast(sensor, angles)[0])
 
 
 def _step_call(particles: np.ndarray, z: np.ndarray, offset: Any, seed: int,
-               cov: np.ndarray = _TINY, sigma_hit: float = 0.05) -> Call:
+               cov: np.ndarray = _TINY, sigma_hit: float = 0.05,
+               angles: np.ndarray = _ANGLES) -> Call:
     params = mcl_params(cov, beam_params(sigma_hit=sigma_hit), np.asarray(offset, float))
-    return Call((particles, _TWIST, _DT, z, _ANGLES, _rc(), params, rng(seed)))
+    return Call((particles, _TWIST, _DT, z, angles, _rc(), params, rng(seed)))
 
 
 _TRUE = np.array([0.2, 0.3, 0.4])
@@ -232,13 +274,43 @@ def _mcl_motion() -> list[Call]:
     return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 11)]
 
 
+_LDS = np.linspace(0.0, 2 * np.pi, 360, endpoint=False)  # a TurtleBot3 LDS-01 scan
+
+
+def _crowded_scan() -> np.ndarray:
+    """360 beams from the true pose, most of them cut short by unmapped clutter.
+
+    Every particle's log-likelihood is then far below -745 (exp underflows to
+    0 for all of them), yet the true ones are still e^100s more likely.
+    """
+    z = _true_scan(_TRUE, np.zeros(3), _LDS)
+    cut = gen(1201).random(z.shape) < 0.8
+    return np.where(cut, 0.5 * z, z)
+
+
 @case("mcl_step", "selects_true_pose")
 def _mcl_select() -> list[Call]:
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
-    return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12)]
+    return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12),
+            _step_call(p, _crowded_scan(), np.zeros(3), 17, angles=_LDS)]
 
 
 _OFFSET = np.array([0.3, 0.0, np.pi])
+
+
+_TURNED = np.array([0.9, 0.6, 1.4])  # a heading at which an unrotated offset is 0.4 m off
+
+
+def _unrotated_decoy(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """The start pose whose laser, with ``offset`` added unrotated, is where ``pose``'s is."""
+    from labkit.geometry import se2_compose, se2_exp, se2_inverse
+    from labkit.motion import propagate
+
+    moved = propagate(pose, _TWIST, _DT)
+    c, s = np.cos(moved[2]), np.sin(moved[2])
+    laser = moved[:2] + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+    decoy_moved = np.array([*(laser - offset[:2]), moved[2]])
+    return np.asarray(se2_compose(decoy_moved, se2_inverse(se2_exp(_DT * _TWIST))))
 
 
 @case("mcl_step", "sensor_offset")
@@ -247,7 +319,12 @@ def _mcl_offset() -> list[Call]:
     decoy = _TRUE + np.array([c * _OFFSET[0], s * _OFFSET[0], 0.0])
     decoy[2] = wrap(decoy[2] + _OFFSET[2])
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(decoy, (_N_MCL // 2, 1))])
-    return [_step_call(p, _true_scan(_TRUE, _OFFSET), _OFFSET, 13)]
+    # the laser's offset must turn with the robot: particles whose laser sits where an
+    # unrotated offset would put it are the wrong ones
+    q = np.vstack([np.tile(_TURNED, (_N_MCL // 2, 1)),
+                   np.tile(_unrotated_decoy(_TURNED, _OFFSET), (_N_MCL // 2, 1))])
+    return [_step_call(p, _true_scan(_TRUE, _OFFSET), _OFFSET, 13),
+            _step_call(q, _true_scan(_TURNED, _OFFSET), _OFFSET, 18)]
 
 
 _SHIFTS = np.array([0.0, 0.03, 0.06, 0.09])
@@ -314,6 +391,17 @@ def _cluster_score(ctx: Context) -> Verdict:
 def _mcl_clusters() -> list[Call]:
     p = _cluster_particles([500, 500, 500, 500])
     return [_step_call(p, _one_beam_scan(), np.zeros(3), 14 + k, sigma_hit=0.1) for k in range(2)]
+
+
+def _mcl_uses_rng(ctx: Context) -> Verdict:
+    return uses_its_rng(ctx)
+
+
+@case("mcl_step", "seeded", store=False, score=_mcl_uses_rng)
+def _mcl_seeded() -> list[Call]:
+    p = _cluster_particles([50, 50, 50, 50])
+    params = mcl_params(np.diag([0.01, 0.005, 0.02]), beam_params(sigma_hit=0.1), np.zeros(3))
+    return rng_calls((p, _TWIST, _DT, _one_beam_scan(), _ANGLES, _rc(), params), seed=19)
 
 
 @case("mcl_step", "invalid_scan", score=_cluster_score, expect=_cluster_expect)

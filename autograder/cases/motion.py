@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
-from autograder.cases._util import ALPHA, compose, gaussian_noise_verdict, inverse, log, pose_error
+from autograder.cases._util import (
+    ALPHA,
+    compose,
+    gaussian_noise_verdict,
+    inverse,
+    log,
+    pose_error,
+    rng_calls,
+    uses_its_rng,
+    wrap,
+)
 from labkit.checks._compare import Verdict
 from labkit.checks.spec import rng
 
@@ -35,7 +45,7 @@ def _wrapped_verdict(ctx: Context) -> Verdict:
         err = pose_error(out, exp)
         if err > 1e-6:
             return Verdict(False, f"poses are off by {err:.3g} (headings compared modulo 2 pi)")
-    theta = ctx.outputs[0][..., 2]
+    theta = np.concatenate([o[..., 2].ravel() for o in ctx.outputs])
     bad = ~((theta >= -np.pi - 1e-12) & (theta <= np.pi + 1e-12))
     if not np.any(bad):
         return Verdict(True)
@@ -64,12 +74,15 @@ def _exp_straight() -> list[Call]:
 
 @case("se2_exp", "large_rotation")
 def _exp_large() -> list[Call]:
-    return [Call((np.array([[1.0, 0.5, 4.0], [0.3, 0.0, -5.5], [0.2, 0.1, 2 * np.pi + 0.3]]),))]
+    many = np.array([[0.5, 0.2, 40.0], [0.1, -0.3, -123.4], [0.0, 1.0, 1000.0]])  # many turns
+    return [Call((np.array([[1.0, 0.5, 4.0], [0.3, 0.0, -5.5], [0.2, 0.1, 2 * np.pi + 0.3]]),)),
+            Call((many,))]
 
 
 @case("se2_exp", "heading_wrapped", score=_wrapped_verdict)
 def _exp_wrapped() -> list[Call]:
-    return [Call((np.array([[1.0, 0.0, 3.5], [0.0, 1.0, -4.0], [0.5, 0.5, 7.0]]),))]
+    return [Call((np.array([[1.0, 0.0, 3.5], [0.0, 1.0, -4.0], [0.5, 0.5, 7.0], [0.2, 0.1, 40.0],
+                            [0.3, 0.0, -100.5]]),))]
 
 
 @case("se2_exp", "batch_shape")
@@ -115,8 +128,8 @@ def _compose_broadcast() -> list[Call]:
 
 @case("se2_compose", "heading_wrapped", score=_wrapped_verdict)
 def _compose_wrapped() -> list[Call]:
-    a = np.array([[0.0, 0.0, 3.0], [1.0, 1.0, -3.0], [0.0, 0.0, 2.0]])
-    b = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -0.5], [0.0, 0.0, 2.0]])
+    a = np.array([[0.0, 0.0, 3.0], [1.0, 1.0, -3.0], [0.0, 0.0, 2.0], [0.5, -1.0, 20.0]])
+    b = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -0.5], [0.0, 0.0, 2.0], [0.3, 0.4, -31.0]])
     return [Call((a, b))]
 
 
@@ -152,12 +165,13 @@ def _compose_order() -> list[Call]:
 def _prop_random() -> list[Call]:
     g = gen(301)
     tw = np.column_stack([g.uniform(-0.5, 0.5, 10), g.normal(0, 0.05, 10), g.uniform(-2, 2, 10)])
-    return [Call((_poses(302, 10), tw, 0.7))]
+    return [Call((_poses(302, 10), tw, 0.7)), Call((_poses(307, 10), tw, 40.0))]  # many turns
 
 
 @case("propagate", "t_zero")
 def _prop_t_zero() -> list[Call]:
-    return [Call((_poses(303, 5), np.array([0.4, 0.0, 1.2]), 0.0))]
+    x0, tw = _poses(303, 5), np.array([0.4, 0.0, 1.2])
+    return [Call((x0, tw, 0.0)), Call((x0, tw, 0.01))]
 
 
 @case("propagate", "straight")
@@ -170,13 +184,28 @@ def _prop_broadcast() -> list[Call]:
     return [Call((_poses(305, 8), np.array([0.25, 0.0, -0.6]), 1.5))]
 
 
+def _chord(twist: np.ndarray, t: float) -> float:
+    """Distance travelled in a straight line by ``Exp(t twist)``: ``t |v| |sinc(omega t / 2)|``."""
+    return float(t * np.hypot(twist[0], twist[1]) * abs(np.sinc(twist[2] * t / 2 / np.pi)))
+
+
 def _semigroup_score(ctx: Context) -> Verdict:
+    x0, tw, t = ctx.calls[1].args
+    for out in ctx.outputs:
+        if out.shape != x0.shape:
+            return Verdict(False, f"returned shape {out.shape} for start poses of shape "
+                                  f"{x0.shape}")
     err = pose_error(ctx.outputs[0], ctx.outputs[1])
     atol = float(ctx.tolerance.get("atol", 1e-9))
-    if err <= atol:
-        return Verdict(True)
-    return Verdict(False, f"propagate(propagate(x0, u, t1), u, t2) differs from propagate(x0, u, "
-                          f"t1 + t2) by {err:.3g}")
+    if not err <= atol:
+        return Verdict(False, f"propagate(propagate(x0, u, t1), u, t2) differs from propagate(x0, "
+                              f"u, t1 + t2) by {err:.3g}")
+    moved = np.hypot(*(ctx.outputs[1][:, :2] - x0[:, :2]).T)
+    off = float(np.max(np.abs(moved - _chord(tw, t))))
+    if not off <= atol:
+        return Verdict(False, f"the distance from x0 differs from t |v| |sin(omega t/2) / "
+                              f"(omega t/2)| by up to {off:.3g}")
+    return Verdict(True)
 
 
 @case("propagate", "semigroup", store=False, score=_semigroup_score)
@@ -212,18 +241,9 @@ def _smmv_moments() -> list[Call]:
     return [Call((_poses(401, _N_STAT), _TWIST, _DT, _COV, rng(4242)))]
 
 
-def _seeded_score(ctx: Context) -> Verdict:
-    a, b = ctx.outputs
-    if a.shape == b.shape and np.array_equal(a, b):
-        return Verdict(True)
-    return Verdict(False, "two calls with generators of the same seed gave different samples "
-                          "(draw all noise from the rng argument, not from np.random)")
-
-
-@case("sample_motion_model_velocity", "seeded", store=False, score=_seeded_score)
+@case("sample_motion_model_velocity", "seeded", store=False, score=uses_its_rng)
 def _smmv_seeded() -> list[Call]:
-    p = _poses(402, 50)
-    return [Call((p, _TWIST, _DT, _COV, rng(7))), Call((p, _TWIST, _DT, _COV, rng(7)))]
+    return rng_calls((_poses(402, 50), _TWIST, _DT, _COV), seed=7)
 
 
 @case("sample_motion_model_velocity", "noise_free_limit")
@@ -233,7 +253,9 @@ def _smmv_limit() -> list[Call]:
 
 @case("sample_motion_model_velocity", "dt_zero")
 def _smmv_dt_zero() -> list[Call]:
-    return [Call((_poses(404, 10), _TWIST, 0.0, _COV, rng(2)))]
+    p = _poses(404, 10)
+    return [Call((p, _TWIST, 0.0, _COV, rng(2))),
+            Call((p, _TWIST, 0.01, 1e-16 * np.eye(3), rng(5)))]
 
 
 @case("sample_motion_model_velocity", "single_particle")
@@ -241,10 +263,30 @@ def _smmv_single() -> list[Call]:
     return [Call((np.array([[1.0, -1.0, 0.5]]), _TWIST, 0.2, 1e-16 * np.eye(3), rng(3)))]
 
 
-@case("sample_motion_model_velocity", "heading_wrapped", store=False, score=_wrapped_verdict)
+_TURN = np.array([0.2, 0.0, 4.0])  # turns the heading by dt omega = 2 rad
+
+
+def _sampled_headings(ctx: Context) -> Verdict:
+    """Headings in [-pi, pi), each within 1 rad (14 sd of its noise) of the noise-free heading."""
+    bad = _wrapped_verdict(ctx)
+    if not bad.ok:
+        return bad
+    for call, out in zip(ctx.calls, ctx.outputs, strict=True):
+        x0, tw, dt = call.args[0], call.args[1], call.args[2]
+        if out.shape != x0.shape:
+            return Verdict(False, f"returned shape {out.shape}, expected {x0.shape}")
+        off = np.abs(wrap(out[:, 2] - (x0[:, 2] + dt * tw[2])))
+        if not np.all(off < 1.0):
+            return Verdict(False, f"headings are not turned by dt omega (off by up to "
+                                  f"{float(np.max(off)):.3g} rad)")
+    return Verdict(True)
+
+
+@case("sample_motion_model_velocity", "heading_wrapped", store=False, score=_sampled_headings)
 def _smmv_wrapped() -> list[Call]:
     p = np.tile([0.0, 0.0, 3.0], (200, 1))
-    return [Call((p, np.array([0.2, 0.0, 2.0]), 0.5, _COV, rng(4)))]
+    many = np.tile([0.0, 0.0, 3.0 + 20 * np.pi], (200, 1))  # a heading of many turns
+    return [Call((p, _TURN, 0.5, _COV, rng(4))), Call((many, _TURN, 0.5, _COV, rng(6)))]
 
 
 # --------------------------------------------------------------------------- wheel_speeds_to_twist

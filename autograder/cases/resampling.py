@@ -7,7 +7,15 @@ import functools
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
-from autograder.cases._util import ALPHA, binom_interval, upper_spread, upper_spread_floor
+from autograder.cases._util import (
+    ALPHA,
+    binom_interval,
+    binom_interval_large,
+    rng_calls,
+    upper_spread,
+    upper_spread_floor,
+    uses_its_rng,
+)
 from labkit.checks._compare import Verdict
 from labkit.checks.spec import rng
 
@@ -34,7 +42,8 @@ def _lse_underflow() -> list[Call]:
 
 @case("log_sum_exp", "one_finite")
 def _lse_one_finite() -> list[Call]:
-    return [Call((np.array([-np.inf, -np.inf, -3.5, -np.inf]),)), Call((np.array([7.25]),))]
+    return [Call((np.array([-np.inf, -np.inf, -3.5, -np.inf]),)), Call((np.array([7.25]),)),
+            Call((np.full(3, -np.inf),))]  # all -inf: -inf, as documented
 
 
 def _shift_score(ctx: Context) -> Verdict:
@@ -75,10 +84,18 @@ def _nlw_all_inf() -> list[Call]:
 
 
 def _sums_to_one(ctx: Context) -> Verdict:
-    for out in ctx.outputs:
+    for call, out in zip(ctx.calls, ctx.outputs, strict=True):
+        lw = call.args[0]
+        if out.shape != lw.shape:
+            return Verdict(False, f"returned shape {out.shape} for log-weights of shape "
+                                  f"{lw.shape}")
         total = float(np.sum(out))
-        if not np.all(out >= 0) or abs(total - 1.0) > 1e-12:
+        if not (np.all(out >= 0) and abs(total - 1.0) <= 1e-12):
             return Verdict(False, f"weights sum to {total:.15g} (or some are negative), not 1")
+        order = np.argsort(lw)
+        if not (np.all(np.diff(out[order]) >= 0) and out[order[-1]] > out[order[0]]):
+            return Verdict(False, "weights are not ordered as the log-weights are (a larger "
+                                  "log-weight must give a larger weight)")
     return Verdict(True)
 
 
@@ -125,7 +142,8 @@ def _mr_zero() -> list[Call]:
 
 @case("multinomial_resample", "single_particle")
 def _mr_single() -> list[Call]:
-    return [Call((np.array([1.0]), np.array([0.1, 0.7, 0.0])))]
+    return [Call((np.array([1.0]), np.array([0.1, 0.7, 0.0]))),
+            Call((np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.5, 0.99])))]  # all on the last
 
 
 # --------------------------------------------------------------------------- systematic_resample
@@ -224,7 +242,7 @@ def _spread_weights() -> np.ndarray:
 @functools.lru_cache(maxsize=4)
 def _spread_floor(calls: int) -> tuple[float, float]:
     """``(floor, mean)`` of the summed statistic over ``calls`` draws (once per process)."""
-    return upper_spread_floor(1000, np.tile(_spread_weights(), calls), ALPHA)
+    return upper_spread_floor(1000, np.tile(_spread_weights(), calls), ALPHA / 2)
 
 
 def _binomial_spread(ctx: Context) -> Verdict:
@@ -240,11 +258,19 @@ def _binomial_spread(ctx: Context) -> Verdict:
     w = _spread_weights()
     n = w.shape[0]
     total = 0.0
+    groups = np.unique(w)  # particles of one weight drawn together: binomial(N, group mass)
+    mass = np.array([w[w == g].sum() for g in groups])
+    lo, hi = binom_interval(n, mass, ALPHA / 2 / (len(groups) * len(ctx.outputs)))
     for k, out in enumerate(ctx.outputs):
         if out.shape != (n,) or out.dtype.kind not in "iu" or np.any((out < 0) | (out >= n)):
             return Verdict(False, f"call {k + 1}: expected {n} integer indices in [0, {n}), got "
                                   f"shape {out.shape} dtype {out.dtype}")
-        total += upper_spread(np.bincount(out, minlength=n), n, w)
+        counts = np.bincount(out, minlength=n)
+        drawn = np.array([counts[w == g].sum() for g in groups])
+        if not np.all((drawn >= lo) & (drawn <= hi)):
+            return Verdict(False, f"call {k + 1}: particles are not drawn in proportion to their "
+                                  "weights (outside binomial bounds)")
+        total += upper_spread(counts, n, w)
     floor, mean = _spread_floor(len(ctx.outputs))
     if total > floor:
         return Verdict(True)
@@ -259,21 +285,87 @@ def _res_spread() -> list[Call]:
     return [Call((_spread_weights(), rng(950 + k), "multinomial")) for k in range(2)]
 
 
-def _same_seed(ctx: Context) -> Verdict:
-    for a, b in zip(ctx.outputs[::2], ctx.outputs[1::2], strict=True):
-        if a.shape != b.shape or not np.array_equal(a, b):
-            return Verdict(False, "two generators with the same seed gave different indices "
-                                  "(draw the uniforms from the rng argument)")
+def _uses_rng_both(ctx: Context) -> Verdict:
+    """:func:`uses_its_rng` for the default method (calls 1-4) and multinomial (5-8)."""
+    for k, what in ((0, "the default method"), (4, "method='multinomial'")):
+        v = uses_its_rng(Context(ctx.outputs[k:k + 4], [], ctx.calls[k:k + 4], ctx.tolerance))
+        if not v.ok:
+            return Verdict(False, f"{what}: {v.detail}")
     return Verdict(True)
 
 
-@case("resample", "seeded", store=False, score=_same_seed)
+@case("resample", "seeded", store=False, score=_uses_rng_both)
 def _res_seeded() -> list[Call]:
     w = _weights(920, 300)
-    out: list[Call] = []
-    for seed in (1, 2, 3):
-        out += [Call((w, rng(seed))), Call((w, rng(seed)))]
-    return out
+    return rng_calls((w,), seed=1) + rng_calls((w,), ("multinomial",), seed=11)
+
+
+@case("resample", "unknown_method", store=False, expect_error="ValueError")
+def _res_unknown() -> list[Call]:
+    return [Call((_weights(921, 5), rng(1), "no_such_method"))]
+
+
+_N_BIAS, _CALLS_BIAS, _PREFIXES = 10_000, 20, 64
+
+
+def _bias_weights() -> np.ndarray:
+    return _weights(960, _N_BIAS)
+
+
+def _prefixes(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Particle indices ``k`` where the cumulative weight ``W_k = sum(w[:k])`` crosses ``j / J``."""
+    c = np.concatenate([[0.0], np.cumsum(w)])
+    ks = np.unique(np.searchsorted(c, np.arange(1, _PREFIXES) / _PREFIXES))
+    return ks, c[ks]
+
+
+def _unbiased(ctx: Context) -> Verdict:
+    """Over many draws, the particles below every prefix ``k`` are drawn ``N W_k`` times on average.
+
+    The counts of the ``C`` calls of one method are added up. Multinomial:
+    the number of indices below ``k`` is exactly binomial(C N, W_k).
+    Systematic (the default): in one call it is ``floor(N W_k)`` plus one with
+    probability ``frac(N W_k)``, so over ``C`` calls ``C floor(N W_k)`` plus a
+    binomial(C, frac(N W_k)). Both are tested with exact binomial bounds at
+    every prefix (false alarm ``ALPHA`` over all of them): a bias of about
+    ``3 / sqrt(C N)`` in any cumulative weight shows, where the bounds of one
+    call see only ``3 / sqrt(N)``.
+    """
+    w = _bias_weights()
+    n = w.shape[0]
+    ks, big_w = _prefixes(w)
+    a = ALPHA / (2 * len(ks))
+    half = len(ctx.outputs) // 2
+    for first, method in ((0, "systematic"), (half, "multinomial")):
+        below = np.zeros(len(ks))
+        for k, out in enumerate(ctx.outputs[first:first + half]):
+            if out.shape != (n,) or out.dtype.kind not in "iu" or np.any((out < 0) | (out >= n)):
+                return Verdict(False, f"call {first + k + 1}: expected {n} integer indices in "
+                                      f"[0, {n}), got shape {out.shape} dtype {out.dtype}")
+            below += np.searchsorted(np.sort(out), ks, side="left")
+        if method == "multinomial":
+            lo, hi = binom_interval_large(half * n, big_w, a)
+        else:
+            m = np.floor(n * big_w + 1e-9)
+            frac = np.clip(n * big_w - m, 0.0, 1.0)
+            lo, hi = binom_interval(half, frac, a)
+            lo, hi = lo + half * m, hi + half * m
+        bad = (below < lo) | (below > hi)
+        if np.any(bad):
+            j = int(np.argmax(bad))
+            expected = half * n * big_w[j]
+            return Verdict(False, f"method {method!r} is biased: over {half} draws of {n}, "
+                                  f"{int(below[j])} indices fell below particle {int(ks[j])}, "
+                                  f"{expected:.0f} expected (exact binomial bounds "
+                                  f"{int(lo[j]) + 1}..{int(hi[j]) - 1})")
+    return Verdict(True)
+
+
+@case("resample", "unbiased", store=False, score=_unbiased)
+def _res_unbiased() -> list[Call]:
+    w = _bias_weights()
+    return ([Call((w, rng(970 + k))) for k in range(_CALLS_BIAS)]
+            + [Call((w, rng(990 + k), "multinomial")) for k in range(_CALLS_BIAS)])
 
 
 @case("resample", "one_hot")

@@ -8,7 +8,9 @@ an untrusted worker and back. Values are
   stays an ``int``: :func:`labkit.mapping.bresenham` wants cell indices);
 * ``{"$a": i}``: the ``i``-th array of the attached list;
 * ``{"$rng": seed}``: a fresh ``numpy.random.default_rng(seed)``, built by the
-  receiver itself;
+  receiver itself; ``{"$rng_global": [seed, global_seed]}`` the same after
+  seeding numpy's global state with ``global_seed`` (a check that the
+  function draws from its generator and nothing from ``np.random``);
 * small labkit objects rebuilt from plain data: ``{"$grid": {...}}``
   (:class:`~labkit.grid.OccupancyGrid`), ``{"$raycaster": {...}}``,
   ``{"$field": {...}}`` (:class:`~labkit.sensor.DistanceField`),
@@ -46,6 +48,7 @@ __all__ = [
     "plain_output",
     "raycaster",
     "rng",
+    "rng_global",
     "run_call",
 ]
 
@@ -67,6 +70,11 @@ _OBJECTS: dict[str, tuple[str, str]] = {
 def rng(seed: int) -> dict[str, Any]:
     """Spec of ``numpy.random.default_rng(seed)``."""
     return {"$rng": int(seed)}
+
+
+def rng_global(seed: int, global_seed: int) -> dict[str, Any]:
+    """Spec of ``numpy.random.default_rng(seed)``, decoded after ``np.random.seed(global_seed)``."""
+    return {"$rng_global": [int(seed), int(global_seed)]}
 
 
 def grid(data: Any, resolution: float, origin: Any = (0.0, 0.0, 0.0)) -> dict[str, Any]:
@@ -177,6 +185,10 @@ def _decode_tagged(tag: str, body: Any, arrays: list[NDArray[Any]]) -> Any:
         return np.array(arrays[int(body)], copy=True)
     if tag == "$rng":
         return np.random.default_rng(int(body))
+    if tag == "$rng_global":
+        seed, global_seed = (int(v) for v in body)
+        np.random.seed(global_seed)  # noqa: NPY002 - the state a function must not depend on
+        return np.random.default_rng(seed)
     if tag == "$grid":
         from labkit.grid import OccupancyGrid
 
