@@ -63,6 +63,10 @@ class CallGraph:
     edges: dict[str, set[str]]
     #: the uses that are calls (the callee of a ``Call``, or a decorator), a subset of ``edges``
     calls: dict[str, set[str]] = field(default_factory=dict)
+    #: ``calls`` without the unlikely candidates of ``obj.name``: a method of a class
+    #: whose module the caller's module neither is nor imports (``ax.step()`` in a
+    #: plotting module is not the simulator's ``DiffDriveRobot.step``)
+    likely_calls: dict[str, set[str]] = field(default_factory=dict)
 
     def reachable(self, start: Iterable[str], *, stop: Iterable[str] = ()) -> set[str]:
         """Nodes reachable from ``start`` (included), not expanding past those in ``stop``."""
@@ -101,13 +105,20 @@ class CallGraph:
             frontier = nxt
         return []
 
-    def callers(self, targets: Iterable[str], *, calls_only: bool = False) -> dict[str, set[str]]:
+    def callers(
+        self, targets: Iterable[str], *, calls_only: bool = False, likely: bool = False
+    ) -> dict[str, set[str]]:
         """For each node naming (or, with ``calls_only``, calling) one of ``targets``: which.
 
-        A class does not count as naming its own methods.
+        ``likely`` leaves out the unlikely calls (see :attr:`likely_calls`). A class
+        does not count as naming its own methods.
         """
         wanted = set(targets)
-        table = self.calls if calls_only else self.edges
+        table = self.edges
+        if calls_only:
+            table = self.likely_calls if likely else self.calls
+        elif likely:  # every use but the unlikely calls
+            table = {n: e - (self.calls[n] - self.likely_calls[n]) for n, e in self.edges.items()}
         out: dict[str, set[str]] = {}
         for node, succ in table.items():
             hit = {t for t in succ & wanted if not t.startswith(node + ".")}
@@ -155,6 +166,11 @@ class _Module:
     names: dict[str, str] = field(default_factory=dict)
     #: local name -> module it stands for
     modules: dict[str, str] = field(default_factory=dict)
+
+    def imported(self) -> set[str]:
+        """Return the module itself and the package's modules it imports (or imports from)."""
+        from_names = (n.split(":")[0] for n in self.names.values())
+        return {self.name, *self.modules.values(), *from_names}
 
 
 def _scan_imports(mod: _Module, package: str, known_modules: set[str]) -> None:
@@ -245,26 +261,31 @@ def build_call_graph(root: Path | str, package: str = "labkit") -> CallGraph:
                             methods_by_name.setdefault(sub.name, set()).add(name)
     edges: dict[str, set[str]] = {}
     calls: dict[str, set[str]] = {}
+    likely_calls: dict[str, set[str]] = {}
     for name, (mod, node, owner) in bodies.items():
         out: set[str] = set()
         called: set[str] = set()
+        unlikely: set[str] = set()
         if isinstance(node, ast.ClassDef):
             table = class_methods.get(name, {})
             out |= {table[m] for m in _CONSTRUCTORS if m in table}
             # the class body outside its methods: bases, decorators, class attributes
             for sub in node.body:
                 if not isinstance(sub, ast.FunctionDef | ast.AsyncFunctionDef):
-                    _references(sub, mod, name, class_methods, methods_by_name, out, called)
+                    _references(sub, mod, name, class_methods, methods_by_name, out, called,
+                                unlikely)  # fmt: skip
             for expr in (*node.bases, *node.decorator_list):
-                _references(expr, mod, None, class_methods, methods_by_name, out, called)
+                _references(expr, mod, None, class_methods, methods_by_name, out, called, unlikely)
         else:
             target = node.value if isinstance(node, ast.Assign | ast.AnnAssign) else node
             if target is not None:
-                _references(target, mod, owner, class_methods, methods_by_name, out, called)
+                _references(target, mod, owner, class_methods, methods_by_name, out, called,
+                            unlikely)  # fmt: skip
         out.discard(name)
         edges[name] = {o for o in out if o in defs}
         # reading a property runs it: a use of a property is a call
         calls[name] = {o for o in out if o in edges[name] and (o in called or o in properties)}
+        likely_calls[name] = calls[name] - unlikely
     # a name bound to data (a constant, a tuple of strings) is not a definition
     data = {
         n for n, d in defs.items()
@@ -272,11 +293,12 @@ def build_call_graph(root: Path | str, package: str = "labkit") -> CallGraph:
         and not any(isinstance(s, ast.Lambda) for s in ast.walk(d.node))
     }  # fmt: skip
     for n in data:
-        del defs[n], edges[n], calls[n]
+        del defs[n], edges[n], calls[n], likely_calls[n]
     return CallGraph(
         defs,
         {n: succ - data for n, succ in edges.items()},
         {n: succ - data for n, succ in calls.items()},
+        {n: succ - data for n, succ in likely_calls.items()},
     )
 
 
@@ -288,8 +310,13 @@ def _references(
     methods_by_name: Mapping[str, set[str]],
     found: set[str],
     called: set[str],
+    unlikely: set[str],
 ) -> None:
-    """Add to ``found`` the definitions ``node``'s source names, to ``called`` those it calls."""
+    """Add what ``node``'s source names to ``found``, what it calls to ``called``.
+
+    ``unlikely`` gets the candidate methods of ``obj.name`` from modules that
+    ``mod`` does not import.
+    """
     tree = copy.deepcopy(node)
     _strip_annotations(tree)
     callees: set[int] = set()
@@ -305,6 +332,9 @@ def _references(
                 hits = {mod.names[sub.id]}
         elif isinstance(sub, ast.Attribute):
             hits = _attribute(sub, mod, owner, class_methods, methods_by_name)
+            if hits and hits <= methods_by_name.get(sub.attr, set()):
+                known = mod.imported()
+                unlikely |= {h for h in hits if h.split(":")[0] not in known}
         found |= hits
         if id(sub) in callees:
             called |= hits

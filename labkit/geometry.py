@@ -33,6 +33,8 @@ from labkit._checks import FloatArray, as_float_array, as_last_dim, as_poses
 from labkit.errors import InputError
 
 __all__ = [
+    "Compose",
+    "Exp",
     "angle_diff",
     "mat2pose",
     "pose2mat",
@@ -48,6 +50,13 @@ __all__ = [
 ]
 
 _SMALL = 1e-4
+
+#: What a helper built on the SE(2) exponential map takes: ``(..., 3) -> (..., 3)``
+#: (:func:`se2_exp`, or a student's; the result is read with ``np.asarray``).
+Exp = Callable[[FloatArray], Any]
+#: What a helper built on SE(2) composition takes: ``((..., 3), (..., 3)) -> (..., 3)``
+#: (:func:`se2_compose`, or a student's).
+Compose = Callable[[FloatArray, FloatArray], Any]
 
 
 def wrap_angle(theta: Any) -> FloatArray:
@@ -133,7 +142,7 @@ def se2_exp(xi: Any) -> FloatArray:
     return np.stack([a * vx - b * vy, b * vx + a * vy, wrap_angle(w)], axis=-1)
 
 
-def se2_log(pose: Any, exp: Callable[[FloatArray], Any]) -> FloatArray:
+def se2_log(pose: Any, exp: Exp) -> FloatArray:
     """Logarithm of SE(2): the inverse of the exponential map ``exp``, ``theta`` in ``[-pi, pi)``.
 
     Parameters
@@ -210,7 +219,7 @@ def se2_inverse(a: Any) -> FloatArray:
     return np.stack([x, y, wrap_angle(-p[..., 2])], axis=-1)
 
 
-def relative_pose(a: Any, b: Any, compose: Callable[[FloatArray, FloatArray], Any]) -> FloatArray:
+def relative_pose(a: Any, b: Any, compose: Compose) -> FloatArray:
     """Pose of ``b`` expressed in the frame of ``a``: ``compose(a^-1, b)``.
 
     ``compose`` is :func:`se2_compose` (or a student's).

@@ -445,8 +445,9 @@ class ParticleFilter:
     def predict_odometry(self, odom_prev: Any, odom_now: Any) -> None:
         """Move every particle by the odometry increment between two odometry poses."""
         self.particles = self.fn.sample_motion_model_odometry(
-            self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng
-        )
+            self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng,
+            self.fn.se2_compose,
+        )  # fmt: skip
         a = as_poses(odom_prev, "odom_prev").reshape(3)
         b = as_poses(odom_now, "odom_now").reshape(3)
         self._moved += [np.hypot(b[0] - a[0], b[1] - a[1]), abs(float(wrap_angle(b[2] - a[2])))]

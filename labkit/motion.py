@@ -37,7 +37,6 @@ chapter 5, Tables 5.1-5.6.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -53,7 +52,7 @@ from labkit._checks import (
     positive,
 )
 from labkit.errors import InputError
-from labkit.geometry import angle_diff, se2_compose, se2_exp, wrap_angle
+from labkit.geometry import Compose, Exp, angle_diff, se2_compose, se2_exp, wrap_angle
 
 __all__ = [
     "TB3_BURGER_WHEEL_RADIUS",
@@ -394,25 +393,31 @@ def _check_sequence(x0: Any, twists: Any, dts: Any) -> tuple[FloatArray, FloatAr
     return p, tw, d
 
 
-def _accumulate(x0: FloatArray, local_xy: FloatArray, dtheta: FloatArray) -> FloatArray:
+def _accumulate(
+    x0: FloatArray, local_xy: FloatArray, dtheta: FloatArray, compose: Compose
+) -> FloatArray:
     """Chain body-frame displacements ``local_xy`` (T, 2) and turns ``dtheta`` (T,) from ``x0``.
 
     Loop form::
 
         x = [x0]
         for k in range(T):
-            c, s = cos(theta_k), sin(theta_k)
-            x.append([x_k + c lx_k - s ly_k, y_k + s lx_k + c ly_k, theta_k + dtheta_k])
+            x.append(compose(x_k, [lx_k, ly_k, dtheta_k]))
+
+    computed at once: the headings are ``theta_0 + cumsum(dtheta)``, each
+    displacement is turned into the world frame by ``compose([0, 0, theta_k],
+    [lx_k, ly_k, 0])`` and the positions are their running sum.
     """
     theta = x0[2] + np.concatenate([[0.0], np.cumsum(dtheta)])
-    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
-    step = np.stack([c * local_xy[:, 0] - s * local_xy[:, 1],
-                     s * local_xy[:, 0] + c * local_xy[:, 1]], axis=-1)  # fmt: skip
+    zeros = np.zeros(len(local_xy))
+    heading = np.column_stack([zeros, zeros, theta[:-1]])
+    body = np.column_stack([local_xy[:, 0], local_xy[:, 1], zeros])
+    step = np.asarray(compose(heading, body), dtype=np.float64).reshape(-1, 3)[:, :2]
     xy = x0[:2] + np.concatenate([np.zeros((1, 2)), np.cumsum(step, axis=0)])
     return np.column_stack([xy, wrap_angle(theta)])
 
 
-def integrate_euler(x0: Any, twists: Any, dts: Any) -> FloatArray:
+def integrate_euler(x0: Any, twists: Any, dts: Any, compose: Compose) -> FloatArray:
     """Integrate a sequence of twists with forward Euler steps for the position.
 
     Parameters
@@ -423,6 +428,9 @@ def integrate_euler(x0: Any, twists: Any, dts: Any) -> FloatArray:
         Body-frame twist ``k`` held for ``dts[k]``.
     dts : (T,) array_like [s]
         Non-negative durations.
+    compose : callable
+        SE(2) composition (:func:`labkit.geometry.se2_compose`, or a
+        student's), which chains the steps.
 
     Returns
     -------
@@ -442,10 +450,10 @@ def integrate_euler(x0: Any, twists: Any, dts: Any) -> FloatArray:
     formula of eq. 5.9 replaces).
     """
     p, tw, d = _check_sequence(x0, twists, dts)
-    return _accumulate(p, d[:, None] * tw[:, :2], d * tw[:, 2])
+    return _accumulate(p, d[:, None] * tw[:, :2], d * tw[:, 2], compose)
 
 
-def integrate_trapezoid(x0: Any, twists: Any, dts: Any) -> FloatArray:
+def integrate_trapezoid(x0: Any, twists: Any, dts: Any, compose: Compose) -> FloatArray:
     """Integrate a sequence of twists with the trapezoidal rule for the position.
 
     Parameters
@@ -453,6 +461,8 @@ def integrate_trapezoid(x0: Any, twists: Any, dts: Any) -> FloatArray:
     x0 : (3,) array_like [m, m, rad]
     twists : (T, 3) array_like [m/s, m/s, rad/s]
     dts : (T,) array_like [s]
+    compose : callable
+        SE(2) composition, as in :func:`integrate_euler`.
 
     Returns
     -------
@@ -468,13 +478,14 @@ def integrate_trapezoid(x0: Any, twists: Any, dts: Any) -> FloatArray:
     """
     p, tw, d = _check_sequence(x0, twists, dts)
     phi = d * tw[:, 2]
-    c, s = np.cos(phi), np.sin(phi)
-    vx, vy = tw[:, 0], tw[:, 1]
-    end = np.stack([c * vx - s * vy, s * vx + c * vy], axis=-1)  # R(phi) v, in the start frame
-    return _accumulate(p, 0.5 * d[:, None] * (tw[:, :2] + end), phi)
+    zeros = np.zeros_like(phi)
+    # R(phi) v: the velocity at the step's end, in its start frame
+    turned = compose(np.column_stack([zeros, zeros, phi]), np.column_stack([tw[:, :2], zeros]))
+    end = np.asarray(turned, dtype=np.float64).reshape(-1, 3)[:, :2]
+    return _accumulate(p, 0.5 * d[:, None] * (tw[:, :2] + end), phi, compose)
 
 
-def integrate_exact(x0: Any, twists: Any, dts: Any, exp: Callable[[FloatArray], Any]) -> FloatArray:
+def integrate_exact(x0: Any, twists: Any, dts: Any, exp: Exp, compose: Compose) -> FloatArray:
     """Integrate a sequence of twists exactly: ``x_{k+1} = x_k . Exp(dts[k] twists[k])``.
 
     Parameters
@@ -482,9 +493,10 @@ def integrate_exact(x0: Any, twists: Any, dts: Any, exp: Callable[[FloatArray], 
     x0 : (3,) array_like [m, m, rad]
     twists : (T, 3) array_like [m/s, m/s, rad/s]
     dts : (T,) array_like [s]
-    exp : callable
-        The SE(2) exponential map, ``(T, 3) -> (T, 3)``
-        (:func:`labkit.geometry.se2_exp`, or a student's).
+    exp, compose : callable
+        The SE(2) exponential map, ``(T, 3) -> (T, 3)``, and composition
+        (:func:`labkit.geometry.se2_exp` and :func:`~labkit.geometry.se2_compose`,
+        or a student's).
 
     Returns
     -------
@@ -503,26 +515,39 @@ def integrate_exact(x0: Any, twists: Any, dts: Any, exp: Callable[[FloatArray], 
     p, tw, d = _check_sequence(x0, twists, dts)
     local = np.asarray(exp(d[:, None] * tw), dtype=np.float64).reshape(-1, 3)
     # the heading increment is d * omega unwrapped (Exp wraps its heading)
-    return _accumulate(p, local[:, :2], d * tw[:, 2])
+    return _accumulate(p, local[:, :2], d * tw[:, 2], compose)
 
 
 # --------------------------------------------------------------------------- PR velocity model
 
 
 def _arc_pose(
-    poses: FloatArray, v: FloatArray, w: FloatArray, g: FloatArray, dt: float
+    poses: FloatArray,
+    v: FloatArray,
+    w: FloatArray,
+    g: FloatArray,
+    dt: float,
+    exp: Exp,
+    compose: Compose,
 ) -> FloatArray:
     """Move along the arc ``(v, w)`` for ``dt`` then turn by ``g dt`` (PR Table 5.3, lines 5-7)."""
     # x' = x - v/w sin(th) + v/w sin(th + w dt);  y' = y + v/w cos(th) - v/w cos(th + w dt)
     # written as x . Exp(dt [v, 0, w]), which is the same arc and stable for w -> 0
     zeros = np.zeros_like(v)
-    moved = se2_compose(poses, se2_exp(dt * np.stack([v, zeros, w], axis=-1)))
+    moved = np.array(compose(poses, exp(dt * np.stack([v, zeros, w], axis=-1))), dtype=np.float64)
     moved[..., 2] = wrap_angle(poses[..., 2] + dt * (w + g))
     return moved
 
 
 def sample_motion_model_velocity_pr(
-    poses: Any, v: float, omega: float, dt: float, alphas: Any, rng: np.random.Generator
+    poses: Any,
+    v: float,
+    omega: float,
+    dt: float,
+    alphas: Any,
+    rng: np.random.Generator,
+    exp: Exp,
+    compose: Compose,
 ) -> FloatArray:
     """Sample the ``(v, omega, gamma)`` velocity motion model (PR Table 5.3).
 
@@ -542,6 +567,10 @@ def sample_motion_model_velocity_pr(
         ``alpha3 v^2 + alpha4 omega^2`` (of ``omega``) and
         ``alpha5 v^2 + alpha6 omega^2`` (of the final rotation rate ``gamma``).
     rng : numpy.random.Generator
+    exp, compose : callable
+        The SE(2) exponential map and composition (:func:`labkit.geometry.se2_exp`
+        and :func:`~labkit.geometry.se2_compose`, or a student's): the arc is
+        ``compose(x, exp(dt [v^, 0, w^]))``.
 
     Returns
     -------
@@ -570,7 +599,7 @@ def sample_motion_model_velocity_pr(
     n = p.shape[0]
     std = np.sqrt(a[0::2] * vv**2 + a[1::2] * ww**2)  # (3,) stds of v, omega, gamma
     noise = rng.standard_normal((n, 3)) * std
-    return _arc_pose(p, vv + noise[:, 0], ww + noise[:, 1], noise[:, 2], step)
+    return _arc_pose(p, vv + noise[:, 0], ww + noise[:, 1], noise[:, 2], step, exp, compose)
 
 
 def _arc_controls(x_t: FloatArray, x_prev: FloatArray, dt: float) -> tuple[FloatArray, ...]:
@@ -743,7 +772,12 @@ def _turn(rot: FloatArray) -> FloatArray:
 
 
 def sample_motion_model_odometry(
-    poses: Any, odom_prev: Any, odom_now: Any, alphas: Any, rng: np.random.Generator
+    poses: Any,
+    odom_prev: Any,
+    odom_now: Any,
+    alphas: Any,
+    rng: np.random.Generator,
+    compose: Compose,
 ) -> FloatArray:
     """Sample the odometry motion model (PR Table 5.6).
 
@@ -759,6 +793,9 @@ def sample_motion_model_odometry(
         ``alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)``, of ``rot2``
         ``alpha1 rot2^2 + alpha2 trans^2``.
     rng : numpy.random.Generator
+    compose : callable
+        SE(2) composition (:func:`labkit.geometry.se2_compose`, or a student's):
+        each particle moves by its sampled increment in its own frame.
 
     Returns
     -------
@@ -784,12 +821,11 @@ def sample_motion_model_odometry(
     std = np.sqrt(_odometry_variances(u, a))
     # for i in range(N): rot1_hat = rot1 - sample(var1); trans_hat = ...; rot2_hat = ...
     hat = u - rng.standard_normal((p.shape[0], 3)) * std
-    heading = p[:, 2] + hat[:, 0]
-    return np.column_stack([
-        p[:, 0] + hat[:, 1] * np.cos(heading),
-        p[:, 1] + hat[:, 1] * np.sin(heading),
-        wrap_angle(heading + hat[:, 2]),
-    ])  # fmt: skip
+    # x' = x + trans^ cos(th + rot1^), y' = y + trans^ sin(th + rot1^), th' = th + rot1^ + rot2^:
+    # turn by rot1^, then move trans^ straight ahead and turn by rot2^
+    turned = np.column_stack([p[:, 0], p[:, 1], p[:, 2] + hat[:, 0]])
+    ahead = np.column_stack([hat[:, 1], np.zeros(len(hat)), hat[:, 2]])
+    return np.asarray(compose(turned, ahead), dtype=np.float64)
 
 
 def motion_model_odometry(

@@ -49,7 +49,15 @@ from numba import njit
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from labkit._checks import FloatArray, as_batch, as_float_array, as_poses, as_vector, positive
+from labkit._checks import (
+    FloatArray,
+    as_batch,
+    as_float_array,
+    as_last_dim,
+    as_poses,
+    as_vector,
+    positive,
+)
 from labkit.errors import InputError, ScanFormatError
 from labkit.grid import OccupancyGrid
 
@@ -445,10 +453,16 @@ class DistanceField:
 
     def lookup(self, points: Any) -> FloatArray:
         """``(...)`` distances [m] at world points ``(..., 2)``: nearest cell, off-map = cap."""
-        cells = self.grid.to_cell(points)
-        inside = self.grid.contains(cells)
-        r = np.where(inside, cells[..., 0], 0)
-        c = np.where(inside, cells[..., 1], 0)
+        p = as_last_dim(points, "points", 2)
+        o, res = self.grid.origin, self.grid.resolution
+        cos, sin = np.cos(o[2]), np.sin(o[2])
+        dx, dy = p[..., 0] - o[0], p[..., 1] - o[1]
+        # the nearest cell: the map frame's [row, col] = floor of ([y, x] in cells)
+        u, v = (cos * dx + sin * dy) / res, (-sin * dx + cos * dy) / res
+        rc = np.stack([np.floor(v), np.floor(u)], axis=-1).astype(np.intp)
+        inside = self.grid.contains(rc)
+        r = np.where(inside, rc[..., 0], 0)
+        c = np.where(inside, rc[..., 1], 0)
         return np.where(inside, self.distances[r, c], self.max_distance)
 
     def log_table(self, params: LikelihoodFieldParams) -> FloatArray:

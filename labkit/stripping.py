@@ -81,6 +81,23 @@ SHARED: dict[str, str] = {
 #: Definitions that compute a graded function, or its core, without calling it (found by
 #: reading the package for helpers that compute the same thing): stubbed with it.
 DUPLICATES: dict[str, tuple[str, str]] = {
+    "labkit.geometry:transform_points": (
+        "se2_compose", "the translation of a composition: compose(a, b)[:2]"),
+    "labkit.geometry:pose2mat": (
+        "se2_compose", "with mat2pose, compose(a, b) = mat2pose(pose2mat(a) @ pose2mat(b))"),
+    "labkit.geometry:mat2pose": (
+        "se2_compose", "with pose2mat, compose(a, b) = mat2pose(pose2mat(a) @ pose2mat(b))"),
+    "labkit.geometry:se2_hat": (
+        "se2_exp", "Exp(xi) = mat2pose(expm(se2_hat(xi))) with scipy's matrix exponential"),
+    "labkit.grid:OccupancyGrid.to_cell": (
+        "world_to_cell", "the same arithmetic, bit for bit, on the grid's origin and resolution"),
+    "labkit.sim.record:_compose": ("se2_compose", "pose . offset for single poses"),
+    "labkit.sim.robot:integrate_arc": (
+        "propagate", "pose . Exp(dt twist) with the closed form of Exp and its series"),
+    "labkit.sim.robot:wheels_to_twist": (
+        "wheel_speeds_to_twist", "differential-drive forward kinematics (per-wheel radii)"),
+    "labkit.bench:_naive_systematic": (
+        "systematic_resample", "PR Table 4.4 as a plain loop (the benchmark's baseline)"),
     "labkit.raycast:random_free_poses": (
         "initialize_particles_uniform", "draws uniform free poses, draw for draw"),
     "labkit.mapping:_integrate_kernel": (
@@ -155,10 +172,10 @@ def plan_stripping(
     # callers of a stub are stubbed, until nothing left calls one
     while True:
         stubbed = set(plan) | _stubbed_classes(g, plan)
-        called = g.callers(stubbed, calls_only=True)
+        called = g.callers(stubbed, calls_only=True, likely=True)
         # a function naming a stub hands it on to be called: stubbed too (a class that
         # only names one, as the default of a field, is a record and stays)
-        named = {u: n for u, n in g.callers(stubbed).items()
+        named = {u: n for u, n in g.callers(stubbed, likely=True).items()
                  if not isinstance(g.defs[u].node, ast.ClassDef) and u not in DISPATCH}  # fmt: skip
         new = {
             user: plan.get(min(named)) or _class_answer(g, plan, min(named))
@@ -464,10 +481,10 @@ def verify_stripped(
             problems.append(f"{dup} duplicates {name} ({why}) and is not stubbed")
     stubs = {n for n, d in out.defs.items() if _stubbed(d)}
     stubs |= _stubbed_classes(out, stubs)
-    for user, named in sorted(out.callers(stubs).items()):
+    for user, named in sorted(out.callers(stubs, likely=True).items()):
         if _stubbed(out.defs[user]):
             continue
-        calls = out.calls.get(user, set()) & named
+        calls = out.likely_calls.get(user, set()) & named
         if calls:
             what = ", ".join(sorted(calls))
             problems.append(f"{user} is not stubbed but calls the stub(s) {what}")

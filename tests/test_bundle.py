@@ -403,3 +403,67 @@ def test_shared_building_blocks_reach_no_graded_function() -> None:
     for name in graph.defs:
         if any(fnmatch.fnmatchcase(name, p) for p in SHARED):
             assert not graph.reachable([name]) & graded, name
+
+
+# Runs inside the stripped package: every function it defines (numba kernels through their
+# py_func) is called with the arguments of each public case; it prints those that return
+# the case's expected output (unless that output is one of the arguments, returned as is).
+_PROBE = r'''
+import importlib, inspect, json, pkgutil, signal, warnings
+import numpy as np
+import labkit
+from labkit.checks import _load
+from labkit.checks.spec import decode, plain_output
+warnings.filterwarnings("ignore")
+cases, arrays = _load()
+skip = ("labkit.plotting", "labkit.widgets", "labkit.cli", "labkit.bundle", "labkit.student")
+funcs = {}
+for info in pkgutil.walk_packages(labkit.__path__, "labkit."):
+    if info.name.startswith(skip):
+        continue
+    mod = importlib.import_module(info.name)
+    for name, obj in vars(mod).items():
+        target = getattr(obj, "py_func", obj)
+        if inspect.isfunction(target) and target.__module__ == info.name:
+            funcs[f"{info.name}:{name}"] = target
+        elif inspect.isclass(obj) and obj.__module__ == info.name:
+            for attr, member in vars(obj).items():
+                if isinstance(member, staticmethod | classmethod):
+                    funcs[f"{info.name}:{name}.{attr}"] = getattr(obj, attr)
+def alarm(*_):
+    raise TimeoutError
+signal.signal(signal.SIGALRM, alarm)
+found = []
+for graded, entries in sorted(cases.items()):
+    for case in entries:
+        if case["compare"]["kind"] == "raises":
+            continue
+        want = np.asarray(decode(case["expected"], arrays))
+        args = decode(case["call"].get("args", []), arrays)
+        inputs = [np.asarray(a) for a in args if isinstance(a, np.ndarray | list | float | int)]
+        if want.size == 0 or any(a.shape == want.shape and np.array_equal(a, want) for a in inputs):
+            continue
+        for name, f in sorted(funcs.items()):
+            signal.setitimer(signal.ITIMER_REAL, 0.5)
+            try:
+                args = decode(case["call"].get("args", []), arrays)
+                kwargs = decode(case["call"].get("kwargs", {}), arrays)
+                got = plain_output(f(*args, **kwargs))
+            except BaseException:
+                continue
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            if got.shape == want.shape and np.allclose(got, want, atol=1e-9, equal_nan=True):
+                found.append(f"{name} gives {graded} ({case['id']})")
+print(json.dumps(found))
+'''
+
+
+@pytest.mark.slow
+def test_no_function_of_the_stripped_package_answers_a_public_case(stripped: Path) -> None:
+    """Called with each public case's arguments, does no function left in the stripped
+    package (helpers, kernels' py_func, static methods) return the graded answer? An
+    independent oracle of DUPLICATES: it found the simulator's private compose."""
+    run = _isolated(stripped, _PROBE)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert json.loads(run.stdout.splitlines()[-1]) == []

@@ -9,6 +9,7 @@ Jacobians, scipy.stats.norm, and numerical integration of the densities.
 from __future__ import annotations
 
 import doctest
+import functools
 import math
 from collections.abc import Callable
 
@@ -31,9 +32,13 @@ ALPHAS_O = np.array([0.05, 0.01, 0.02, 0.01])
 Z = 6.0
 
 
-def _exact(x0: object, twists: object, dts: object) -> np.ndarray:
-    """integrate_exact on the reference Exp."""
-    return mo.integrate_exact(x0, twists, dts, se2_exp)
+# the helpers built on SE(2) take Exp and composition; here, the references
+_euler = functools.partial(mo.integrate_euler, compose=se2_compose)
+_trapezoid = functools.partial(mo.integrate_trapezoid, compose=se2_compose)
+_exact = functools.partial(mo.integrate_exact, exp=se2_exp, compose=se2_compose)
+_velocity_pr = functools.partial(mo.sample_motion_model_velocity_pr, exp=se2_exp,
+                                 compose=se2_compose)  # fmt: skip
+_odometry = functools.partial(mo.sample_motion_model_odometry, compose=se2_compose)
 
 
 def _ode_pose(x0: np.ndarray, twists: np.ndarray, dts: np.ndarray) -> np.ndarray:
@@ -307,8 +312,8 @@ def test_integrators_converge_with_expected_order(rng: np.random.Generator) -> N
     err_e, err_t = [], []
     for k in (8, 16, 32, 64):
         tw, d = _substeps(twists, dts, k)
-        err_e.append(np.linalg.norm(mo.integrate_euler(x0, tw, d)[-1, :2] - exact[:2]))
-        err_t.append(np.linalg.norm(mo.integrate_trapezoid(x0, tw, d)[-1, :2] - exact[:2]))
+        err_e.append(np.linalg.norm(_euler(x0, tw, d)[-1, :2] - exact[:2]))
+        err_t.append(np.linalg.norm(_trapezoid(x0, tw, d)[-1, :2] - exact[:2]))
     ratio_e = np.array(err_e[:-1]) / np.array(err_e[1:])
     ratio_t = np.array(err_t[:-1]) / np.array(err_t[1:])
     assert np.all((ratio_e > 1.8) & (ratio_e < 2.2)), ratio_e
@@ -321,7 +326,7 @@ def test_integrators_headings_are_exact(rng: np.random.Generator) -> None:
     """Do all three integrators give the same, exact heading sequence?"""
     tw, d = rng.normal(size=(30, 3)), rng.uniform(0, 0.5, 30)
     want = angle_diff(2.0 + np.concatenate([[0], np.cumsum(d * tw[:, 2])]), 0.0)
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
+    for f in (_euler, _trapezoid, _exact):
         assert_allclose(angle_diff(f([0, 0, 2.0], tw, d)[:, 2], want), 0.0, atol=1e-12)
 
 
@@ -345,13 +350,13 @@ def test_exact_integration_matches_solve_ivp(rng: np.random.Generator) -> None:
 
 def test_euler_step_is_the_textbook_formula() -> None:
     """Is one Euler step x + dt R(theta) [v_x, v_y]?"""
-    out = mo.integrate_euler([1.0, 1.0, np.pi / 2], [[2.0, 0.5, 1.0]], [0.1])
+    out = _euler([1.0, 1.0, np.pi / 2], [[2.0, 0.5, 1.0]], [0.1])
     assert_allclose(out[1], [1.0 - 0.05, 1.0 + 0.2, np.pi / 2 + 0.1], atol=1e-14)
 
 
 def test_integrators_shapes_and_empty_sequence() -> None:
     """Is the output (T+1, 3) with x0 first, and (1, 3) for T = 0?"""
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
+    for f in (_euler, _trapezoid, _exact):
         assert f([1, 2, 0.5], np.zeros((0, 3)), np.zeros(0)).tolist() == [[1, 2, 0.5]]
         out = f([1, 2, 0.5], np.ones((4, 3)), np.full(4, 0.1))
         assert out.shape == (5, 3)
@@ -369,7 +374,7 @@ def test_integrators_shapes_and_empty_sequence() -> None:
 )
 def test_integrators_bad_input(args: tuple) -> None:
     """Is an InputError raised for a batched x0, mismatched lengths or negative dts?"""
-    for f in (mo.integrate_euler, mo.integrate_trapezoid, _exact):
+    for f in (_euler, _trapezoid, _exact):
         with pytest.raises(InputError):
             f(*args)
 
@@ -422,10 +427,10 @@ def test_pr_velocity_sampler_without_noise_is_the_book_arc(rng: np.random.Genera
     """With alphas = 0, is the sample the arc of Table 5.3 (a straight line for omega = 0)?"""
     x0 = _random_poses(rng, 5)
     for v, w in [(0.8, 0.5), (0.8, -1.3), (-0.4, 0.7)]:
-        got = mo.sample_motion_model_velocity_pr(x0, v, w, 0.9, np.zeros(6), rng)
+        got = _velocity_pr(x0, v, w, 0.9, np.zeros(6), rng)
         want = np.array([_book_arc(x, v, w, 0.0, 0.9) for x in x0])
         _close_poses(got, want, 1e-13)
-    got = mo.sample_motion_model_velocity_pr(x0, 0.8, 0.0, 0.9, np.zeros(6), rng)
+    got = _velocity_pr(x0, 0.8, 0.0, 0.9, np.zeros(6), rng)
     want = x0 + 0.72 * np.column_stack([np.cos(x0[:, 2]), np.sin(x0[:, 2]), np.zeros(5)])
     _close_poses(got, want, 1e-14)
 
@@ -445,7 +450,7 @@ def test_pr_velocity_samples_follow_the_density(
 ) -> None:
     """Is the 3-D histogram of Table 5.3 samples the Table 5.1 density integrated over bins?"""
     lo_a, hi_a = np.array(lo), np.array(hi)
-    samples = mo.sample_motion_model_velocity_pr(
+    samples = _velocity_pr(
         np.tile(X0, (200_000, 1)), v, w, 1.0, ALPHAS_V, rng
     )
     probs = _bin_probabilities(
@@ -493,14 +498,14 @@ def test_pr_velocity_shapes_and_errors(rng: np.random.Generator) -> None:
     """Are shapes (N,) / () returned, and InputError raised for bad alphas, dt, space, variance?"""
     assert mo.motion_model_velocity_pr(np.zeros((4, 3)), X0, 1, 0, 1, ALPHAS_V).shape == (4,)
     assert mo.motion_model_velocity_pr(X0, X0, 1, 0, 1, ALPHAS_V).shape == ()
-    assert mo.sample_motion_model_velocity_pr(np.zeros((4, 3)), 1, 0, 1, ALPHAS_V, rng).shape == (
+    assert _velocity_pr(np.zeros((4, 3)), 1, 0, 1, ALPHAS_V, rng).shape == (
         4, 3)  # fmt: skip
     with pytest.raises(InputError, match="alphas"):
-        mo.sample_motion_model_velocity_pr(np.zeros((4, 3)), 1, 0, 1, np.ones(4), rng)
+        _velocity_pr(np.zeros((4, 3)), 1, 0, 1, np.ones(4), rng)
     with pytest.raises(InputError, match="alphas"):
         mo.motion_model_velocity_pr(X0, X0, 1, 0, 1, -ALPHAS_V)
     with pytest.raises(InputError, match="dt"):
-        mo.sample_motion_model_velocity_pr(np.zeros((4, 3)), 1, 0, 0.0, ALPHAS_V, rng)
+        _velocity_pr(np.zeros((4, 3)), 1, 0, 0.0, ALPHAS_V, rng)
     with pytest.raises(InputError, match="space"):
         mo.motion_model_velocity_pr(X0, X0, 1, 0, 1, ALPHAS_V, space="world")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="variance"):
@@ -534,10 +539,10 @@ def test_odometry_to_control_known_cases(prev: list, now: list, want: list) -> N
 
 def test_odometry_sampler_without_noise_reproduces_increment(rng: np.random.Generator) -> None:
     """With alphas = 0, is odom_prev moved exactly to odom_now, any pose by the same increment?"""
-    got = mo.sample_motion_model_odometry(ODOM_PREV[None], ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
+    got = _odometry(ODOM_PREV[None], ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
     _close_poses(got[0], ODOM_NOW, 1e-14)
     x0 = _random_poses(rng, 20)
-    got = mo.sample_motion_model_odometry(x0, ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
+    got = _odometry(x0, ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
     _close_poses(got, se2_compose(x0, relative_pose(ODOM_PREV, ODOM_NOW, se2_compose)), 1e-13)
 
 
@@ -545,7 +550,7 @@ def test_odometry_sampler_noise_statistics(rng: np.random.Generator) -> None:
     """Are the sampled (rot1, trans, rot2) centred on the odometry with Table 5.6 variances?"""
     n = 40_000
     x0 = _random_poses(rng, n)
-    out = mo.sample_motion_model_odometry(x0, ODOM_PREV, ODOM_NOW, ALPHAS_O, rng)
+    out = _odometry(x0, ODOM_PREV, ODOM_NOW, ALPHAS_O, rng)
     hat = mo.odometry_to_control(x0, out)
     u = mo.odometry_to_control(ODOM_PREV, ODOM_NOW)
     a = ALPHAS_O
@@ -569,7 +574,7 @@ def test_odometry_density_integrates_to_one() -> None:
 
 def test_odometry_samples_follow_the_density(rng: np.random.Generator) -> None:
     """Is the 3-D histogram of Table 5.6 samples the Table 5.5 density integrated over bins?"""
-    samples = mo.sample_motion_model_odometry(
+    samples = _odometry(
         np.tile(X0, (200_000, 1)), ODOM_PREV, ODOM_NOW, ALPHAS_O, rng
     )
     probs = _bin_probabilities(
@@ -599,11 +604,11 @@ def test_odometry_control_density_is_the_book_product() -> None:
 def test_odometry_errors(rng: np.random.Generator) -> None:
     """Is an InputError raised for bad alphas, shapes, zero variance or an unknown space?"""
     with pytest.raises(InputError, match="alphas"):
-        mo.sample_motion_model_odometry(np.zeros((2, 3)), ODOM_PREV, ODOM_NOW, np.ones(6), rng)
+        _odometry(np.zeros((2, 3)), ODOM_PREV, ODOM_NOW, np.ones(6), rng)
     with pytest.raises(InputError, match="odom_now"):
-        mo.sample_motion_model_odometry(np.zeros((2, 3)), ODOM_PREV, np.zeros(2), ALPHAS_O, rng)
+        _odometry(np.zeros((2, 3)), ODOM_PREV, np.zeros(2), ALPHAS_O, rng)
     with pytest.raises(InputError, match="poses"):
-        mo.sample_motion_model_odometry(np.zeros(3), ODOM_PREV, ODOM_NOW, ALPHAS_O, rng)
+        _odometry(np.zeros(3), ODOM_PREV, ODOM_NOW, ALPHAS_O, rng)
     with pytest.raises(InputError, match="variance"):
         mo.motion_model_odometry(X0, X0, ODOM_PREV, ODOM_PREV, ALPHAS_O)
     with pytest.raises(InputError, match="space"):
@@ -621,10 +626,9 @@ def test_docstring_examples() -> None:
 
 def test_odometry_jitter_of_a_standing_robot_adds_no_turn(rng):
     """Does a micrometre of odometry jitter leave particles where they are (no random rot1)?"""
-    from labkit.motion import sample_motion_model_odometry
 
     poses = np.zeros((1000, 3))
-    out = sample_motion_model_odometry(
+    out = _odometry(
         poses, [0.0, 0.0, 0.0], [1e-6, -1e-6, 0.0], [0.1, 0.02, 0.1, 0.05], rng
     )
     assert np.abs(out).max() < 1e-4
@@ -632,10 +636,9 @@ def test_odometry_jitter_of_a_standing_robot_adds_no_turn(rng):
 
 def test_odometry_noise_of_reversing_is_that_of_driving_forward(rng):
     """Is backing up 0.1 m no noisier in heading than driving 0.1 m forward?"""
-    from labkit.motion import sample_motion_model_odometry
 
     poses = np.zeros((20000, 3))
     alphas = [0.1, 0.02, 0.1, 0.05]
-    fwd = sample_motion_model_odometry(poses, [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], alphas, rng)
-    back = sample_motion_model_odometry(poses, [0.0, 0.0, 0.0], [-0.1, 0.0, 0.0], alphas, rng)
+    fwd = _odometry(poses, [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], alphas, rng)
+    back = _odometry(poses, [0.0, 0.0, 0.0], [-0.1, 0.0, 0.0], alphas, rng)
     assert np.std(back[:, 2]) < 1.2 * np.std(fwd[:, 2])
