@@ -240,16 +240,15 @@ class StudentFunctions(Mapping[str, StudentFunction]):
             raise StubFunctionError(msg)
 
     def merged(self, other: StudentFunctions) -> StudentFunctions:
-        """The union of two sets, ``other`` winning except where it has a stub and this has not."""
+        """The union of two sets; see :func:`load_functions` for which of two definitions wins."""
         entries = dict(self._entries)
         home = graded_notebooks()
         for name, entry in other._entries.items():
             mine = entries.get(name)
-            if mine is not None and entry.stub and mine.stub:
-                # two stubs: keep the one in the notebook where the function is written
-                if mine.origin.stem == home.get(name):
-                    continue
-            elif mine is not None and entry.stub:
+            if mine is not None and mine.origin.stem == home.get(name) and (
+                    entry.stub or not mine.stub):  # fmt: skip
+                continue  # a graded function's own notebook wins, unless it has only the stub
+            if mine is not None and entry.stub and not mine.stub:
                 continue
             entries[name] = entry
         broken = {**self._broken, **other._broken}
@@ -434,8 +433,10 @@ def load_functions(*notebooks: str, near: Path | str | None = None) -> StudentFu
     Returns
     -------
     StudentFunctions
-        The union; a later notebook's function replaces an earlier one's of
-        the same name, unless the later one is a stub and the earlier is not.
+        The union. Of two definitions of a name, a written one beats a stub;
+        of two written (or two stubs), the one in the notebook where the
+        graded function of that name is written wins, else the later
+        notebook's.
 
     Raises
     ------

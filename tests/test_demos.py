@@ -123,3 +123,57 @@ def test_maps_the_real_intel_lab(shared_datasets: Path):
     assert metrics["pose_source"] == "ground_truth"
     assert grid.occupied.sum() > 1000
     assert grid.occupied.sum() < 0.15 * (grid.data >= 0).sum()  # thin walls, wide free space
+
+
+# -- ambiguity: a map with two equally good poses ---------------------------------------------
+def _symmetric_room() -> tuple[object, object]:
+    """A 4 m x 2 m empty room (symmetric under a half turn about its centre) and a drive in it."""
+    from labkit.grid import OccupancyGrid
+    from labkit.io.recording import PoseSeries, Recording, Scans
+    from labkit.raycast import Raycaster
+
+    data = np.zeros((40, 80), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    grid = OccupancyGrid(data, 0.05, np.zeros(3))
+    n, k = 40, 360
+    poses = np.column_stack([0.9 + 0.01 * np.arange(n), np.full(n, 0.6), np.full(n, 0.3)])
+    angles = np.arange(k) * 2 * np.pi / k
+    ranges = Raycaster(grid, 3.5).cast(poses, angles).astype(np.float32)
+    stamps = np.arange(n, dtype=np.int64) * 200_000_000
+    scans = Scans(stamps, ranges, angle_min=0.0, angle_increment=2 * np.pi / k, range_min=0.12,
+                  range_max=3.5)  # fmt: skip
+    odom = PoseSeries(stamps, poses, None, "odom", "base_footprint")
+    return Recording(scans, odom=odom, source="symmetric room"), grid
+
+
+def test_a_symmetric_map_is_reported_ambiguous():
+    """Does a run that ends with two equally good clusters say so, and not claim success?"""
+    recording, grid = _symmetric_room()
+    config = FilterConfig(n_global=6000, n_particles=2000, alpha_fast=0.0, alpha_slow=0.0,
+                          likelihood_scale=0.05)
+    run = localize(recording, grid, config, np.random.default_rng(1))
+    m = localization_metrics(run, grid.resolution)
+    assert m["clusters"] >= 2, m
+    assert m["cluster_weights"][1] >= 0.25 * m["cluster_weights"][0]
+    assert m["ambiguous"] is True
+    assert m["outcome"] == "ambiguous"
+    assert m["success"] is False
+    # the two clusters sit at the true pose and at its half turn about the room's centre
+    centres = np.array(m["cluster_poses"])[:2, :2]
+    truth = recording.odom.poses[-1, :2]
+    mirror = np.array([4.0, 2.0]) - truth
+    assert min(np.hypot(*(centres - truth).T)) < 0.2
+    assert min(np.hypot(*(centres - mirror).T)) < 0.2
+
+
+def test_particle_clusters_on_known_clouds():
+    """Are two separated blobs found with their weights, and one blob found once?"""
+    from labkit.demos import particle_clusters
+
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.normal(1, 0.05, 300), rng.normal(1, 0.05, 300), np.zeros(300)])
+    b = np.column_stack([rng.normal(4, 0.05, 100), rng.normal(2, 0.05, 100), np.ones(100)])
+    clusters = particle_clusters(np.vstack([a, b]), np.ones(400))
+    assert [round(c.weight, 2) for c in clusters] == [0.75, 0.25]
+    np.testing.assert_allclose(clusters[1].pose, [4, 2, 1], atol=0.03)
+    assert len(particle_clusters(a, np.ones(300))) == 1

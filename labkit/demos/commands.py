@@ -36,7 +36,9 @@ DEFAULT_MAP = "arena_map"
 def localization_needs(config: FilterConfig) -> list[str]:
     """The graded functions a relocalization run with ``config`` calls."""
     names = ["initialize_particles_uniform"]
-    names += ["sample_motion_model_velocity"] if config.motion == "velocity" else []
+    # the odometry model composes poses with the se2_compose it is handed
+    names += (["sample_motion_model_velocity"] if config.motion == "velocity"
+              else ["se2_compose"])  # fmt: skip
     names += (["likelihood_field_log_likelihood"] if config.measurement == "field"
               else ["se2_compose", "scan_log_likelihood"])  # fmt: skip
     return [*names, "normalize_log_weights", "effective_sample_size", "resample", "estimate_pose",
