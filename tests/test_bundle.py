@@ -18,6 +18,7 @@ import sysconfig
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from labkit.bundle import (
@@ -467,3 +468,117 @@ def test_no_function_of_the_stripped_package_answers_a_public_case(stripped: Pat
     run = _isolated(stripped, _PROBE)
     assert run.returncode == 0, run.stderr[-3000:]
     assert json.loads(run.stdout.splitlines()[-1]) == []
+
+
+# -- the readers in the student edition -----------------------------------------------------
+# Run inside the stripped package: the public readers, and the twists of their odometry
+# through the student's own se2_exp and se2_compose (the instructor's solutions of notebook 1
+# loaded as a student's code), printed as JSON for the test to compare with the reference.
+_READERS = r'''
+import json, sys
+import numpy as np
+import labkit
+from labkit.io.logs import read_carmen_log, read_wean_log, read_wean_map
+from labkit.io.recording import odometry_twists
+from labkit.student import load_notebook
+assert labkit.is_student_edition()
+student = load_notebook(sys.argv[1])
+exp, compose = student["se2_exp"], student["se2_compose"]
+out = {"labkit": labkit.__file__, "origin": str(student.origin("se2_exp"))}
+for kind, path in json.loads(sys.argv[2]).items():
+    rec = read_carmen_log(path) if kind.startswith("carmen") else read_wean_log(path)
+    out[kind] = {
+        "n": len(rec.scans), "ranges": rec.scans.ranges[:3].tolist(),
+        "odom": rec.odom.poses.tolist(),
+        "truth": None if rec.ground_truth is None else rec.ground_truth.poses.tolist(),
+        "twists": odometry_twists(rec.odom, exp, compose).twists.tolist(),
+    }
+if len(sys.argv) > 3:
+    out["map"] = read_wean_map(sys.argv[3]).data.sum(dtype=np.int64).item()
+print(json.dumps(out))
+'''
+
+
+def _read_in_bundle(stripped: Path, logs: dict[str, Path], wean_map: Path | None = None) -> dict:
+    code = "import sys; sys.argv[1:] = sys.argv[2:]\n" + _READERS
+    args = [str(REPO / "solutions" / "01_motion" / "01_motion.ipynb"),
+            json.dumps({k: str(v) for k, v in logs.items()})]  # fmt: skip
+    if wean_map is not None:
+        args.append(str(wean_map))
+    paths = [str(stripped), *(p for p in sys.path if p.endswith("site-packages"))]
+    prelude = f"import sys; sys.path[:0] = {paths!r}\n"
+    run = subprocess.run(
+        [sys.executable, "-I", "-S", "-c", prelude + code, "-", *args],
+        capture_output=True, text=True, check=False, cwd=stripped,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    out: dict = json.loads(run.stdout.splitlines()[-1])
+    assert Path(out["labkit"]).resolve().is_relative_to(stripped.resolve())
+    return out
+
+
+def _same_as_reference(got: dict, path: Path, carmen: bool) -> None:
+    """The bundle's reading equals the reference's; the student's twists are the reference's."""
+    from labkit.geometry import se2_compose, se2_exp
+    from labkit.io.logs import read_carmen_log, read_wean_log
+    from labkit.io.recording import odometry_twists
+
+    rec = read_carmen_log(path) if carmen else read_wean_log(path)
+    assert got["n"] == len(rec.scans)
+    assert got["ranges"] == rec.scans.ranges[:3].tolist()
+    assert got["odom"] == rec.odom.poses.tolist()
+    if rec.ground_truth is not None:
+        assert got["truth"] == rec.ground_truth.poses.tolist()
+    want = odometry_twists(rec.odom, se2_exp, se2_compose).twists
+    np.testing.assert_allclose(np.asarray(got["twists"]).reshape(-1, 3), want, atol=1e-9)
+
+
+def test_readers_work_in_the_bundle_on_student_functions(stripped: Path, tmp_path: Path) -> None:
+    """In a process that sees only the stripped package, do the CARMEN (FLASER and
+    ROBOTLASER1, with a laser offset) and Wean readers read as the reference does, and do the
+    odometry twists come out of the student's se2_exp and se2_compose?"""
+    import gzip
+
+    head = "PARAM robot_frontlaser_offset 0.15 nohost 0\n"
+    lines = [
+        f"FLASER 4 1 2 3 4 {0.1 * k} {0.05 * k} {0.3 * k} {0.1 * k} {0.05 * k} {0.3 * k} "
+        f"{k}.5 host {k}.5"
+        for k in range(6)
+    ]
+    rl1 = [
+        f"ROBOTLASER1 0 -1.5707963 3.1415926 1.5707963 30 0.01 0 3 1 2 3 0 "
+        f"{0.2 * k} 0 {0.4 * k} {0.2 * k} 0 {0.4 * k} 0 0 0 0 0 {k}.25 host {k}.25"
+        for k in range(5)
+    ]
+    carmen = tmp_path / "flaser.log"
+    carmen.write_text(head + "\n".join(lines) + "\n")
+    robotlaser = tmp_path / "rl1.log.gz"
+    robotlaser.write_bytes(gzip.compress((head + "\n".join(rl1) + "\n").encode()))
+    wean = tmp_path / "wean.log"
+    ranges = " ".join(["150"] * 180)
+    wean.write_text(
+        "".join(f"O {100 + 5 * k} {-40 + 2 * k} {0.1 * k} {k}.5\n" for k in range(4))
+        + "".join(f"L {100 + 5 * k} {-40 + 2 * k} {0.1 * k} {100 + 5 * k} {-40 + 2 * k} "
+                  f"{0.1 * k} {ranges} {k}.75\n" for k in range(4))
+    )  # fmt: skip
+    logs = {"carmen": carmen, "carmen_rl1": robotlaser, "wean": wean}
+    got = _read_in_bundle(stripped, logs)
+    assert Path(got["origin"]).name == "01_motion.ipynb"
+    for kind, path in logs.items():
+        _same_as_reference(got[kind], path, carmen=kind.startswith("carmen"))
+    assert got["carmen_rl1"]["n"] == 5
+
+
+def test_readers_work_in_the_bundle_on_real_logs(stripped: Path, shared_datasets: Path) -> None:
+    """The same on the real Intel CARMEN log and the Wean Hall log and map."""
+    logs = {
+        "carmen": shared_datasets / "carmen-corrected" / "intel-corrected.log.gz",
+        "wean": shared_datasets / "cmu-wean-hall" / "log" / "robotdata1.log.gz",
+    }
+    wean_map = shared_datasets / "cmu-wean-hall" / "map" / "wean.dat.gz"
+    got = _read_in_bundle(stripped, logs, wean_map)
+    for kind, path in logs.items():
+        _same_as_reference(got[kind], path, carmen=kind == "carmen")
+    from labkit.io.logs import read_wean_map
+
+    assert got["map"] == int(read_wean_map(wean_map).data.sum(dtype=np.int64))
