@@ -154,3 +154,66 @@ def test_scan_only_bag_is_one_line(tmp_path: Path, shared_datasets: Path):
         "--no-progress",
     )
     _assert_one_line_error(proc, "neither odometry nor commanded twists")
+
+
+# -- the student's functions, labkit check ------------------------------------------------
+@pytest.mark.parametrize("demo", [["localize"], ["map"], ["trials", "--seeds", "1"]])
+def test_student_is_refused_in_the_instructor_checkout(demo: list[str], tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:  # fmt: skip
+    """Is --student refused with one line pointing to the autograder (no student code runs)?"""
+    assert main(["demo", *demo, "--student", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "only inside the autograder's sandbox" in err[0]
+    assert "python -m autograder grade" in err[0]
+
+
+def test_check_table_and_exit_status(capsys: pytest.CaptureFixture[str]) -> None:
+    """Does labkit check pass on the solutions and fail on the untouched notebooks, as a table?"""
+    repo = Path(__file__).resolve().parents[1]
+    assert main(["check", "01_motion", "04_resampling", "--student", str(repo / "solutions")]) == 0
+    out = capsys.readouterr().out
+    assert "all 11 functions pass their visible checks" in out
+    assert main(["check", "01_motion", "--student", str(repo / "notebooks")]) == 1
+    out = capsys.readouterr().out
+    assert "se2_exp" in out
+    assert "5 of 5 functions fail their visible checks (5 not written yet)" in out
+
+
+def test_check_shows_the_first_failed_case(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                           ) -> None:  # fmt: skip
+    """Is a wrong function listed with its passed count and its first failed case?"""
+    repo = Path(__file__).resolve().parents[1]
+    nb = json.loads((repo / "notebooks" / "03_mapping" / "03_mapping.ipynb").read_text())
+    for cell in nb["cells"]:
+        if (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id") == "logit":
+            cell["source"] = "def logit(p):\n    return np.log(p)\n"
+    (tmp_path / "03_mapping.ipynb").write_text(json.dumps(nb))
+    assert main(["check", str(tmp_path / "03_mapping.ipynb")]) == 1
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.strip().startswith("logit "))
+    assert "/" in row
+    assert "expected" in out
+    assert "got" in out
+
+
+def test_check_unknown_notebook_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                            ) -> None:  # fmt: skip
+    """Is a notebook that is not there one line and exit 2?"""
+    assert main(["check", "07_nothing", "--student", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "cannot find notebook 07_nothing" in err[0]
+
+
+def test_jupyter_setup_writes_the_configs(tmp_path: Path) -> None:
+    """Does labkit jupyter-setup write the lab, server and nbgrader configs under the prefix?"""
+    assert main(["jupyter-setup", "--prefix", str(tmp_path)]) == 0
+    etc = tmp_path / "etc" / "jupyter"
+    page = json.loads((etc / "labconfig" / "page_config.json").read_text())
+    assert page["disabledExtensions"]["@jupyter/nbgrader:formgrader"] is True
+    assert page["disabledExtensions"]["@jupyter/nbgrader:create-assignment"] is True
+    server = json.loads((etc / "jupyter_server_config.d" / "zz-labkit-student.json").read_text())
+    enabled = server["ServerApp"]["jpserver_extensions"]
+    assert enabled["nbgrader.server_extensions.formgrader"] is False

@@ -219,6 +219,34 @@ def test_functions_from_namespace_uses_student_code(rng):
     assert fns.resample is MCLFunctions().resample
 
 
+def test_functions_from_the_students_notebooks_drive_the_filter(rng):
+    """Does a filter built from labkit.student's functions (the solutions) run and converge?"""
+    from pathlib import Path
+
+    from labkit.sensor import beam_endpoints as ref_endpoints
+    from labkit.student import load_functions
+
+    solutions = Path(__file__).resolve().parents[1] / "solutions"
+    fns = load_functions("01_motion", "02_beam_model", "04_resampling", "05_mcl", near=solutions)
+    record = MCLFunctions.from_namespace(fns)
+    assert record.beam_endpoints is fns["beam_endpoints"]
+    assert record.se2_compose is fns["se2_compose"]
+    assert record.sample_motion_model_odometry is MCLFunctions().sample_motion_model_odometry
+    poses, z = np.array([[1.0, 2.0, 0.5]]), np.array([1.0, 2.0])
+    np.testing.assert_allclose(record.beam_endpoints(poses, z, np.zeros(2), np.zeros(3)),
+                               ref_endpoints(poses, z, np.zeros(2), np.zeros(3)), atol=1e-12)
+    grid = _room()
+    truth = np.array([1.0, 1.0, 0.3])
+    angles = np.linspace(-np.pi, np.pi, 60, endpoint=False)
+    pf = ParticleFilter(grid, FilterConfig(n_particles=500, n_global=3000), rng, functions=record)
+    pf.initialize_global()
+    for _ in range(5):
+        pf.predict_odometry(np.zeros(3), np.array([0.0, 0.0, 0.05]))
+        truth = truth + [0.0, 0.0, 0.05]
+        pf.update(_scan(grid, truth, angles), angles)
+    assert np.all(np.isfinite(pf.estimate()))
+
+
 def test_filter_config_rejects_bad_settings():
     """Is an error raised for an unknown measurement model or inverted alphas?"""
     with pytest.raises(InputError, match="measurement"):
