@@ -177,6 +177,80 @@ def test_jupyter_setup_disables_the_instructor_tools(bundle: Path, tmp_path: Pat
     assert "validate_all = True" in (etc / "nbgrader_config.py").read_text()
 
 
+PARTICLE_FILTER = """
+import numpy as np
+from labkit.demos import load_grid, load_recording
+from labkit.io.recording import interpolate_poses
+from labkit.mcl import FilterConfig, MCLFunctions, ParticleFilter
+from labkit.student import load_functions
+
+fns = load_functions("01_motion", "02_beam_model", "04_resampling", "05_mcl", near=FOLDER)
+rec, grid = load_recording("arena_relocalization"), load_grid("arena_map")
+pf = ParticleFilter(grid, FilterConfig(), np.random.default_rng(0), laser_pose=rec.laser_pose,
+                    functions=MCLFunctions.from_namespace(fns))
+pf.initialize_global()
+odom = interpolate_poses(rec.odom, rec.scans.stamps)
+truth = interpolate_poses(rec.ground_truth, rec.scans.stamps)
+for k in range(60):
+    if k:
+        pf.predict_odometry(odom[k - 1], odom[k])
+    pf.update(np.asarray(rec.scans.ranges[k], dtype=float), rec.scans.angles)
+print(float(np.hypot(*(pf.estimate()[:2] - truth[59, :2]))))
+"""
+
+
+def test_notebook_5s_particle_filter_runs_on_student_functions(bundle: Path, finished: Path
+                                                               ) -> None:  # fmt: skip
+    """Does notebook 5's closing example, ParticleFilter on the student's functions, localize?"""
+    code = PARTICLE_FILTER.replace("FOLDER", repr(str(finished)))
+    run = subprocess.run([sys.executable, "-c", code], cwd=bundle, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(bundle)}, timeout=300,
+                         check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert float(run.stdout.split()[-1]) < 0.2
+
+
+def _carmen_log(path: Path) -> Path:
+    """A CARMEN log of a robot driving along a 4 m x 2 m room (FLASER lines)."""
+    import numpy as np
+
+    from labkit.grid import OccupancyGrid
+    from labkit.raycast import Raycaster
+
+    data = np.zeros((40, 80), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    grid = OccupancyGrid(data, 0.05, np.zeros(3))
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 181)
+    lines = []
+    for k in range(20):
+        pose = np.array([0.8 + 0.05 * k, 1.0, 0.1])
+        z = Raycaster(grid, 8.0).cast(pose[None], angles)[0]
+        values = " ".join(f"{v:.3f}" for v in [*z, *pose, *pose])
+        lines.append(f"FLASER 181 {values} {10 + 0.2 * k:.3f} host {10 + 0.2 * k:.3f}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_the_carmen_and_wean_readers_work_in_the_bundle(bundle: Path, finished: Path,
+                                                        tmp_path: Path) -> None:  # fmt: skip
+    """Do a CARMEN log (mapped with the student's functions) and a Wean log read in the bundle?"""
+    log = _carmen_log(tmp_path / "room.log")
+    run = _labkit(bundle, "demo", "map", "--bag", str(log), "--student", str(finished),
+                  "--out", str(tmp_path / "map"), "--no-progress")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert _metrics(run.stdout)["occupied_cells"] > 100
+    wean = tmp_path / "w.log"
+    ranges = " ".join(["250"] * 180)
+    wean.write_text(f"O 100.0 -50.0 0.5 0.01\nL 110 -40 0.6 135 -40 0.6 {ranges} 0.03\n"
+                    f"O 120.0 -30.0 0.7 0.04\nL 130 -20 0.8 155 -20 0.8 {ranges} 0.05\n")
+    code = (f"from labkit.demos import load_recording; r = load_recording({str(wean)!r}); "
+            "print(len(r.scans), r.scans.n_beams)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], cwd=bundle, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(bundle)}, check=False)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "180"]
+
+
 def test_report_times() -> None:
     """(Not a check) Print how long each bundle command took, for the record."""
     for command, seconds in sorted(TIMES.items()):
