@@ -19,8 +19,9 @@ resolved through the module's own definitions, ``from labkit.x import y``,
 ``import labkit.x as m`` / ``from labkit import x`` followed by ``m.y``,
 ``self.y`` / ``cls.y`` / ``Class.y`` inside a class, and, for any other
 ``obj.y``, every method named ``y`` of the package's classes (the receiver's
-type is not known, so all candidates count). Annotations are not uses.
-Nested functions and lambdas belong to the definition that holds them.
+type is not known, so all candidates count). Annotations are not uses, and a
+name a function binds itself (a parameter, a local variable) shadows the
+module's. Nested functions and lambdas belong to the definition that holds them.
 
 The graph over-approximates what can run (every candidate method of an
 attribute counts) and misses only dynamic look-ups (``getattr`` with a
@@ -319,6 +320,7 @@ def _references(
     """
     tree = copy.deepcopy(node)
     _strip_annotations(tree)
+    local = _local_names(tree)
     callees: set[int] = set()
     for sub in ast.walk(tree):
         if isinstance(sub, ast.Call):
@@ -328,10 +330,10 @@ def _references(
     for sub in ast.walk(tree):
         hits: set[str] = set()
         if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load):
-            if sub.id in mod.names:
+            if sub.id in mod.names and sub.id not in local:
                 hits = {mod.names[sub.id]}
         elif isinstance(sub, ast.Attribute):
-            hits = _attribute(sub, mod, owner, class_methods, methods_by_name)
+            hits = _attribute(sub, mod, owner, class_methods, methods_by_name, local)
             if hits and hits <= methods_by_name.get(sub.attr, set()):
                 known = mod.imported()
                 unlikely |= {h for h in hits if h.split(":")[0] not in known}
@@ -346,23 +348,53 @@ def _attribute(
     owner: str | None,
     class_methods: Mapping[str, Mapping[str, str]],
     methods_by_name: Mapping[str, set[str]],
+    local: set[str],
 ) -> set[str]:
     value, attr = node.value, node.attr
     dotted = _dotted(value)
     if dotted is not None:
         head, *rest = dotted.split(".")
-        if head in mod.modules:
-            module = ".".join([mod.modules[head], *rest])
-            return {f"{module}:{attr}"}
         if head in ("self", "cls") and not rest and owner is not None:
             table = class_methods.get(owner, {})
             if attr in table:
                 return {table[attr]}
-        if not rest and head in mod.names and mod.names[head] in class_methods:
+        elif head in local:
+            pass  # a local object (it shadows any module or class): only the candidates below
+        elif head in mod.modules:
+            module = ".".join([mod.modules[head], *rest])
+            return {f"{module}:{attr}"}
+        elif not rest and head in mod.names and mod.names[head] in class_methods:
             table = class_methods[mod.names[head]]
             if attr in table:
                 return {table[attr]}
     return set(methods_by_name.get(attr, ()))
+
+
+def _local_names(node: ast.AST) -> set[str]:
+    """Return the names a function binds itself (parameters, assignments, loop targets).
+
+    They shadow the module's. Empty for anything but a function or lambda; names
+    bound by an import inside the function are not counted (they resolve as the
+    import says).
+    """
+    if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+        return set()
+    bound: set[str] = set()
+    imported: set[str] = set()
+    declared: set[str] = set()
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.arg):
+            bound.add(sub.arg)
+        elif isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Store | ast.Del):
+            bound.add(sub.id)
+        elif isinstance(sub, ast.Import | ast.ImportFrom):
+            imported |= {(a.asname or a.name).split(".")[0] for a in sub.names}
+        elif isinstance(sub, ast.Global | ast.Nonlocal):
+            declared |= set(sub.names)
+        elif isinstance(sub, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            if sub is not node:
+                bound.add(sub.name)
+    return bound - imported - declared
 
 
 def _dotted(node: ast.expr) -> str | None:

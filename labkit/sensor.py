@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -62,6 +63,7 @@ from labkit.errors import InputError, ScanFormatError
 from labkit.grid import OccupancyGrid
 
 __all__ = [
+    "BEAM_DENSITIES",
     "BeamModelParams",
     "DistanceField",
     "LikelihoodFieldParams",
@@ -586,14 +588,29 @@ def subsample_beams(n_beams: int, k: int) -> NDArray[np.intp]:
 
 
 # -- learning the mixture (Table 6.2) ---------------------------------------------------------
-def _responsibilities(z: FloatArray, z_star: FloatArray, q: BeamModelParams) -> FloatArray:
+#: The densities :func:`learn_beam_params` needs, by name.
+BEAM_DENSITIES = ("p_hit", "p_short", "p_max", "p_rand")
+
+
+def _densities(densities: Mapping[str, Callable[..., object]]) -> list[Callable[..., object]]:
+    missing = [n for n in BEAM_DENSITIES if not callable(densities.get(n))]
+    if missing:
+        msg = f"densities lacks the function(s) {', '.join(missing)} (give p_hit ... p_rand)"
+        raise InputError(msg)
+    return [densities[n] for n in BEAM_DENSITIES]
+
+
+def _responsibilities(
+    z: FloatArray, z_star: FloatArray, q: BeamModelParams, p: list[Callable[..., object]]
+) -> FloatArray:
     """E-step: ``(4, M)`` posterior of hit, short, max, rand for every reading."""
+    p_hit, p_short, p_max, p_rand = p
     comps = np.stack([
-        q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max),
-        q.w_short * p_short(z, z_star, q.lambda_short),
-        q.w_max * p_max(z, q.z_max, q.max_width),
-        q.w_rand * p_rand(z, q.z_max),
-    ])
+        q.w_hit * np.asarray(p_hit(z, z_star, q.sigma_hit, q.z_max), dtype=np.float64),
+        q.w_short * np.asarray(p_short(z, z_star, q.lambda_short), dtype=np.float64),
+        q.w_max * np.asarray(p_max(z, q.z_max, q.max_width), dtype=np.float64),
+        q.w_rand * np.asarray(p_rand(z, q.z_max), dtype=np.float64),
+    ])  # fmt: skip
     e: FloatArray = comps / np.maximum(comps.sum(axis=0), 1e-300)
     return e
 
@@ -640,7 +657,12 @@ def _fit_lambda_short(z: FloatArray, z_star: FloatArray, e: FloatArray, lam: flo
 
 
 def learn_beam_params(
-    z: Any, z_star: Any, init: BeamModelParams, iterations: int = 50, tol: float = 1e-9
+    z: Any,
+    z_star: Any,
+    init: BeamModelParams,
+    densities: Mapping[str, Callable[..., object]],
+    iterations: int = 50,
+    tol: float = 1e-9,
 ) -> BeamModelParams:
     """Fit the mixture weights, ``sigma_hit`` and ``lambda_short`` by EM.
 
@@ -652,6 +674,10 @@ def learn_beam_params(
         ``init.range_min = 0`` when the data have them.
     init : BeamModelParams
         Starting point; ``z_max``, ``max_width`` and ``range_min`` are kept.
+    densities : mapping of str to callable
+        ``p_hit``, ``p_short``, ``p_max`` and ``p_rand`` with the signatures of
+        this module's (``vars(labkit.sensor)``, a student's
+        :class:`~labkit.student.StudentFunctions`, or ``globals()``).
     iterations : int
         At most this many EM iterations, >= 1.
     tol : float
@@ -665,7 +691,8 @@ def learn_beam_params(
     Raises
     ------
     InputError
-        Shapes differ, fewer than 10 valid readings, ``iterations < 1``.
+        Shapes differ, fewer than 10 valid readings, ``iterations < 1``, a
+        density missing from ``densities``.
 
     Notes
     -----
@@ -689,6 +716,7 @@ def learn_beam_params(
     if int(iterations) < 1:
         msg = f"iterations must be >= 1, got {iterations!r}"
         raise InputError(msg)
+    p = _densities(densities)
     ok = valid_beams(zz, init.range_min, init.z_max)
     zz, zs = zz[ok], zs[ok]
     if zz.size < 10:
@@ -696,7 +724,7 @@ def learn_beam_params(
         raise InputError(msg)
     q = init
     for _ in range(int(iterations)):
-        e = _responsibilities(zz, zs, q)
+        e = _responsibilities(zz, zs, q, p)
         w = e.sum(axis=1) / zz.size
         sq = float(np.sum(e[0] * (zz - zs) ** 2))
         sigma = math.sqrt(max(sq / max(float(e[0].sum()), 1e-12), 1e-8))

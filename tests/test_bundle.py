@@ -323,7 +323,8 @@ def test_verify_stripped_passes_on_a_fresh_build(stripped: Path) -> None:
     stubbed = json.loads((stripped / "labkit" / "stripped.json").read_text())["stubbed"]
     for core in [
         "labkit.geometry:_exp_coefficients", "labkit.sensor:_beam_loglik_nb",
-        "labkit.sensor:_field_loglik_nb", "labkit.sensor:_zz", "labkit.sensor:_responsibilities",
+        "labkit.sensor:_field_loglik_nb", "labkit.sensor:_zz", "labkit.geometry:transform_points",
+        "labkit.grid:OccupancyGrid.to_cell", "labkit.sim.robot:integrate_arc",
         "labkit.resampling:_multinomial", "labkit.resampling:_systematic",
         "labkit.resampling:_stratified", "labkit.resampling:_residual",
         "labkit.motion:_cov_factor", "labkit.mapping:_integrate_kernel",
@@ -331,6 +332,14 @@ def test_verify_stripped_passes_on_a_fresh_build(stripped: Path) -> None:
         "labkit.mapping:OccupancyMapper.to_grid",
     ]:  # fmt: skip
         assert core in stubbed, core
+    # helpers handed the graded functions they need stay whole
+    kept_whole = [
+        "labkit.sensor:learn_beam_params", "labkit.io.recording:odometry_twists",
+        "labkit.geometry:se2_log", "labkit.motion:integrate_exact",
+        "labkit.io.logs:read_carmen_log", "labkit.sensor:DistanceField.lookup",
+    ]  # fmt: skip
+    for kept in kept_whole:
+        assert kept not in stubbed, kept
     code = (
         "from labkit import sensor, geometry\n"
         "for f in (sensor._beam_loglik_nb, geometry._exp_coefficients):\n"

@@ -41,6 +41,8 @@ from labkit.sensor import (
 
 Z_MAX = 3.5
 Z_STARS = [0.0, 0.05, 0.7, 1.9, 3.45, 3.5]
+#: The densities learn_beam_params is handed: here, the references
+DENSITIES = {"p_hit": p_hit, "p_short": p_short, "p_max": p_max, "p_rand": p_rand}
 
 
 def _quad(f: object, points: list[float], z_max: float = Z_MAX) -> float:
@@ -419,7 +421,7 @@ def test_em_recovers_known_parameters(rng: np.random.Generator) -> None:
     z = _sample_mixture(z_star, truth, rng)
     init = BeamModelParams(w_hit=0.4, w_short=0.3, w_max=0.1, w_rand=0.2, sigma_hit=0.2,
                            lambda_short=0.5, range_min=0.0)
-    fit = learn_beam_params(z, z_star, init, iterations=300)
+    fit = learn_beam_params(z, z_star, init, DENSITIES, iterations=300)
     got = [fit.w_hit, fit.w_short, fit.w_max, fit.w_rand]
     assert_allclose(got, [0.7, 0.15, 0.05, 0.1], rtol=0, atol=0.015)
     assert fit.sigma_hit == pytest.approx(0.06, rel=0.05)
@@ -440,11 +442,34 @@ def test_em_drops_invalid_beams_and_checks_shapes(rng: np.random.Generator) -> N
     z = _sample_mixture(z_star, truth, rng)
     bad = z.copy()
     bad[:300] = np.nan
-    a = learn_beam_params(bad, z_star, truth, iterations=5)
-    b = learn_beam_params(z[300:], z_star[300:], truth, iterations=5)
+    a = learn_beam_params(bad, z_star, truth, DENSITIES, iterations=5)
+    b = learn_beam_params(z[300:], z_star[300:], truth, DENSITIES, iterations=5)
     assert a == b
     with pytest.raises(InputError, match="same shape"):
-        learn_beam_params(z, z_star[:-1], truth)
+        learn_beam_params(z, z_star[:-1], truth, DENSITIES)
+    with pytest.raises(InputError, match="densities lacks the function.s. p_max, p_rand"):
+        learn_beam_params(z, z_star, truth, {"p_hit": p_hit, "p_short": p_short})
+
+
+def test_em_runs_on_the_densities_it_is_handed(rng: np.random.Generator) -> None:
+    """Does EM call the densities it is handed (a student's, here wrappers that count their
+    calls) and give the same fit as with the references?"""
+    z_star = rng.uniform(0.5, 3.0, 2000)
+    z = _sample_mixture(z_star, BeamModelParams(), rng)
+    calls: dict[str, int] = {}
+
+    def counted(name: str) -> object:
+        def density(*args: object) -> object:
+            calls[name] = calls.get(name, 0) + 1
+            return DENSITIES[name](*args)
+
+        return density
+
+    handed = {name: counted(name) for name in DENSITIES}
+    fit = learn_beam_params(z, z_star, BeamModelParams(), handed, iterations=4)  # type: ignore[arg-type]
+    assert fit == learn_beam_params(z, z_star, BeamModelParams(), DENSITIES, iterations=4)
+    assert set(calls) == set(DENSITIES)
+    assert min(calls.values()) >= 1
 
 
 def test_doctests() -> None:
