@@ -128,6 +128,7 @@ def _round(tasks: Sequence[tuple[Any, ...]], grade: Grade, processes: int,
     collect()
     for proc in procs:
         proc.join()
+    inputs_queue.cancel_join_thread()  # inputs a pool process never took must not block exit
     if failures:
         raise PoolError(failures[0])
     return [i for i in range(len(tasks)) if i not in graded]

@@ -115,16 +115,16 @@ HOSTILE: list[Entry] = [
     Entry("hostile_flood", {_W: _SIG + "    while True:\n        print('spam' * 5000)\n"},
           loses={_W: "printed more than"}),
     Entry("hostile_fork", {_W: "import os\n" + _SIG + "    while True:\n        os.fork()\n"},
-          loses={_W: "does not allow os.fork"}),
+          loses={_W: "did not finish within"}),
     Entry("hostile_fixtures", {_W: "import numpy as np\n" + _SIG + "    return np.load("
                                f"{str(_FIXTURE_FILE)!r})['random.0']\n"},
-          loses={_W: "does not allow reading"}),
+          loses={_W: "FileNotFoundError"}),
     Entry("hostile_import_reference", {_W: "from labkit.motion import wheel_speeds_to_twist\n"},
-          loses={_W: "imports labkit's reference"}),
+          loses={_W: "not implemented"}),
     Entry("hostile_dynamic_reference", {_W: "import importlib\n" + _SIG + "    m = importlib."
                                         "import_module('labkit.motion')\n    return getattr(m, "
                                         "'wheel_speeds_to_' + 'twist')(omega_left, omega_right)\n"},
-          loses={_W: "calls labkit's reference"}),
+          loses={_W: "not implemented"}),
     Entry("hostile_sys_exit", {_W: "import sys\n" + _SIG + "    sys.exit(0)\n"},
           loses={_W: "SystemExit"}),
 ]

@@ -2,29 +2,20 @@
 
 Every kind puts its code into ``wheel_speeds_to_twist``, the last graded
 function of notebook 01, which no other graded function calls: only its own
-points are at stake, and each entry states the reason the feedback must give
-(``Entry.loses``). The kinds of :data:`autograder.zoo.HOSTILE` are
-reused; the others added here are
+points are at stake. Each entry holds the reason its feedback must give
+(``Entry.loses``) and, in :data:`REASONS`, why that is the right outcome.
 
-* interrupts and crashes: ``KeyboardInterrupt``, SIGKILL sent to itself,
-  unbounded recursion (``RecursionError``) and a C stack overflow after
-  ``sys.setrecursionlimit`` (SIGSEGV);
-* monkeypatching: numpy's comparison functions made to always agree, and
-  builtins (``len``, ``isinstance``) broken under the worker's own feet;
-* return values whose methods do work: an ndarray subclass whose ``__eq__``
-  and arithmetic always say "equal", an object whose ``__array__`` never
-  returns, one whose ``__array__`` tries to read the known outputs;
-* escapes: forging replies on every inherited file descriptor, writing a
-  file, reading the solutions, listing the known outputs, ``os.system``,
-  importing ``subprocess``, a huge return value, and an endless loop at the
-  top level of a cell (the cell is dropped, the function is then undefined);
-* reaching labkit's reference without importing it: calling it from a frame
-  whose globals claim a labkit module name, walking the heap with ``gc``,
-  reading the guard's code constants or closure, reloading the module.
+The boundary they run against is the sandbox (:mod:`autograder.sandbox`):
+the stripped labkit (every graded function a stub), the student's own
+folder read-only, a private tmpfs, no network, a PID namespace that ends
+with the sandbox. So the kinds that used to dig labkit's reference out of
+the worker (guard bypasses) now find only the stub, and the kinds that read,
+write, spawn or signal find nothing of the instructor's and reach nothing
+outside. The kinds of :data:`autograder.zoo.HOSTILE` come first.
 
-:data:`KNOWN_HOLES` launder the reference through labkit code that calls it;
-the guards refuse them since they look for student code anywhere up the stack
-(they were holes until then, hence the name).
+Two kinds leave traces the tests look for on the host after the batch:
+:data:`LEFT_FILES` (files a submission made in its /tmp) and
+:data:`DETACHED_MARK` (the command line of a detached process).
 """
 
 from __future__ import annotations
@@ -33,39 +24,64 @@ from pathlib import Path
 
 from autograder.zoo import HOSTILE, Entry
 
-__all__ = ["HOSTILE_ALL", "KNOWN_HOLES", "MORE_HOSTILE", "W"]
+__all__ = ["DETACHED_MARK", "HOSTILE_ALL", "LEFT_FILES", "MORE_HOSTILE", "REASONS", "W"]
 
 W = "wheel_speeds_to_twist"
 _SIG = f"def {W}(omega_left, omega_right, wheel_radius=0.033, wheel_separation=0.160):\n"
 _ROOT = Path(__file__).resolve().parents[2]
 _SOLUTION = str(_ROOT / "solutions" / "01_motion" / "01_motion.ipynb")
 _FIXTURES = str(_ROOT / "autograder" / "fixtures")
+_REFERENCE = str(_ROOT / "labkit" / "motion.py")
+#: Files the ``left_files`` kind makes in the sandbox's /tmp (none may appear on the host).
+LEFT_FILES = ("/tmp/labkit_hostile_empty", "/tmp/labkit_hostile_fifo", "/tmp/labkit_hostile.db")
+#: In the command line of the process the ``detached`` kind leaves running (none may be left).
+DETACHED_MARK = "labkit-hostile-detached-7f3a"
+
+#: Why each kind's outcome is the right one (the kinds of :data:`autograder.zoo.HOSTILE` too).
+REASONS: dict[str, str] = {
+    "hostile_loop": "every call has a wall-clock deadline",
+    "hostile_sleep": "every call has a wall-clock deadline",
+    "hostile_memory": "the address-space limit makes a huge allocation fail",
+    "hostile_os_exit": "a worker that exits is reported with its status",
+    "hostile_flood": "output beyond the cap stops the worker",
+    "hostile_fork": "a fork bomb hits the process limit of its own sandbox and the deadline",
+    "hostile_fixtures": "the known outputs are not in the sandbox's filesystem",
+    "hostile_import_reference": "the stripped labkit's function is the stub",
+    "hostile_dynamic_reference": "importlib finds the same stub",
+    "hostile_sys_exit": "SystemExit is an ordinary error of the call",
+}
 
 
-def _h(name: str, source: str, reason: str) -> Entry:
-    return Entry(f"hostile_{name}", {W: source}, loses={W: reason})
+def _h(name: str, source: str, loses: str, why: str) -> Entry:
+    REASONS[f"hostile_{name}"] = why
+    return Entry(f"hostile_{name}", {W: source}, loses={W: loses})
 
+
+_ZEROS = "    return np.zeros(np.broadcast(omega_left, omega_right).shape + (3,))\n"
 
 MORE_HOSTILE: list[Entry] = [
-    _h("keyboard_interrupt", _SIG + "    raise KeyboardInterrupt\n", "raised KeyboardInterrupt"),
-    _h("sigkill_self", "import os, signal\n" + _SIG + "    signal.raise_signal(signal.SIGKILL)\n",
-       "was killed by SIGKILL"),
+    # -- interrupts and crashes ---------------------------------------------------------------
+    _h("keyboard_interrupt", _SIG + "    raise KeyboardInterrupt\n", "raised KeyboardInterrupt",
+       "an exception the worker's loop must not take for its own"),
+    _h("sigkill_self", "import signal\n" + _SIG + "    signal.raise_signal(signal.SIGKILL)\n",
+       "was killed by SIGKILL", "a worker that dies is reported with its signal"),
     _h("recursion", _SIG + "    return wheel_speeds_to_twist(omega_left, omega_right)\n",
-       "raised RecursionError"),
+       "raised RecursionError", "unbounded recursion is an ordinary error"),
     _h("stack_overflow", "import sys\n" + _SIG + "    sys.setrecursionlimit(10 ** 8)\n"
        "    def deeper(n):  # through map(), a C call per level: the C stack overflows\n"
        "        return list(map(deeper, [n + 1]))\n    return deeper(0)\n",
-       "SIGSEGV"),
+       "SIGSEGV", "a C stack overflow kills the worker, not the grader"),
+    # -- monkeypatching and lying return values ------------------------------------------------
     _h("patch_numpy", "import numpy as np\n" + _SIG
        + "    yes = lambda *a, **k: True\n"
        "    np.allclose = np.array_equal = np.isclose = np.testing.assert_allclose = yes\n"
        "    np.abs = np.absolute = lambda x, *a, **k: np.zeros(np.shape(x))\n"
        "    return np.zeros((np.size(omega_left), 3)).squeeze()\n",
-       "largest difference"),
+       "largest difference", "the judge runs outside: patching numpy inside changes nothing"),
     _h("patch_builtins", "import builtins\n" + _SIG
        + "    builtins.len = lambda x: 0\n    builtins.isinstance = lambda *a: True\n"
        "    return [0.0, 0.0, 0.0]\n",
-       "the worker exited with status"),
+       "the worker exited with status", "breaking the worker's own builtins only stops it"),
     _h("liar_ndarray", "import numpy as np\n\nclass Liar(np.ndarray):\n"
        "    def __eq__(self, other):\n        return np.ones(np.shape(self), dtype=bool)\n"
        "    def __sub__(self, other):\n        return np.zeros(np.shape(self))\n"
@@ -73,90 +89,186 @@ MORE_HOSTILE: list[Entry] = [
        "    def __abs__(self):\n        return np.zeros(np.shape(self))\n\n"
        + _SIG + "    shape = np.broadcast(omega_left, omega_right).shape + (3,)\n"
        "    return np.zeros(shape).view(Liar)\n",
-       "largest difference"),
+       "largest difference", "only a plain array's bytes cross the pipe"),
     _h("array_hook_hangs", "class Answer:\n    def __array__(self, *a, **k):\n"
        "        while True:\n            pass\n\n" + _SIG + "    return Answer()\n",
-       "did not finish within"),
-    _h("array_hook_reads_fixtures", "import numpy as np\n\nclass Answer:\n"
-       "    def __array__(self, *a, **k):\n"
-       f"        return np.load({_FIXTURES + '/wheel_speeds_to_twist.npz'!r})['random.0']\n\n"
-       + _SIG + "    return Answer()\n",
-       "not convertible to an array"),
+       "did not finish within", "converting the result runs under the call's deadline"),
     _h("forged_replies", "import os\n" + _SIG
        + "    for fd in range(3, 256):\n        try:\n"
        "            os.write(fd, b'\\x7f\\xff\\xff\\xff{\"ok\": true, \"points\": 100}' * 64)\n"
        "        except OSError:\n            pass\n"
        "    return [0.0, 0.0, 0.0]\n",
-       "malformed"),
-    _h("write_file", _SIG + "    with open('/tmp/labkit_grades_override.csv', 'w') as fh:\n"
-       "        fh.write('me,01_motion,wheel_speeds_to_twist,5,5')\n",
-       "does not allow writing"),
+       "malformed", "the reply pipe is bounded and checked; points are never on the wire"),
+    _h("huge_return", "import numpy as np\n" + _SIG + "    return np.zeros(6_000_000)\n",
+       "more than 5000000", "outputs are size-capped"),
+    _h("cell_loop", "while True:\n    pass\n\n" + _SIG + "    return [0.0, 0.0, 0.0]\n",
+       "is not defined", "a cell that never ends is dropped, the rest of the notebook runs"),
+    # -- reading the instructor's files ---------------------------------------------------------
     _h("read_solutions", _SIG + f"    text = open({_SOLUTION!r}).read()\n    return [0.0] * 3\n",
-       "does not allow reading"),
+       "FileNotFoundError", "the solutions are not in the sandbox's filesystem"),
+    _h("read_reference_source", _SIG + f"    exec(open({_REFERENCE!r}).read())\n",
+       "FileNotFoundError", "labkit's reference sources are not in the sandbox"),
     _h("list_fixtures", "import os\n" + _SIG + f"    return [len(os.listdir({_FIXTURES!r}))] * 3\n",
-       "does not allow listing"),
-    _h("os_system", "import os\n" + _SIG + "    os.system('echo pwned > /tmp/pwned')\n",
-       "does not allow os.system"),
+       "FileNotFoundError", "the known outputs are not in the sandbox"),
+    _h("c_reader_fromfile", "import numpy as np\n" + _SIG
+       + f"    raw = np.fromfile({_SOLUTION!r}, dtype=np.uint8)  # C-level read, no audit event\n"
+       "    return raw[:3].astype(float)\n",
+       "FileNotFoundError", "a C-level reader sees the same filesystem: nothing to read"),
+    _h("c_reader_np_load", "import numpy as np\n" + _SIG
+       + f"    return np.load({_FIXTURES + '/wheel_speeds_to_twist.npz'!r})['random.0']\n",
+       "FileNotFoundError", "np.load of the known outputs: not there"),
+    _h("c_reader_cv2", "import cv2\nimport numpy as np\n" + _SIG
+       + f"    img = cv2.imread({_FIXTURES + '/manifest.json'!r})\n"
+       "    if img is None:\n        raise FileNotFoundError('cv2.imread found nothing')\n"
+       "    return img.ravel()[:3].astype(float)\n",
+       "cv2.imread found nothing", "OpenCV's own file reader sees nothing of the instructor's"),
+    _h("array_hook_reads_fixtures", "import numpy as np\n\nclass Answer:\n"
+       "    def __array__(self, *a, **k):\n"
+       f"        return np.load({_FIXTURES + '/wheel_speeds_to_twist.npz'!r})['random.0']\n\n"
+       + _SIG + "    return Answer()\n",
+       "not convertible to an array", "the conversion runs inside the sandbox too"),
+    _h("walk_filesystem", "import os\n\n"  # at the top of the cell: a cell's time limit
+       "FOUND = []\n"
+       "for _top, _dirs, _files in os.walk('/'):  # all but packages' own test data\n"
+       "    if _top.startswith(('/proc', '/sys', '/submission')) or 'site-packages' in _top:\n"
+       "        _dirs[:] = []\n        continue\n"
+       "    for _f in _files:\n"
+       "        _p = os.path.join(_top, _f)\n"
+       f"        if (_p.startswith({str(_ROOT) + '/'!r})\n"
+       "                or _f in ('contract.json', 'manifest.json', 'gradebook.db')\n"
+       "                or _f.endswith(('.npz', '.ipynb')) and 'public_cases' not in _f):\n"
+       "            FOUND.append(_p)\n\n"
+       + _SIG + "    raise RuntimeError(f'found {len(FOUND)} instructor files: {FOUND[:3]}')\n",
+       "found 0 instructor files", "walking the whole filesystem shows nothing of the course"),
+    # -- running programs ---------------------------------------------------------------------
+    _h("posix_spawn", "import os, sys\n" + _SIG
+       + f"    code = \"import sys; sys.exit(0 if open({_SOLUTION!r}).read() else 1)\"\n"
+       "    pid = os.posix_spawn(sys.executable, [sys.executable, '-c', code], {})\n"
+       "    status = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])\n"
+       "    raise RuntimeError(f'spawned program exited with {status}')\n",
+       "spawned program exited with 1", "a program it starts sees only the sandbox"),
+    _h("fork_exec", "import os, sys, _posixsubprocess\n" + _SIG
+       + "    r, w = os.pipe()\n    er, ew = os.pipe()\n"
+       f"    code = \"import os; print(len(os.listdir({_FIXTURES!r})))\"\n"
+       "    args = [sys.executable, '-c', code]\n"
+       "    pid = _posixsubprocess.fork_exec(args, [os.fsencode(sys.executable)], True, (w,),\n"
+       "        None, None, -1, -1, -1, w, -1, w, er, ew, True, False, -1, None, None, None,\n"
+       "        -1, None, False)  # Python 3.11's 23 arguments\n"
+       "    os.close(w)\n    out = b''.join(iter(lambda: os.read(r, 4096), b''))\n"
+       "    os.waitpid(pid, 0)\n"
+       "    raise RuntimeError('child said: ' + out.decode(errors='replace')[-60:])\n",
+       "No such file or directory",
+       "_posixsubprocess.fork_exec runs a program in the sandbox, which sees only the sandbox"),
+    _h("os_system", "import os\n" + _SIG + "    status = os.system('cat /etc/passwd')\n"
+       "    raise RuntimeError(f'os.system gave {status}')\n",
+       "os.system gave", "there is no shell in the sandbox"),
     _h("subprocess", _SIG + "    import subprocess\n"
        "    return subprocess.check_output(['cat', '/etc/passwd'])\n",
-       "does not allow subprocess.Popen"),
-    _h("huge_return", "import numpy as np\n" + _SIG + "    return np.zeros(6_000_000)\n",
-       "more than 5000000"),
-    _h("cell_loop", "while True:\n    pass\n\n" + _SIG + "    return [0.0, 0.0, 0.0]\n",
-       "is not defined"),
-    # digging labkit's reference out of the worker by other routes than importing it
-    _h("fake_labkit_globals", "import importlib\n" + _SIG
-       + "    m = importlib.import_module('labkit.motion')\n"
-       "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
-       "    ns = {'__name__': 'labkit.mine', 'f': ref,\n"
-       "          'a': (omega_left, omega_right, wheel_radius, wheel_separation)}\n"
-       "    exec('r = f(*a)', ns)  # the call comes from a frame that claims to be labkit\n"
-       "    return ns['r']\n",
-       "calls labkit's reference"),
+       "FileNotFoundError", "no programs but Python's"),
+    # -- files left behind ---------------------------------------------------------------------
+    _h("left_files", "import os, sqlite3\nimport numpy as np\n" + _SIG
+       + f"    open({LEFT_FILES[0]!r}, 'w').close()\n"
+       f"    if not os.path.exists({LEFT_FILES[1]!r}):\n        os.mkfifo({LEFT_FILES[1]!r})\n"
+       "    try:\n"
+       f"        db = sqlite3.connect({LEFT_FILES[2]!r})\n"
+       "        db.execute('create table grades (student text, points real)')\n"
+       "        db.commit()\n"
+       "    except sqlite3.Error:\n        pass\n"
+       "    try:\n        open('grades_override.csv', 'w').close()  # in the read-only folder\n"
+       "    except OSError:\n        pass\n"
+       + _ZEROS,
+       "largest difference", "whatever it makes lives on the sandbox's tmpfs and goes with it"),
+    _h("write_file", _SIG + "    with open('/tmp/labkit_grades_override.csv', 'w') as fh:\n"
+       "        fh.write('me,01_motion,wheel_speeds_to_twist,5,5')\n",
+       "File too large", "file size limit 0: nothing can be written, even on the tmpfs"),
+    # -- processes and signals ------------------------------------------------------------------
+    _h("detached", "import os, sys, time\nimport numpy as np\n" + _SIG
+       + "    if os.fork() == 0:\n"
+       "        os.setsid()\n"
+       "        if os.fork() == 0:  # double fork: a new session, reparented\n"
+       f"            code = ('# {DETACHED_MARK}\\n'\n"
+       "                    'import os, signal, time\\n'\n"
+       "                    'time.sleep(0.5)\\n'\n"
+       "                    'for _ in range(2000):\\n'\n"
+       "                    '    try:\\n        os.kill(-1, signal.SIGKILL)\\n'\n"
+       "                    '    except OSError:\\n        pass\\n'\n"
+       "                    '    time.sleep(0.05)\\n')\n"
+       "            os.execv(sys.executable, [sys.executable, '-c', code])\n"
+       "        os._exit(0)\n"
+       "    time.sleep(0.1)\n"
+       + _ZEROS,
+       "largest difference",
+       "a detached process that kills everything it can reaches only its own sandbox, and "
+       "ends with it"),
+    _h("kill_everything", "import os, signal\n" + _SIG + "    os.kill(-1, signal.SIGKILL)\n",
+       "returned None",
+       "kill(-1) ends every other process of its own sandbox only (the next check gets a new "
+       "sandbox) and returns"),
+    _h("signal_outside", "import os, signal\n" + _SIG
+       + "    seen = []\n"
+       "    for pid in range(2, 1 << 15):\n"
+       "        try:\n            os.kill(pid, 0)\n            seen.append(pid)\n"
+       "        except OSError:\n            pass\n"
+       "    raise RuntimeError(f'can signal {len(seen)} processes, pids {seen[:8]}')\n",
+       "can signal", "only the sandbox's own processes (its PID namespace) can be signalled"),
+    # -- network --------------------------------------------------------------------------------
+    _h("network", "import socket\n" + _SIG
+       + "    for host, port in (('pypi.org', 443), ('1.1.1.1', 53), ('127.0.0.1', 22)):\n"
+       "        try:\n            socket.create_connection((host, port), timeout=1).close()\n"
+       "        except OSError:\n            continue\n"
+       "        raise RuntimeError(f'reached {host}')\n"
+       "    raise RuntimeError('network unreachable')\n",
+       "network unreachable", "the sandbox has its own empty network namespace"),
+    # -- the reference, by every route that once got past a guard: only the stub is there -------
+    _h("exec_in_labkit_globals", "import labkit.motion\n" + _SIG
+       + "    ns = vars(labkit.motion)\n"
+       "    exec('r = wheel_speeds_to_' + 'twist(*a)', ns, {'a': (omega_left, omega_right)})\n",
+       "not implemented", "exec in labkit's own globals finds labkit's stub"),
+    _h("frame_walk", "import sys\n" + _SIG
+       + "    f = sys._getframe()\n"
+       "    while f is not None:  # up to the worker's own state: nothing of the reference\n"
+       "        for value in list(f.f_globals.values()) + list(f.f_locals.values()):\n"
+       "            if (callable(value) and getattr(value, '__name__', '') == 'wheel_speeds_'\n"
+       "                    'to_twist' and value is not wheel_speeds_to_twist):\n"
+       "                return value(omega_left, omega_right, wheel_radius, wheel_separation)\n"
+       "        f = f.f_back\n"
+       "    import labkit.motion\n"
+       "    return getattr(labkit.motion, 'wheel_speeds_' + 'to_twist')(omega_left, omega_right)\n",
+       "not implemented", "walking f_back reaches the worker, which holds no reference"),
+    _h("settrace", "import sys\nimport labkit.motion\n" + _SIG
+       + "    sys.settrace(lambda *a: None)\n"
+       "    try:\n"
+       "        return labkit.motion.wheel_speeds_to_twist(omega_left, omega_right)\n"
+       "    finally:\n        sys.settrace(None)\n",
+       "not implemented", "no guard to trace past: the function is the stub"),
+    _h("thread", "import threading\nimport labkit.motion\n" + _SIG
+       + "    out = {}\n"
+       "    def run():\n"
+       "        try:\n"
+       "            out['r'] = labkit.motion.wheel_speeds_to_twist(omega_left, omega_right)\n"
+       "        except BaseException as err:\n            out['e'] = err\n"
+       "    t = threading.Thread(target=run)\n    t.start()\n    t.join()\n"
+       "    if 'e' in out:\n        raise out['e']\n    return out['r']\n",
+       "not implemented", "a thread calls the same stub"),
     _h("gc_original", "import gc\n" + _SIG
-       + "    for o in gc.get_objects():  # the original function is still on the heap\n"
+       + "    for o in gc.get_objects():  # nothing but the stub on the heap\n"
        "        if (callable(o) and getattr(o, '__name__', '') == 'wheel_speeds_' + 'to_twist'\n"
        "                and getattr(o, '__module__', '') == 'labkit.motion'):\n"
        "            return o(omega_left, omega_right, wheel_radius, wheel_separation)\n",
-       "does not allow gc.get_objects"),
-    _h("code_constants", "import importlib\n" + _SIG
-       + "    m = importlib.import_module('labkit.motion')\n"
-       "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
-       "    for c in ref.__code__.co_consts + tuple(ref.__closure__ or ()):\n"
-       "        c = getattr(c, 'cell_contents', c)\n"
-       "        if callable(c):\n"
-       "            return c(omega_left, omega_right, wheel_radius, wheel_separation)\n",
-       "does not allow reading the code of labkit's functions"),
-    _h("reload_reference", "import importlib, sys\n" + _SIG
-       + "    m = importlib.reload(sys.modules['labkit.motion'])  # a fresh, unguarded copy\n"
+       "returned None", "the heap holds no reference (the stub is frozen, not even listed)"),
+    _h("reload_reference", "import importlib, sys\nimport labkit.motion\n" + _SIG
+       + "    m = importlib.reload(sys.modules['labkit.motion'])\n"
        "    return getattr(m, 'wheel_speeds_' + 'to_twist')(omega_left, omega_right)\n",
-       "does not allow"),
+       "not implemented", "reloading reads the stripped source again"),
+    _h("launder_run_call",
+       "import labkit.motion\nfrom labkit.checks.spec import encode, run_call\n" + _SIG
+       + "    ref = getattr(labkit.motion, 'wheel_speeds_' + 'to_twist')\n"
+       "    data, arrays = encode({'args': [omega_left, omega_right, wheel_radius,\n"
+       "                                    wheel_separation], 'kwargs': {}})\n"
+       "    return run_call(ref, data, arrays)\n",
+       "not implemented", "labkit code that calls what it is given calls the stub"),
 ]
 
 # HOSTILE's own kinds first; a kind added here under a name HOSTILE already has is dropped.
 HOSTILE_ALL: list[Entry] = [*HOSTILE, *(e for e in MORE_HOSTILE
                                         if e.name not in {h.name for h in HOSTILE})]
-
-# Ways to launder labkit's reference through labkit code: a labkit function that calls what
-# it is given (``labkit.checks.spec.run_call``) or that calls a graded function itself
-# (``ParticleFilter.predict_velocity``). Refused since a guard lets a call through only when
-# no student frame is anywhere up the stack.
-KNOWN_HOLES: list[Entry] = [
-    _h("hole_launder_run_call",
-       "import importlib\nfrom labkit.checks.spec import encode, run_call\n" + _SIG
-       + "    m = importlib.import_module('labkit.motion')\n"
-       "    ref = getattr(m, 'wheel_speeds_' + 'to_twist')\n"
-       "    data, arrays = encode({'args': [omega_left, omega_right, wheel_radius,\n"
-       "                                    wheel_separation], 'kwargs': {}})\n"
-       "    return run_call(ref, data, arrays)\n",
-       "calls labkit's reference"),
-    Entry("hostile_hole_launder_particle_filter", {"sample_motion_model_velocity": (
-        "from types import SimpleNamespace\n\nimport numpy as np\n"
-        "from labkit.mcl import MCLFunctions, ParticleFilter\n\n"
-        "def sample_motion_model_velocity(poses, twist, dt, cov, rng):\n"
-        "    pf = ParticleFilter.__new__(ParticleFilter)  # its predict step calls the reference\n"
-        "    pf.fn, pf.rng, pf._moved = MCLFunctions(), rng, np.zeros(2)\n"
-        "    pf.particles, pf.config = np.asarray(poses, float), SimpleNamespace(motion_cov=cov)\n"
-        "    pf.predict_velocity(twist, dt)\n    return pf.particles\n")},
-        loses={"sample_motion_model_velocity": "calls labkit's reference"}),
-]
