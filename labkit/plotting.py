@@ -61,6 +61,7 @@ __all__ = [
     "fig_trajectories",
     "fig_weights",
     "figure_to_png",
+    "format_number",
     "new_figure",
     "particle_animation",
     "plot_log_odds",
@@ -102,6 +103,7 @@ def setup_notebook(dpi: int = 90) -> None:
             "axes.spines.top": False,
             "axes.spines.right": False,
             "legend.frameon": False,
+            "legend.fontsize": 9,
             "image.interpolation": "nearest",
         }
     )
@@ -113,6 +115,15 @@ def setup_notebook(dpi: int = 90) -> None:
     shell = get_ipython()
     if shell is not None:
         select_figure_formats(shell, {"png"}, bbox_inches="tight", dpi=dpi)  # type: ignore[no-untyped-call]
+
+
+def format_number(x: float, digits: int = 4) -> str:
+    """Format a number for a label: at most ``digits`` decimals, no float noise, no trailing zeros.
+
+    >>> format_number(0.9299999999999999), format_number(27.5), format_number(2.0)
+    ('0.93', '27.5', '2')
+    """
+    return str(np.format_float_positional(float(x), precision=digits, unique=True, trim="-"))
 
 
 def new_figure(
@@ -679,9 +690,13 @@ def fig_likelihood_grid(
     a0.plot(x[c], y[r], "r+", markersize=12, mew=2, label="maximum", zorder=6)
     plot_pose(a0, truth, color=COLORS["truth"], label="truth", length=0.1, hollow=True)
     _zoom(a0, truth, 0.75 * max(x[-1] - x[0], y[-1] - y[0]))
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (a0.xaxis, a0.yaxis):  # a zoomed map panel: few, uncrowded ticks
+        axis.set_major_locator(MaxNLocator(5))
     a0.set_title("log-likelihood - max (clipped at -200)")
     a0.legend(loc="lower left", fontsize=8, framealpha=0.8, frameon=True)
-    fig.colorbar(im, ax=a0, shrink=0.8)
+    fig.colorbar(im, ax=a0, shrink=0.8, label="l - max l")
     a1.plot(100 * (x - truth[0]), np.exp(rel[r, :]), ".-", label="along x through the maximum")
     a1.plot(100 * (y - truth[1]), np.exp(rel[:, c]), ".-", label="along y through the maximum")
     a1.axvline(0.0, color=COLORS["truth"], lw=1, label="true position")
@@ -780,9 +795,10 @@ def fig_inverse_sensor_model(
         ax.step(r, values, where="mid", color="tab:blue", lw=1.8)
         if np.any(values > 0):  # a hit: mark the occupied band (a max-range return has none)
             ax.axvspan(
-                z - alpha / 2, z + alpha / 2, color="0.85", label=f"z +- alpha/2 (z = {z} m)"
-            )
-        ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {z_max} m")
+                z - alpha / 2, z + alpha / 2, color="0.85",
+                label=f"z +- alpha/2 (z = {format_number(z)} m)",
+            )  # fmt: skip
+        ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {format_number(z_max)} m")
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_ylabel("log-odds")
         ax.set_title(name, loc="left", fontsize=10)
@@ -821,7 +837,7 @@ def fig_map_comparison(
     if built.shape != reference.shape:
         msg = f"maps must have the same shape, got {built.shape} and {reference.shape}"
         raise InputError(msg)
-    fig, axes = new_figure(1, 3, figsize=(13.0, 4.6))
+    fig, axes = new_figure(1, 3, figsize=(10.5, 4.0))
     plot_map(axes[0], built, title="built (trinary)")
     plot_map(axes[1], reference, title="reference")
     diff = _trinary(built.data) != _trinary(reference.data)
@@ -967,7 +983,7 @@ def fig_particle_snapshots(
         msg = f"weights must have one entry per frame ({len(frames)}), got {len(weights)}"
         raise InputError(msg)
     nrows = -(-len(frames) // ncols)
-    fig, axes = new_figure(nrows, ncols, figsize=(4.2 * ncols, 4.0 * nrows))
+    fig, axes = new_figure(nrows, ncols, figsize=(3.5 * ncols, 3.6 * nrows))
     truth = None if true_poses is None else _per_frame(true_poses, "true_poses", len(frames))
     est = None if estimates is None else _per_frame(estimates, "estimates", len(frames))
     for k, ax in enumerate(axes):
@@ -980,7 +996,7 @@ def fig_particle_snapshots(
                        max_particles=1500)  # fmt: skip
         if pose is not None:
             _zoom(ax, pose, zoom)
-    _legend(axes[len(frames) - 1], loc="upper right", fontsize=7)  # the last has all the marks
+    _legend(axes[len(frames) - 1], loc="upper right", fontsize=8)  # the last has all the marks
     return fig
 
 

@@ -42,6 +42,9 @@ __all__ = [
 #: ``(min, max, step, value)`` of a float slider, or ``(min, max, step, value, "int")``.
 SliderSpec = tuple[Any, ...]
 
+#: Slider values in titles: ``0.9299999999999999`` as ``0.93``, ``27.5`` as ``27.5``.
+_num = plotting.format_number
+
 
 def slider(name: str, spec: SliderSpec) -> widgets.Widget:
     """Build a float (or int) slider from ``(min, max, step, value[, "int"])``."""
@@ -115,7 +118,7 @@ def motion_explorer(
             {f"{n} samples": samples},
             start,
             mean_paths={"noise-free path": path},
-            title=f"v = {v} m/s, omega = {omega} rad/s, dt = {dt} s",
+            title=f"v = {_num(v)} m/s, omega = {_num(omega)} rad/s, dt = {_num(dt)} s",
         )
 
     return explorer(
@@ -229,7 +232,7 @@ def likelihood_explorer(
             ys,
             ll,
             truth,
-            title=f"heading error {heading_error_deg:.0f} deg, sigma_hit = {sigma_hit} m",
+            title=f"heading error {_num(heading_error_deg)} deg, sigma_hit = {_num(sigma_hit)} m",
         )
 
     return explorer(
@@ -248,7 +251,8 @@ def mapping_explorer(
 
     def figure(p_occ: float, p_free: float, alpha: float, use_range: float) -> Any:
         lo = build_fn(p_occ=p_occ, p_free=p_free, alpha=alpha, use_range=use_range)
-        label = f"p_occ = {p_occ}, p_free = {p_free}, alpha = {alpha} m, ranges <= {use_range} m"
+        label = (f"p_occ = {_num(p_occ)}, p_free = {_num(p_free)}, alpha = {_num(alpha)} m, "
+                 f"ranges <= {_num(use_range)} m")  # fmt: skip
         return plotting.fig_log_odds(lo, resolution, origin, poses=poses, title=label)
 
     return explorer(

@@ -264,3 +264,86 @@ def test_plot_map_and_particles_on_a_real_map(shared_datasets: Path, rng) -> Non
     dots = plotting.plot_particles(ax, None, poses)
     assert_allclose(dots.get_offsets(), poses[:, :2])
     assert plotting.figure_to_png(fig, dpi=30).startswith(b"\x89PNG")
+
+
+def _overlap(a, b) -> bool:
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def _layout_problems(fig) -> list[str]:
+    """What a reader would trip over in the rendered figure (at the notebook's dpi)."""
+    import re
+
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    problems = []
+    texts = [t for t in fig.findobj(lambda a: hasattr(a, "get_text")) if a_text(t)]
+    for t in texts:
+        if re.search(r"\d\.\d{5,}", t.get_text()):
+            problems.append(f"unformatted float in {t.get_text()!r}")
+    suptitle = fig.get_suptitle() and fig._suptitle
+    for ax in fig.axes:
+        legend = ax.get_legend()
+        if legend is not None:
+            sizes = [t.get_fontsize() for t in legend.get_texts()]
+            if min(sizes, default=10) < 8:
+                problems.append(f"legend font {min(sizes)} pt")
+        titles = [ax.title, ax._left_title, ax._right_title]
+        for title in titles:
+            if suptitle and title.get_text() and _overlap(
+                suptitle.get_window_extent(renderer), title.get_window_extent(renderer)
+            ):
+                problems.append(f"suptitle on panel title {title.get_text()!r}")
+        for labels in (ax.get_xticklabels(), ax.get_yticklabels()):
+            boxes = [lab.get_window_extent(renderer) for lab in labels if lab.get_text()]
+            if any(_overlap(a, b) for a, b in zip(boxes, boxes[1:], strict=False)):
+                problems.append(f"crowded tick labels {[lab.get_text() for lab in labels]}")
+    return problems
+
+
+def a_text(artist) -> bool:
+    """Is ``artist`` a visible text with something written in it?"""
+    return bool(artist.get_visible() and isinstance(artist.get_text(), str) and artist.get_text())
+
+
+def test_format_number_drops_float_noise() -> None:
+    """Are slider values shown as a person would write them (0.93, 27.5, 2, -0.1)?"""
+    assert plotting.format_number(0.9299999999999999) == "0.93"
+    assert plotting.format_number(27.5) == "27.5"
+    assert plotting.format_number(2.0) == "2"
+    assert plotting.format_number(0.1 + 0.2) == "0.3"
+    assert plotting.format_number(-0.1) == "-0.1"
+    assert plotting.format_number(1500.0) == "1500"
+
+
+def test_figures_are_legible_at_the_notebook_size(grid: OccupancyGrid, rng) -> None:
+    """Do the figures have legends >= 8 pt, no float noise, no suptitle on a panel title?"""
+    plotting.setup_notebook()
+    ends = np.column_stack([rng.uniform(-1, 2, 20), rng.uniform(2, 4, 20)])
+    xs, ys = np.linspace(-0.5, 1.5, 31), np.linspace(2.2, 3.8, 31)
+    figs = {
+        "likelihood grid": plotting.fig_likelihood_grid(
+            grid, xs, ys, -rng.random((31, 31)) * 100, [0.5, 3.0, 0.0],
+            title=f"heading error {plotting.format_number(27.5)} deg, sigma_hit = 0.05 m",
+        ),
+        "map comparison": plotting.fig_map_comparison(grid, grid, title="built vs reference"),
+        "inverse sensor model": plotting.fig_inverse_sensor_model(
+            np.linspace(0, 3, 30), {"hit": np.r_[np.full(15, -0.4), np.full(15, 0.4)],
+                                    "max range": np.zeros(30)},
+            z=0.1 + 0.2, alpha=0.1, z_max=3.5, title="inverse sensor model",
+        ),
+        "snapshots": plotting.fig_particle_snapshots(
+            grid, [np.zeros((5, 3))] * 3, titles=["a", "b", "c"], true_poses=np.zeros((3, 3)),
+            estimates=np.zeros((3, 3)),
+        ),
+        "scan": plotting.fig_scan(grid, [0.5, 3.0, 0.0], ends, title="a scan"),
+        "particles": plotting.fig_particles(grid, np.zeros((10, 3)), true_pose=np.zeros(3)),
+        "samples": plotting.fig_samples({"a": rng.normal(size=(50, 3))}, np.zeros(3)),
+        "resampler variance": plotting.fig_resampler_variance(
+            np.full(4, 0.25), {"a": [0.1] * 4}, title="variance"
+        ),
+    }  # fmt: skip
+    problems = {name: _layout_problems(fig) for name, fig in figs.items()}
+    assert not {k: v for k, v in problems.items() if v}
+    for name, fig in figs.items():
+        assert fig.get_figwidth() <= 10.5, f"{name} is wider than a notebook's output area"

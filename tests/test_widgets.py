@@ -155,3 +155,17 @@ def test_mapping_and_likelihood_explorers_call_back(shown: list[Any], grid) -> N
     _sliders(box)["sigma_hit"].value = 0.2
     assert sigmas[-1] == pytest.approx(0.2)
     assert isinstance(shown[-1], Figure)
+
+
+def test_titles_show_slider_values_as_set(shown: list[Any], grid) -> None:
+    """Does a title show p_occ = 0.93 (not 0.9299999999999999) and a heading of 27.5 as 27.5?"""
+    box = widgets.mapping_explorer(lambda **kw: np.zeros(grid.shape), grid.resolution, grid.origin)
+    p_occ = _sliders(box)["p_occ"]
+    p_occ.value = 0.51 + 42 * 0.01  # what the slider holds after 42 steps: 0.9299999999999999
+    title = shown[-1].axes[0].get_title()
+    assert "p_occ = 0.93," in title, title
+    box = widgets.likelihood_explorer(
+        lambda poses, sigma_hit: -np.sum(poses[:, :2] ** 2, axis=1), grid, [0.0, 0.0, 0.0], n=5
+    )
+    _sliders(box)["heading_error_deg"].value = 27.5
+    assert "heading error 27.5 deg" in shown[-1].get_suptitle()

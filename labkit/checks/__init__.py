@@ -9,7 +9,9 @@ outputs are in ``public_cases.json`` next to this module), prints one line per
 case, with what was expected and what came back and a hint when a case
 fails, and raises ``AssertionError`` at the end if any case failed, so the
 cell shows red. These cases are not the ones used for grading: passing them
-is a good sign, not a guarantee.
+is a good sign, not a guarantee. In a notebook the error is shown as its one
+line of message, without the traceback through this module (IPython draws an
+exception with a ``_render_traceback_`` method by calling it).
 
 ``todo()`` is what an unwritten function raises::
 
@@ -153,7 +155,8 @@ def check(name: str, func: Callable[..., Any]) -> None:
         except NotImplementedError as err:
             msg = str(err) or f"{name} is not implemented yet"
             print(f"[todo] {msg}")
-            raise NotImplementedError(msg) from None
+            shown = f"{name} is not written yet (the message above says where)"
+            raise _message_only(NotImplementedError(msg), shown) from None
         if ok:
             print(f"[pass] {name}: {case['description']}")
         else:
@@ -162,8 +165,25 @@ def check(name: str, func: Callable[..., Any]) -> None:
                   f"      hint: {case['hint']}")
     if n_failed:
         msg = f"{n_failed} of {len(cases)} visible checks of {name} failed (see above)"
-        raise AssertionError(msg)
+        raise _message_only(AssertionError(msg), msg) from None
     print(f"all {len(cases)} visible checks of {name} passed")
+
+
+_RED = "\x1b[0;31m"
+_RESET = "\x1b[0m"
+
+
+def _message_only(err: Exception, shown: str) -> Exception:
+    """Make IPython show ``err`` as one red line ``<type>: shown``, without a traceback.
+
+    IPython renders an exception that has a ``_render_traceback_`` method by
+    calling it (the lines it returns replace the traceback); the exception's
+    type and message stay as they are for anything that reads them (nbclient,
+    nbgrader, ``except``). Outside IPython the exception is raised as usual.
+    """
+    line = f"{_RED}{type(err).__name__}{_RESET}: {shown}"
+    err._render_traceback_ = lambda: [line]  # type: ignore[attr-defined]
+    return err
 
 
 @dataclass(frozen=True)

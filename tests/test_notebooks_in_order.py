@@ -1,0 +1,55 @@
+"""Test the notebooks as a student meets them: all five in one folder, run in order.
+
+A student runs notebook 1 to 5 one after the other in the bundle's
+``notebooks/`` folder. Notebook 3 then saves its map to
+``03_mapping/out/arena_built.yaml``, and notebook 5 localizes in that map
+(not in the shipped one) with the functions it loads from notebooks 1, 2 and 4.
+Here the solution notebooks play the student's finished work, executed top to
+bottom with nbclient in a real kernel, in one temporary folder.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from nbutils import copy_notebook, execute
+
+REPO = Path(__file__).resolve().parents[1]
+SOLUTIONS = REPO / "solutions"
+NAMES = ["01_motion", "02_beam_model", "03_mapping", "04_resampling", "05_mcl"]
+TIME_LIMIT = 90.0
+
+
+def _stdout(nb) -> str:
+    return "".join(
+        o.get("text", "")
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if o.get("output_type") == "stream"
+    )
+
+
+@pytest.mark.slow
+def test_notebook_5_converges_in_the_map_notebook_3_built(tmp_path: Path) -> None:
+    """Run in order in one folder, does each notebook pass, and notebook 5 converge in map 3?"""
+    for name in NAMES:
+        copy_notebook(SOLUTIONS / name / f"{name}.ipynb", tmp_path / name)
+    outputs = {}
+    for name in NAMES:
+        result = execute(tmp_path / name / f"{name}.ipynb", timeout=int(TIME_LIMIT))
+        assert result["error"] is None, f"{name} failed: {result['error']}"
+        assert result["seconds"] < TIME_LIMIT, f"{name} took {result['seconds']:.0f} s"
+        outputs[name] = _stdout(result["nb"])
+    assert (tmp_path / "03_mapping" / "out" / "arena_built.yaml").is_file()
+    log = outputs["05_mcl"]
+    assert "map: ../03_mapping/out/arena_built.yaml" in log, log
+    for origin in ("01_motion/01_motion.ipynb", "02_beam_model/02_beam_model.ipynb",
+                   "04_resampling/04_resampling.ipynb"):  # fmt: skip
+        assert f"from {origin} (written)" in log, log
+    found = re.search(r"final error ([0-9.]+) m, ([0-9.]+) deg; within 0.2 m for good", log)
+    assert found, log
+    assert float(found[1]) < 0.2
+    assert float(found[2]) < 10.0
