@@ -24,7 +24,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from labkit.errors import BagReadError, InputError, ScanFormatError, TopicNotFoundError
 from labkit.geometry import angle_diff
-from labkit.io.bags import _Ros1Walk, list_topics, read_bag, write_bag
+from labkit.io.bags import list_topics, read_bag, write_bag
+from labkit.io.bags.sources import _Ros1Walk
 from labkit.io.recording import PoseSeries, Recording, Scans, TwistSeries
 
 S = 1_000_000_000
