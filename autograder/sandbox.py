@@ -243,10 +243,23 @@ def runtime() -> Runtime:
                 os.rename(work, home)
             except OSError:  # another grader built it meanwhile
                 shutil.rmtree(work, ignore_errors=True)
+            _remove_stale(base, keep=home)
         finally:
             if work.exists() and not (home / "ready").is_file():
                 shutil.rmtree(work, ignore_errors=True)
     return Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner"))
+
+
+def _remove_stale(base: Path, keep: Path, hours: float = 6.0) -> None:
+    """Remove earlier builds not touched for ``hours`` (a running grader keeps its files)."""
+    import time
+
+    for old in base.iterdir():
+        try:
+            if old != keep and time.time() - old.stat().st_mtime > hours * 3600:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            continue
 
 
 def _build_in(work: Path, home: Path, rt_args: tuple[str, str, tuple[str, ...]]) -> None:
