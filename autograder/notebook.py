@@ -1,4 +1,4 @@
-"""Reading a submission notebook as data: which cells run, which notebook it is, what it imports.
+"""Reading a submission notebook as data: which cells run, which notebook it is.
 
 Nothing here executes the notebook: it is parsed as JSON and its code as an
 AST only.
@@ -9,14 +9,6 @@ The setup cell (nbgrader ``grade_id == "setup"``) and every solution cell
 (``solution: true``), in notebook order. A notebook without nbgrader
 metadata (copied cells lose it) falls back to the first code cell plus every
 code cell that defines a graded function at top level, and says so.
-
-Imports of the reference
-------------------------
-:func:`reference_imports` finds, statically, the graded names a cell takes
-from labkit: ``from labkit.x import name``, ``from labkit.x import *``, and
-attribute access such as ``labkit.motion.propagate`` or ``m.propagate`` after
-``import labkit.motion as m``. The worker also guards at run time
-(sentinels), which catches ``importlib`` and other dynamic tricks.
 """
 
 from __future__ import annotations
@@ -27,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Cell", "NotebookCode", "NotebookFormatError", "read_notebook", "reference_imports"]
+__all__ = ["Cell", "NotebookCode", "NotebookFormatError", "detect_notebook", "read_notebook"]
 
 MAX_NOTEBOOK_BYTES = 50 * 2**20
 
@@ -123,52 +115,3 @@ def detect_notebook(path: Path, grade_ids: list[str], by_function: dict[str, str
         if name in by_function:
             votes[by_function[name]] = votes.get(by_function[name], 0) + 1
     return max(votes, key=lambda k: votes[k]) if votes else None
-
-
-def _dotted(node: ast.AST) -> str:
-    parts: list[str] = []
-    while isinstance(node, ast.Attribute):
-        parts.append(node.attr)
-        node = node.value
-    if isinstance(node, ast.Name):
-        parts.append(node.id)
-        return ".".join(reversed(parts))
-    return ""
-
-
-def reference_imports(source: str, graded_by_module: dict[str, set[str]]) -> set[str]:
-    """Graded names that ``source`` takes from labkit (statically).
-
-    Parameters
-    ----------
-    source : str
-        Python source of one cell.
-    graded_by_module : dict
-        ``{module: {graded names whose reference lives there}}``.
-    """
-    try:
-        tree = ast.parse(source)
-    except (SyntaxError, ValueError, RecursionError, MemoryError):
-        return set()
-    graded = set().union(*graded_by_module.values()) if graded_by_module else set()
-    found: set[str] = set()
-    aliases: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "labkit":
-            for alias in node.names:
-                if alias.name == "*":
-                    found |= graded_by_module.get(node.module or "", set())
-                elif alias.name in graded:
-                    found.add(alias.name)
-                else:
-                    aliases.add(alias.asname or alias.name)  # a submodule, maybe
-        elif isinstance(node, ast.Import):
-            for alias in node.names:
-                if alias.name.split(".")[0] == "labkit":
-                    aliases.add(alias.asname or alias.name.split(".")[0])
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Attribute) and node.attr in graded:
-            base = _dotted(node.value)
-            if base and (base.split(".")[0] in aliases or base in aliases):
-                found.add(node.attr)
-    return found
