@@ -95,6 +95,9 @@ class Runtime:
     runner : str
         A directory holding the grader's worker package (``autograder/`` with
         only :data:`RUNNER_FILES`).
+    mpl_config : str
+        matplotlib's configuration and font cache, built once (copied to the
+        tmpfs at start, as matplotlib rebuilds an unwritable one each time).
     """
 
     python: str
@@ -103,6 +106,7 @@ class Runtime:
     labkit_root: str
     numba_cache: str
     runner: str
+    mpl_config: str = ""
 
     def sys_path(self) -> list[str]:
         """``sys.path`` inside: stripped labkit, runner, standard library, site-packages."""
@@ -206,6 +210,7 @@ occ[:, 7] = True
 grid = OccupancyGrid.from_occupied(occ, 0.1)
 Raycaster(grid, 1.0).cast([[0.2, 0.2, 0.0]], [0.0])
 DistanceField(grid).lookup(np.zeros((1, 2)))
+import matplotlib.pyplot  # builds matplotlib's font cache
 """
 
 
@@ -247,7 +252,12 @@ def runtime() -> Runtime:
         finally:
             if work.exists() and not (home / "ready").is_file():
                 shutil.rmtree(work, ignore_errors=True)
-    return Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner"))
+    return _at(home, rt_args)
+
+
+def _at(home: Path, rt_args: tuple[str, str, tuple[str, ...]]) -> Runtime:
+    return Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner"),
+                   str(home / "mpl"))
 
 
 def _remove_stale(base: Path, keep: Path, hours: float = 6.0) -> None:
@@ -271,8 +281,8 @@ def _build_in(work: Path, home: Path, rt_args: tuple[str, str, tuple[str, ...]])
     for name in RUNNER_FILES:
         shutil.copy2(AUTOGRADER_DIR / name, runner / name)
     (work / "numba").mkdir()
-    _warm_numba(Runtime(*rt_args, str(home / "lib"), str(home / "numba"), str(home / "runner")),
-                work)
+    (work / "mpl").mkdir()
+    _warm_numba(_at(home, rt_args), work)
     (work / "ready").write_text("ok\n", encoding="utf-8")
 
 
@@ -282,9 +292,10 @@ def _warm_numba(rt: Runtime, work: Path) -> None:
     # final paths while compiling: a sandbox binds them there (trusted code: the stripped
     # labkit is the instructor's), the cache writable.
     bwrap = bwrap_path()
-    env = {**sandbox_env(rt, numba_cache=rt.numba_cache), "LABKIT_NUMBA_SEED": ""}
+    env = {**sandbox_env(rt, numba_cache=rt.numba_cache), "LABKIT_NUMBA_SEED": "",
+           "LABKIT_MPL_SEED": "", "MPLCONFIGDIR": rt.mpl_config}
     binds = [(str(work / "lib"), rt.labkit_root), (str(work / "runner"), rt.runner)]
-    rw = [(str(work / "numba"), rt.numba_cache)]
+    rw = [(str(work / "numba"), rt.numba_cache), (str(work / "mpl"), rt.mpl_config)]
     cmd = python_argv(rt, _WARMUP)
     if bwrap is not None and not _probe(bwrap):
         argv = bwrap_argv(rt, cmd, ro_binds=binds, rw_binds=rw, env=env, mount_runtime=False)
@@ -311,7 +322,8 @@ def sandbox_env(rt: Runtime, home: str = "/tmp",
             "MPLCONFIGDIR": os.path.join(home, ".matplotlib"), "OMP_NUM_THREADS": "1",
             "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
             "PYTHONHASHSEED": "0", "PYTHONDONTWRITEBYTECODE": "1", "LANG": "C.UTF-8",
-            "NUMBA_CACHE_DIR": numba_cache, "LABKIT_NUMBA_SEED": rt.numba_cache}
+            "NUMBA_CACHE_DIR": numba_cache, "LABKIT_NUMBA_SEED": rt.numba_cache,
+            "LABKIT_MPL_SEED": rt.mpl_config}
 
 
 def python_argv(rt: Runtime, code: str, *args: str) -> list[str]:
@@ -319,14 +331,16 @@ def python_argv(rt: Runtime, code: str, *args: str) -> list[str]:
 
     ``args`` become ``sys.argv[1:]``. The boot code first copies numba's
     cache from ``$LABKIT_NUMBA_SEED`` (read-only) to ``$NUMBA_CACHE_DIR``
-    (writable) when both are set, as :func:`sandbox_env` does.
+    (writable), and matplotlib's from ``$LABKIT_MPL_SEED`` to
+    ``$MPLCONFIGDIR``, when both are set, as :func:`sandbox_env` does.
     """
     boot = (f"import sys; sys.path[:] = {rt.sys_path()!r}\n"
             "import os\n"
-            "if os.environ.get('LABKIT_NUMBA_SEED') and os.environ.get('NUMBA_CACHE_DIR'):\n"
-            "    import shutil\n"
-            "    shutil.copytree(os.environ['LABKIT_NUMBA_SEED'], os.environ['NUMBA_CACHE_DIR'],"
-            " dirs_exist_ok=True)\n")
+            "for _seed, _dest in (('LABKIT_NUMBA_SEED', 'NUMBA_CACHE_DIR'),\n"
+            "                     ('LABKIT_MPL_SEED', 'MPLCONFIGDIR')):\n"
+            "    if os.path.isdir(os.environ.get(_seed, '')) and os.environ.get(_dest):\n"
+            "        import shutil\n"
+            "        shutil.copytree(os.environ[_seed], os.environ[_dest], dirs_exist_ok=True)\n")
     return [rt.python, "-I", "-S", "-B", "-c", boot + code, *args]
 
 
@@ -394,6 +408,7 @@ def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[
     mounts = [rt.prefix, *rt.site_packages]
     if mount_runtime:
         mounts += [rt.labkit_root, rt.runner, rt.numba_cache]
+        mounts += [rt.mpl_config] if rt.mpl_config else []
     for path in dict.fromkeys(mounts):
         argv += ["--ro-bind", path, path]
     for src, dst in ro_binds:
