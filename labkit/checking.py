@@ -94,8 +94,8 @@ def _check_function(path: Path, name: str, fns: StudentFunctions) -> FunctionRep
     return FunctionReport(path, name, len(results) - len(failed), len(results), failure)
 
 
-def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = None
-                    ) -> list[FunctionReport]:  # fmt: skip
+def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = None, *,
+                    only_under: Sequence[Path] | None = None) -> list[FunctionReport]:  # fmt: skip
     """Run the visible checks of the graded functions of ``notebooks``.
 
     Parameters
@@ -105,6 +105,10 @@ def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = N
         notebook with graded functions.
     folder : path, optional
         Where to look the names up (default :func:`default_student_dir`).
+    only_under : sequence of Path, optional
+        Refuse a notebook outside these folders (the instructor's checkout
+        runs only its own notebooks in-process; a submission's code runs in
+        the autograder's sandbox).
 
     Returns
     -------
@@ -114,7 +118,8 @@ def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = N
     Raises
     ------
     StudentCodeError
-        If a notebook cannot be found or read, or its setup cell fails.
+        If a notebook cannot be found or read, or its setup cell fails, or
+        lies outside ``only_under``.
     """
     base = Path(folder) if folder is not None else default_student_dir()
     home = graded_notebooks()
@@ -122,6 +127,12 @@ def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = N
     reports = []
     for arg in names:
         path = _notebook_path(arg, base)
+        if only_under is not None and not any(path.resolve().is_relative_to(root.resolve())
+                                              for root in only_under):  # fmt: skip
+            msg = (f"{path}: the instructor's checkout checks only its own notebooks/ and "
+                   "solutions/; a student's code runs only inside the autograder's sandbox "
+                   "(python -m autograder grade)")  # fmt: skip
+            raise StudentCodeError(msg)
         fns = load_notebook(path)
         graded = [f for f, nb in home.items() if nb == path.stem]
         if not graded:

@@ -122,9 +122,12 @@ def _cmd_jupyter_setup(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    import labkit
     from labkit.checking import check_notebooks, format_reports
 
-    reports = check_notebooks(args.notebooks, args.student)
+    repo = Path(labkit.__file__).resolve().parents[1]
+    own = None if labkit.is_student_edition() else [repo / "notebooks", repo / "solutions"]
+    reports = check_notebooks(args.notebooks, args.student, only_under=own)
     print(format_reports(reports))
     return 0 if all(r.ok for r in reports) else 1
 

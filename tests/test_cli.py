@@ -190,8 +190,12 @@ def test_check_shows_the_first_failed_case(tmp_path: Path, capsys: pytest.Captur
         if (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id") == "logit":
             cell["source"] = "def logit(p):\n    return np.log(p)\n"
     (tmp_path / "03_mapping.ipynb").write_text(json.dumps(nb))
-    assert main(["check", str(tmp_path / "03_mapping.ipynb")]) == 1
-    out = capsys.readouterr().out
+    assert main(["check", str(tmp_path / "03_mapping.ipynb")]) == 2  # not the checkout's own
+    assert "only inside the autograder's sandbox" in capsys.readouterr().err
+    from labkit.checking import check_notebooks, format_reports
+
+    out = format_reports(check_notebooks([str(tmp_path / "03_mapping.ipynb")]))
+    assert check_notebooks([str(tmp_path / "03_mapping.ipynb")])[0].ok is False
     row = next(line for line in out.splitlines() if line.strip().startswith("logit "))
     assert "/" in row
     assert "expected" in out

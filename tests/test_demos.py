@@ -177,3 +177,26 @@ def test_particle_clusters_on_known_clouds():
     assert [round(c.weight, 2) for c in clusters] == [0.75, 0.25]
     np.testing.assert_allclose(clusters[1].pose, [4, 2, 1], atol=0.03)
     assert len(particle_clusters(a, np.ones(300))) == 1
+
+
+def test_function_mapper_on_the_reference_agrees_with_the_compiled_mapper():
+    """Does the seam's mapper, on the reference functions, give the compiled mapper's map?"""
+    from labkit.datasets import MAPPER
+    from labkit.demos import FunctionMapper, MappingFunctions
+    from labkit.mapping import InverseSensorModel, OccupancyMapper
+
+    rec = load_recording("arena_mapping")
+    from labkit.io.recording import interpolate_poses
+
+    poses = interpolate_poses(rec.ground_truth, rec.scans.stamps)
+    ism = InverseSensorModel(p_occ=MAPPER.p_occ, p_free=MAPPER.p_free, alpha=0.05)
+    args = ((120, 120), 0.05, (-0.5, -0.5, 0.0), 3.5)
+    seam, compiled = FunctionMapper(*args, ism, MappingFunctions()), OccupancyMapper(*args, ism=ism)
+    for k in range(0, 600, 20):
+        z = np.asarray(rec.scans.ranges[k], dtype=np.float64)
+        z[z > MAPPER.use_range] = np.nan
+        seam.add_scan(poses[k], z, rec.scans.angles, rec.laser_pose, rec.scans.range_min)
+        compiled.integrate(poses[k], z, rec.scans.angles, rec.laser_pose, rec.scans.range_min)
+    a, b = seam.trinary_grid().data, compiled.to_grid().data
+    assert (a != b).mean() < 0.01
+    assert (b == 100).sum() > 200

@@ -10,7 +10,7 @@ import numpy as np
 
 from labkit import datasets
 from labkit.demos.loading import load_grid, load_recording, reader_needs_compose
-from labkit.demos.localization import _motion_kind, localization_metrics, localize, with_progress
+from labkit.demos.localization import localization_metrics, localize, motion_kind, with_progress
 from labkit.demos.outputs import write_localization_outputs
 from labkit.demos.sources import FunctionSource
 from labkit.errors import InputError, MapMismatchError
@@ -48,7 +48,7 @@ def localization_needs(config: FilterConfig) -> list[str]:
 def _filter_config(recording: Recording, n_particles: int | None, measurement: str, motion: str,
                    augmented: bool) -> FilterConfig:  # fmt: skip
     config = FilterConfig(measurement=cast(Any, measurement),
-                          motion=cast(Any, _motion_kind(recording, motion)))  # fmt: skip
+                          motion=cast(Any, motion_kind(recording, motion)))  # fmt: skip
     changes: dict[str, Any] = {}
     if n_particles is not None:
         changes["n_particles"] = n_particles

@@ -36,6 +36,7 @@ __all__ = [
     "Cluster",
     "LocalizationRun",
     "kidnap_index",
+    "motion_kind",
     "localization_metrics",
     "localize",
     "particle_clusters",
@@ -228,7 +229,8 @@ def _cluster_metrics(run: LocalizationRun) -> dict[str, Any]:
     }
 
 
-def _motion_kind(recording: Recording, motion: str) -> str:
+def motion_kind(recording: Recording, motion: str) -> str:
+    """The motion model to predict with: ``motion``, or for ``"auto"`` what the recording has."""
     if motion == "auto":
         if recording.odom is not None and len(recording.odom) > 1:
             return "odometry"

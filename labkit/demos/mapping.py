@@ -7,7 +7,8 @@ graded function; :class:`FunctionMapper` integrates scans with nothing else
 their log-odds from :func:`~labkit.mapping.inverse_sensor_model`, then per
 scan :func:`~labkit.mapping.update_log_odds` and at the end
 :func:`~labkit.mapping.to_trinary`), on labkit's reference or on the
-student's functions alike.
+student's functions alike; on the reference, :class:`ReferenceMapper`
+runs labkit's compiled mapper instead, which gives the same map faster.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from labkit._checks import FloatArray
 from labkit.datasets import MAPPER
 from labkit.demos.loading import load_recording
 from labkit.demos.localization import with_progress
+from labkit.demos.sources import ReferenceMapper
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
 from labkit.io.recording import Recording, interpolate_poses
@@ -36,6 +38,7 @@ from labkit.sensor import valid_beams
 
 __all__ = [
     "FunctionMapper",
+    "ReferenceMapper",
     "MappingFunctions",
     "build_map",
     "default_use_range",
@@ -212,13 +215,14 @@ def map_bounds(recording: Recording, poses: FloatArray, max_range: float, *,
     return lo - margin, hi + margin
 
 
-def integrate_recording(mapper: FunctionMapper, recording: Recording, poses: FloatArray,
-                        use_range: float, *, progress: bool = False) -> float:  # fmt: skip
+def integrate_recording(mapper: FunctionMapper | ReferenceMapper, recording: Recording,
+                        poses: FloatArray, use_range: float, *,
+                        progress: bool = False) -> float:  # fmt: skip
     """Integrate every scan of a recording into a mapper at known poses.
 
     Parameters
     ----------
-    mapper : FunctionMapper
+    mapper : FunctionMapper or ReferenceMapper
     recording : Recording
     poses : (T, 3) ndarray [m, m, rad]
         Robot pose at each scan.
@@ -250,7 +254,7 @@ def default_use_range(range_max: float) -> float:
 def build_map(recording: Recording, *, resolution: float = 0.05, pose_source: str = "auto",
               use_range: float | None = None, progress: bool = False,
               functions: MappingFunctions | None = None
-              ) -> tuple[FunctionMapper, dict[str, Any]]:  # fmt: skip
+              ) -> tuple[FunctionMapper | ReferenceMapper, dict[str, Any]]:  # fmt: skip
     """Integrate every scan of a recording at known poses into a log-odds map.
 
     The grid covers every valid endpoint; the inverse sensor model is the
@@ -266,11 +270,12 @@ def build_map(recording: Recording, *, resolution: float = 0.05, pose_source: st
         Longest return used (default :func:`default_use_range`).
     progress : bool
     functions : MappingFunctions, optional
-        The graded functions to map with (labkit's reference by default).
+        The graded functions to map with (a :class:`FunctionMapper`); the
+        reference's compiled mapper (a :class:`ReferenceMapper`) when None.
 
     Returns
     -------
-    mapper : FunctionMapper
+    mapper : FunctionMapper or ReferenceMapper
     metrics : dict
         ``scans``, ``pose_source``, ``ms_per_scan``, ``shape``, ``use_range_m``.
     """
@@ -286,7 +291,9 @@ def build_map(recording: Recording, *, resolution: float = 0.05, pose_source: st
     ism = InverseSensorModel(p_occ=MAPPER.p_occ, p_free=MAPPER.p_free, alpha=resolution)
     z_max = max(scans.range_max, z_use)
     origin = (lo[0], lo[1], 0.0)
-    mapper = FunctionMapper((shape[0], shape[1]), resolution, origin, z_max, ism, fns)
+    size = (shape[0], shape[1])
+    mapper = (ReferenceMapper(size, resolution, origin, z_max, ism) if functions is None
+              else FunctionMapper(size, resolution, origin, z_max, ism, fns))  # fmt: skip
     per_scan = integrate_recording(mapper, recording, poses, z_use, progress=progress)
     return mapper, {
         "scans": len(scans),

@@ -26,16 +26,20 @@ import functools
 import importlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import labkit
 from labkit.errors import LabkitError, StubFunctionError, StudentCodeError
+from labkit.grid import OccupancyGrid
 from labkit.student import default_student_dir, graded_notebooks, load_functions
 
 __all__ = [
     "REFERENCE_MODULES",
     "FunctionSource",
+    "ReferenceMapper",
     "default_student_dir",
     "function_source",
+    "reference_attribute",
     "reference_function",
 ]
 
@@ -74,6 +78,44 @@ def reference_function(name: str) -> Function:
     module = importlib.import_module(REFERENCE_MODULES[name])
     func: Function = getattr(module, name)
     return func
+
+
+def reference_attribute(module: str, name: str) -> object:
+    """An attribute of one of labkit's reference modules, looked up when asked for.
+
+    The map demo takes the reference's compiled ``OccupancyMapper`` this way
+    when it runs on the reference (a stub in the student edition, which
+    never asks for it).
+    """
+    value: object = getattr(importlib.import_module(module), name)
+    return value
+
+
+class ReferenceMapper:
+    """labkit's compiled :class:`labkit.mapping.OccupancyMapper`, with FunctionMapper's methods.
+
+    The reference's side of the mapping seam: the same map as a
+    :class:`labkit.demos.mapping.FunctionMapper` on the reference functions,
+    about a hundred times faster, used when a map is built on the reference
+    (in the student edition it is a stub and is never asked for).
+    """
+
+    def __init__(self, shape: tuple[int, int], resolution: float, origin: Any, max_range: float,
+                 ism: object) -> None:  # fmt: skip
+        factory = reference_attribute("labkit.mapping", "OccupancyMapper")
+        assert callable(factory)
+        self._mapper = factory(shape, resolution, origin, max_range, ism=ism)
+
+    def add_scan(self, pose: Any, ranges: Any, angles: Any, sensor_offset: Any = (0.0, 0.0, 0.0),
+                 range_min: float = 0.0) -> None:  # fmt: skip
+        """Integrate one scan taken at the known base pose ``pose`` (3,) [m, m, rad]."""
+        self._mapper.integrate(pose, ranges, angles, sensor_offset, range_min)
+
+    def trinary_grid(self, occupied_thresh: float = 0.65, free_thresh: float = 0.196
+                     ) -> OccupancyGrid:  # fmt: skip
+        """The trinary map as an OccupancyGrid."""
+        grid: OccupancyGrid = self._mapper.to_grid(occupied_thresh, free_thresh)
+        return grid
 
 
 def _guard(name: str, func: Function, origin: Path) -> Function:
