@@ -13,7 +13,10 @@ Prints
    over rounds, printed with every round's ratio and beside the speed-up two
    plain busy loops get at the same moment (how much of the second core is
    free);
-3. ``nbgrader autograde`` of the same submission, one assignment at a time,
+3. the start of one student's sandbox (bwrap, then the fork server inside
+   importing numpy, the stripped labkit, matplotlib and ipywidgets and
+   loading the raycaster's numba cache), paid once per student;
+4. ``nbgrader autograde`` of the same submission, one assignment at a time,
    in a temporary course directory (the repository's ``nbgrader_config.py``,
    as ``tests/test_autograder_nbgrader.py`` runs it).
 
@@ -77,15 +80,15 @@ class Run:
 def _adopt_orphans() -> bool:
     """Make this process the subreaper of its descendants (Linux); False where it cannot.
 
-    Workers and fork-server copies end without their parent waiting for them
-    (a retired worker is not waited for), so their CPU time would be counted
+    Retired workers are not waited for, and a closed sandbox's processes lose
+    their parent (bwrap is killed), so their CPU time would be counted
     nowhere; adopted and reaped here, it is counted in ``RUSAGE_CHILDREN``.
     """
     try:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(36, 1, 0, 0, 0) == 0  # PR_SET_CHILD_SUBREAPER
+        return bool(libc.prctl(36, 1, 0, 0, 0) == 0)  # PR_SET_CHILD_SUBREAPER
     except (OSError, AttributeError):
         return False
 
@@ -119,6 +122,21 @@ def time_grade(subs: Path, out: Path, jobs: int) -> Run:
     units = sum(json.loads(p.read_text(encoding="utf-8"))["seconds"]
                 for p in (out / "results").glob("*/*.json"))
     return Run(seconds, cpu, units, *_points(out / "grades.csv"))
+
+
+def time_sandbox_start(rounds: int = 3) -> list[float]:
+    """Seconds from starting a student's sandbox to its fork server's ``ready`` (``rounds``)."""
+    from autograder.forkserver import close_sandbox, student_sandbox
+    from autograder.sandbox import runtime
+
+    runtime()
+    times = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        student_sandbox(None, preimport=["labkit.plotting", "labkit.widgets", "scipy.special"])
+        times.append(time.perf_counter() - start)
+        close_sandbox()
+    return times
 
 
 def _nbgrader(course: Path, *args: str) -> None:
@@ -245,9 +263,13 @@ def _measure(args: argparse.Namespace) -> bool:
         print(f"machine: {_load()}", flush=True)
         for k in (1, 2):
             one = time_grade(work / "one", work / f"one_out_{k}", jobs=1)
-            print(f"one five-notebook submission, run {k}: {one.text()}; target < 60 s",
+            print(f"one five-notebook submission, run {k}: {one.text()}; target <= 10 s",
                   flush=True)
-            ok &= one.seconds < 60 and one.points == one.max_points
+            ok &= one.seconds <= 10 and one.points == one.max_points
+        starts = time_sandbox_start()
+        print(f"one student's sandbox, started to ready: median "
+              f"{statistics.median(starts):.2f} s ({', '.join(f'{x:.2f}' for x in starts)})",
+              flush=True)
         if not args.no_batch:
             median, full = _batch_rounds(work, args.students, args.rounds)
             ok &= median >= 1.7 and full
