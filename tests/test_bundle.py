@@ -416,16 +416,22 @@ def test_shared_building_blocks_reach_no_graded_function() -> None:
 
 
 # Runs inside the stripped package: every function it defines (numba kernels through their
-# py_func) is called with the arguments of each public case; it prints those that return
-# the case's expected output (unless that output is one of the arguments, returned as is).
+# py_func) is called with the arguments of each case (the public cases, or those of the
+# files named on the command line); it prints those that return the case's expected output
+# (unless that output is one of the arguments, returned as is).
 _PROBE = r'''
-import importlib, inspect, json, pkgutil, signal, warnings
+import importlib, inspect, json, pkgutil, signal, sys, warnings
 import numpy as np
 import labkit
 from labkit.checks import _load
 from labkit.checks.spec import decode, plain_output
 warnings.filterwarnings("ignore")
-cases, arrays = _load()
+if len(sys.argv) > 2:
+    cases = json.loads(open(sys.argv[1]).read())
+    with np.load(sys.argv[2], allow_pickle=False) as npz:
+        arrays = [npz[f"a{i}"] for i in range(len(npz.files))]
+else:
+    cases, arrays = _load()
 skip = ("labkit.plotting", "labkit.widgets", "labkit.cli", "labkit.bundle", "labkit.student")
 funcs = {}
 for info in pkgutil.walk_packages(labkit.__path__, "labkit."):
@@ -469,14 +475,63 @@ print(json.dumps(found))
 '''
 
 
+def _probe(stripped: Path, *files: Path) -> list[str]:
+    paths = [str(stripped), *(p for p in sys.path if p.endswith("site-packages"))]
+    prelude = f"import sys; sys.path[:0] = {paths!r}\n"
+    run = subprocess.run([sys.executable, "-I", "-S", "-c", prelude + _PROBE, *map(str, files)],
+                         capture_output=True, text=True, check=False, cwd=stripped)  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    found: list[str] = json.loads(run.stdout.splitlines()[-1])
+    return found
+
+
 @pytest.mark.slow
 def test_no_function_of_the_stripped_package_answers_a_public_case(stripped: Path) -> None:
     """Called with each public case's arguments, does no function left in the stripped
     package (helpers, kernels' py_func, static methods) return the graded answer? An
-    independent oracle of DUPLICATES: it found the simulator's private compose."""
-    run = _isolated(stripped, _PROBE)
-    assert run.returncode == 0, run.stderr[-3000:]
-    assert json.loads(run.stdout.splitlines()[-1]) == []
+    independent oracle of DUPLICATES: it found the simulator's private compose and the
+    benchmark's naive systematic resampler."""
+    assert _probe(stripped) == []
+
+
+@pytest.mark.slow
+def test_no_function_of_the_stripped_package_answers_a_hidden_case(
+    stripped: Path, tmp_path: Path
+) -> None:
+    """The same with the first call of every hidden check and its known output from the
+    reference, stochastic ones with their seeded generators: does no function left in the
+    stripped package reproduce a graded function, draw for draw?"""
+    from autograder.cases import load_all
+    from autograder.contract import load_contract
+    from autograder.fixtures import reference
+    from labkit.checks.spec import encode, run_call
+
+    contract = load_contract()
+    arrays: list[np.ndarray] = []
+    cases: dict[str, list[dict[str, object]]] = {}
+    for (name, check_id), impl in sorted(load_all().items()):
+        if impl.expect_error is not None or not impl.calls:
+            continue
+        spec, arrays = encode(impl.calls[0].spec(), arrays)
+        try:
+            want = run_call(reference(contract, name), spec, arrays)
+        except Exception:  # a call that is meant to raise
+            continue
+        arrays.append(want)
+        case = {"call": spec, "expected": {"$a": len(arrays) - 1}, "id": check_id,
+                "compare": {"kind": "close"}}  # fmt: skip
+        cases.setdefault(name, []).append(case)
+    (tmp_path / "cases.json").write_text(json.dumps(cases))
+    np.savez(tmp_path / "cases.npz", **{f"a{i}": a for i, a in enumerate(arrays)})
+    assert len(cases) == len(CONTRACT["functions"])
+    files = (tmp_path / "cases.json", tmp_path / "cases.npz")
+    assert _probe(stripped, *files) == []
+    # the oracle has the power to see them: in the full reference it finds the duplicates
+    graded = {f["name"] for f in CONTRACT["functions"]}
+    found = {f.split(" gives ")[0] for f in _probe(REPO, *files)}
+    assert {"labkit.raycast:random_free_poses", "labkit.sim.record:_compose",
+            "labkit.bench:_naive_systematic", "labkit.resampling:_systematic"} <= {
+        f for f in found if f.split(":")[1] not in graded}  # fmt: skip
 
 
 # -- the readers in the student edition -----------------------------------------------------
