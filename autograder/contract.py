@@ -4,7 +4,10 @@
 notebook (assignment id), the labkit module holding its reference, a
 signature line, its points (the sum of its checks' points), the graded
 functions it ``uses`` (a student's version calls the student's own, so the
-feedback can say that a failing one explains its lost points) and its checks;
+feedback can say that a failing one explains its lost points), the
+``intervals`` its texts speak of (the one source of truth for their brackets:
+descriptions, docstrings, docs/design.md and the notebooks must agree) and
+its checks;
 each check has an ``id``, a ``kind`` (exact / edge / invariant /
 statistical), ``points``, an optional ``tolerance`` (``atol``, ``rtol``,
 ``angles``: indices of the last axis compared as wrapped angles, or
@@ -47,6 +50,7 @@ class FunctionSpec:
     points: float
     checks: tuple[CheckSpec, ...]
     uses: tuple[str, ...] = ()
+    intervals: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -96,7 +100,8 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
     for f in raw["functions"]:
         checks = tuple(_check(c, f["name"]) for c in f["checks"])
         spec = FunctionSpec(f["name"], f["notebook"], f["reference"], f["signature"],
-                            float(f["points"]), checks, tuple(str(u) for u in f.get("uses", ())))
+                            float(f["points"]), checks, tuple(str(u) for u in f.get("uses", ())),
+                            tuple(str(i) for i in f.get("intervals", ())))
         if spec.notebook not in notebooks:
             msg = f"{spec.name}: notebook {spec.notebook!r} is not in {notebooks}"
             raise ValueError(msg)

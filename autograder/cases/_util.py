@@ -243,7 +243,7 @@ def gaussian_noise_verdict(dv: FloatArray, cov: FloatArray, alpha: float) -> Ver
 # --------------------------------------------------------------------------- generators
 
 
-def uses_its_rng(ctx: Context) -> Verdict:
+def uses_its_rng(ctx: Context, what: str = "outputs") -> Verdict:
     """Outputs of the four calls of :func:`rng_calls`: the generator, and nothing else, decides.
 
     Calls 1 and 2 get generators of the same seed (numpy's global state
@@ -252,12 +252,12 @@ def uses_its_rng(ctx: Context) -> Verdict:
     """
     a, b, c, d = ctx.outputs
     if not (a.shape == b.shape and np.array_equal(a, b)):
-        return Verdict(False, "two calls with generators of the same seed gave different outputs "
+        return Verdict(False, f"two calls with generators of the same seed gave different {what} "
                               "(draw every random number from the rng argument, nothing from "
                               "np.random or a generator of your own)")
     if (c.shape == a.shape and np.array_equal(a, c)) or (d.shape == a.shape
                                                          and np.array_equal(a, d)):
-        return Verdict(False, "generators with different seeds gave the same output (is the rng "
+        return Verdict(False, f"generators with different seeds gave the same {what} (is the rng "
                               "argument ignored, or a fixed seed used?)")
     return Verdict(True)
 

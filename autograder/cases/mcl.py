@@ -145,7 +145,7 @@ def _init_single() -> list[Call]:
 
 
 def _init_uses_rng(ctx: Context) -> Verdict:
-    return uses_its_rng(ctx)
+    return uses_its_rng(ctx, "particles")
 
 
 @case("initialize_particles_uniform", "seeded", store=False, score=_init_uses_rng)
@@ -394,7 +394,7 @@ def _mcl_clusters() -> list[Call]:
 
 
 def _mcl_uses_rng(ctx: Context) -> Verdict:
-    return uses_its_rng(ctx)
+    return uses_its_rng(ctx, "particles")
 
 
 @case("mcl_step", "seeded", store=False, score=_mcl_uses_rng)

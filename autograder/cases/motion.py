@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
@@ -241,7 +243,8 @@ def _smmv_moments() -> list[Call]:
     return [Call((_poses(401, _N_STAT), _TWIST, _DT, _COV, rng(4242)))]
 
 
-@case("sample_motion_model_velocity", "seeded", store=False, score=uses_its_rng)
+@case("sample_motion_model_velocity", "seeded", store=False,
+      score=functools.partial(uses_its_rng, what="samples"))
 def _smmv_seeded() -> list[Call]:
     return rng_calls((_poses(402, 50), _TWIST, _DT, _COV), seed=7)
 

@@ -288,7 +288,8 @@ def _res_spread() -> list[Call]:
 def _uses_rng_both(ctx: Context) -> Verdict:
     """:func:`uses_its_rng` for the default method (calls 1-4) and multinomial (5-8)."""
     for k, what in ((0, "the default method"), (4, "method='multinomial'")):
-        v = uses_its_rng(Context(ctx.outputs[k:k + 4], [], ctx.calls[k:k + 4], ctx.tolerance))
+        v = uses_its_rng(Context(ctx.outputs[k:k + 4], [], ctx.calls[k:k + 4], ctx.tolerance),
+                         "indices")
         if not v.ok:
             return Verdict(False, f"{what}: {v.detail}")
     return Verdict(True)

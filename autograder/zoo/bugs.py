@@ -341,7 +341,7 @@ def p_hit(z, z_star, sigma_hit, z_max):
 
         def p_rand(z, z_max):
             return np.full(np.shape(z), 1.0 / z_max)  # also beyond z_max and below 0
-        ''', "[values] 1/z_max inside [0, z_max), zero outside"),
+        ''', "[values] 1/z_max on [0, z_max], z = 0 and z = z_max included, zero outside"),
     bug("mixture_without_p_max", "beam_mixture", '''
         from labkit.sensor import BeamModelParams
         import numpy as np
@@ -564,7 +564,7 @@ MAPPING = [
             else:
                 out[r <= z_max] = lg(params.p_free)
             return out
-        ''', "[thickness] cells just inside and just outside alpha/2 of the hit"),
+        ''', "[thickness] cells just inside, just outside and exactly at z - alpha/2"),
     bug("update_without_l0", "update_log_odds", '''
         import numpy as np
 
