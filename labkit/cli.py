@@ -39,14 +39,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _source(args: argparse.Namespace) -> FunctionSource:
+    """Where the demo's graded functions come from; each is listed as it is first taken."""
     from labkit.demos import function_source
 
-    return function_source(args.student)
-
-
-def _print_sources(source: FunctionSource) -> None:
-    whose = "the student's" if source.is_student else "labkit's reference"
-    print(f"graded functions used ({whose}):\n{source.table()}", flush=True)
+    return function_source(args.student, report=lambda line: print(line, flush=True))
 
 
 def _cmd_demo_localize(args: argparse.Namespace) -> int:
@@ -67,7 +63,6 @@ def _cmd_demo_localize(args: argparse.Namespace) -> int:
         source=source,
         max_scans=args.max_scans,
     )
-    _print_sources(source)
     print(json.dumps(metrics, indent=2, sort_keys=True))
     return 0
 
@@ -91,7 +86,6 @@ def _cmd_demo_map(args: argparse.Namespace) -> int:
         se2_compose=compose,
     )
     metrics["functions"] = dict(source.origins)
-    _print_sources(source)
     print(json.dumps(metrics, indent=2, sort_keys=True))
     return 0
 
@@ -108,7 +102,6 @@ def _cmd_demo_trials(args: argparse.Namespace) -> int:
         source=source,
         max_scans=args.max_scans,
     )
-    _print_sources(source)
     print(json.dumps(summary, indent=2, sort_keys=True))
     return 0
 

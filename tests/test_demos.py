@@ -200,3 +200,51 @@ def test_function_mapper_on_the_reference_agrees_with_the_compiled_mapper():
     a, b = seam.trinary_grid().data, compiled.to_grid().data
     assert (a != b).mean() < 0.01
     assert (b == 100).sum() > 200
+
+
+# -- the student's functions through the seam ---------------------------------------------------
+def _student_folder(tmp_path: Path, replace: dict[str, str] | None = None) -> Path:
+    """The solutions in the bundle's layout, with some solution cells replaced."""
+    repo = Path(__file__).resolve().parents[1]
+    for name in ("01_motion", "02_beam_model", "04_resampling", "05_mcl"):
+        nb = json.loads((repo / "solutions" / name / f"{name}.ipynb").read_text())
+        for cell in nb["cells"]:
+            gid = (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id")
+            if replace and gid in replace:
+                cell["source"] = replace[gid]
+        (tmp_path / name).mkdir(parents=True, exist_ok=True)
+        (tmp_path / name / f"{name}.ipynb").write_text(json.dumps(nb))
+    return tmp_path
+
+
+def test_a_students_stub_stops_the_demo_before_it_runs(tmp_path):
+    """Is a needed function still at its stub refused with one line, before anything runs?"""
+    from labkit.demos import FunctionSource
+    from labkit.errors import StubFunctionError
+
+    folder = _student_folder(tmp_path, {"resample": "def resample(w, rng, method='systematic'):\n"
+                                                    "    raise NotImplementedError(todo())\n"})
+    lines: list[str] = []
+    with pytest.raises(StubFunctionError, match=r"^resample is not written yet: finish it in "
+                       r"notebook 04_resampling \("):  # fmt: skip
+        run_localize_demo(out_dir=tmp_path / "out", source=FunctionSource(folder,
+                          report=lines.append), progress=False)  # fmt: skip
+    assert lines == []
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_error_in_the_students_code_names_the_function(tmp_path):
+    """Does an exception raised inside a student's function come out as one line naming it?"""
+    from labkit.demos import FunctionSource
+    from labkit.errors import StudentCodeError
+
+    folder = _student_folder(tmp_path, {"effective_sample_size": "def effective_sample_size(w):\n"
+                                        "    return w.bad_attribute\n"})  # fmt: skip
+    lines: list[str] = []
+    source = FunctionSource(folder, report=lines.append)
+    with pytest.raises(StudentCodeError, match=r"^your effective_sample_size \(notebook "
+                       r"04_resampling, .*\) raised AttributeError: .*bad_attribute"):  # fmt: skip
+        run_localize_demo(out_dir=tmp_path / "out", source=source, progress=False, max_scans=5)
+    assert lines[0] == "graded functions used (the student's):"
+    assert any("effective_sample_size" in line and "04_resampling.ipynb" in line for line in lines)
+    assert source.origins["likelihood_field_log_likelihood"].endswith("02_beam_model.ipynb")

@@ -146,6 +146,10 @@ class FunctionSource:
     ----------
     student_dir : path, optional
         Folder of the student's notebooks; None for labkit's reference.
+    report : callable, optional
+        Called with one line per function as it is first taken (its name
+        and where it came from), after a heading line; the command line
+        prints them, so the list shows before a long run starts.
 
     Notes
     -----
@@ -153,9 +157,21 @@ class FunctionSource:
     taken (:meth:`take`), so a demo loads only the notebooks it needs.
     """
 
-    def __init__(self, student_dir: Path | str | None = None) -> None:
+    def __init__(self, student_dir: Path | str | None = None, *,
+                 report: Callable[[str], object] | None = None) -> None:  # fmt: skip
         self.student_dir = None if student_dir is None else Path(student_dir)
         self.origins: dict[str, str] = {}
+        self._report = report
+
+    def _record(self, name: str, origin: str) -> None:
+        if name in self.origins:
+            return
+        if self._report is not None and not self.origins:
+            whose = "the student's" if self.is_student else "labkit's reference"
+            self._report(f"graded functions used ({whose}):")
+        self.origins[name] = origin
+        if self._report is not None:
+            self._report(f"  {name:<32} {origin}")
 
     @property
     def is_student(self) -> bool:
@@ -175,14 +191,14 @@ class FunctionSource:
         wanted = list(dict.fromkeys(names))
         if self.student_dir is None:
             for n in wanted:
-                self.origins.setdefault(n, f"reference ({REFERENCE_MODULES.get(n, 'labkit')})")
+                self._record(n, f"reference ({REFERENCE_MODULES.get(n, 'labkit')})")
             return {}
         home = graded_notebooks()
         notebooks = sorted({home[n] for n in wanted if n in home})
         student = load_functions(*notebooks, near=self.student_dir)
         student.require(*wanted)
         for n in wanted:
-            self.origins.setdefault(n, str(student.origin(n)))
+            self._record(n, str(student.origin(n)))
         return {n: _guard(n, student[n], student.origin(n)) for n in wanted}
 
     def get(self, name: str) -> Function:
@@ -196,13 +212,16 @@ class FunctionSource:
         return "\n".join(f"  {n:<{width}}  {o}" for n, o in self.origins.items())
 
 
-def function_source(student_dir: str | Path | None) -> FunctionSource:
+def function_source(student_dir: str | Path | None, *,
+                    report: Callable[[str], object] | None = None) -> FunctionSource:  # fmt: skip
     """Where a demo takes its functions from, by the policy of the module docstring.
 
     Parameters
     ----------
     student_dir : path or None
         ``--student DIR``.
+    report : callable, optional
+        See :class:`FunctionSource`.
 
     Raises
     ------
@@ -217,9 +236,9 @@ def function_source(student_dir: str | Path | None) -> FunctionSource:
                 f"{student_dir} --out grades/`"
             )
             raise StudentCodeError(msg)
-        return FunctionSource()
+        return FunctionSource(report=report)
     folder = Path(student_dir) if student_dir is not None else default_student_dir()
     if not folder.is_dir():
         msg = f"--student {folder}: no such folder"
         raise StudentCodeError(msg)
-    return FunctionSource(folder)
+    return FunctionSource(folder, report=report)
