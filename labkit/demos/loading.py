@@ -102,19 +102,13 @@ def load_recording(bag: str | Path, topics: Mapping[str, str | None] | None = No
         ``InputError`` with the file named.
     """
     path = resolve_input(bag)
-    name = path.name.lower()
-    if name.endswith((".log", ".log.gz", ".txt", ".txt.gz")) or (
-        name.endswith(".gz") and not name.endswith(".bag.gz")
-    ):
-        from labkit.io import logs
-
-        if _log_kind(path) == "wean":
-            return _with_compose(logs.read_wean_log, se2_compose)(path)
-        return _with_compose(logs.read_carmen_log, se2_compose)(path)
+    reader = _reader(path)
     from labkit.io.bags import read_bag
 
-    kwargs: dict[str, Any] = {k: v for k, v in (topics or {}).items() if v is not None}
-    return _with_compose(functools.partial(read_bag, **kwargs), se2_compose)(path)
+    if reader is read_bag:
+        kwargs: dict[str, Any] = {k: v for k, v in (topics or {}).items() if v is not None}
+        reader = functools.partial(read_bag, **kwargs)
+    return _with_compose(reader, se2_compose)(path)
 
 
 def load_grid(map_path: str | Path) -> OccupancyGrid:
@@ -129,10 +123,21 @@ def load_grid(map_path: str | Path) -> OccupancyGrid:
     return load_map(path)
 
 
-def reader_needs_compose(bag: str | Path) -> bool:
-    """Whether reading ``bag`` calls the graded ``se2_compose`` (a CARMEN log's reader does)."""
-    path = resolve_input(bag)
+def _reader(path: Path) -> Callable[..., Recording]:
+    """The reader of a recording file (a log reader or the bag reader)."""
     name = path.name.lower()
-    is_log = name.endswith((".log", ".log.gz", ".txt", ".txt.gz")) or (
-        name.endswith(".gz") and not name.endswith(".bag.gz"))  # fmt: skip
-    return is_log and _log_kind(path) == "carmen"
+    if name.endswith((".log", ".log.gz", ".txt", ".txt.gz")) or (
+        name.endswith(".gz") and not name.endswith(".bag.gz")
+    ):
+        from labkit.io import logs
+
+        return logs.read_wean_log if _log_kind(path) == "wean" else logs.read_carmen_log
+    from labkit.io.bags import read_bag
+
+    return read_bag
+
+
+def reader_needs_compose(bag: str | Path) -> bool:
+    """Whether the reader of ``bag`` takes the graded ``se2_compose`` (or ``compose``) argument."""
+    params = inspect.signature(_reader(resolve_input(bag))).parameters
+    return "se2_compose" in params or "compose" in params
