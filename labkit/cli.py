@@ -1,9 +1,17 @@
-"""The ``labkit`` command: demos, benchmarks, datasets and the student bundle.
+"""The ``labkit`` command: demos, checks, benchmarks, datasets and the student bundle.
 
 Every sub-command is a small function taking the parsed arguments and
 returning an exit status. Any :class:`labkit.errors.LabkitError` (and an
 unreadable path) becomes one line on stderr and exit status 2, never a
-traceback.
+traceback; so does a stub of the student edition reached some other way.
+
+The demos run on labkit's reference in the instructor's checkout and on the
+student's own functions in the student edition (``--student DIR``, default
+the bundle's ``notebooks/``; see :mod:`labkit.demos.sources`), listing which
+functions they use and where each came from. ``labkit check`` runs the
+visible checks of the student's notebooks (:mod:`labkit.checking`);
+``labkit jupyter-setup`` configures the student's JupyterLab
+(:mod:`labkit.bundle_files`).
 """
 
 from __future__ import annotations
