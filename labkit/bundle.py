@@ -41,6 +41,7 @@ from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from labkit.bundle_files import write_student_files
+from labkit.callgraph import CallGraph, build_call_graph
 from labkit.errors import BundleError, InputError, LabkitError
 from labkit.stripping import (
     is_stub,
@@ -244,13 +245,14 @@ def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
     if pkg.exists():
         shutil.rmtree(pkg)
     _copy_tree(src / "labkit", pkg)
-    plan = plan_stripping(src, graded)
+    graph = build_call_graph(src)
+    plan = plan_stripping(src, graded, graph)
     strip_package(pkg, plan)
     flat = {name: nb for funcs in graded.values() for name, nb in sorted(funcs.items())}
     helpers = {node: graded_name for node, (graded_name, _) in sorted(plan.items())}
     manifest = {"functions": flat, "stubbed": helpers}
     (pkg / STRIPPED_MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-    problems = verify_bundle(target, graded, reference=src)
+    problems = verify_bundle(target, graded, reference=src, reference_graph=graph)
     if problems:
         msg = "the stripped labkit failed its checks:\n  " + "\n  ".join(problems)
         raise BundleError(msg)
@@ -328,6 +330,7 @@ def verify_bundle(
     graded: Mapping[str, Mapping[str, str]] | None = None,
     *,
     reference: Path | str | None = REPO,
+    reference_graph: CallGraph | None = None,
 ) -> list[str]:
     """List what is wrong with a bundle folder (empty when it is fit to hand out).
 
@@ -341,6 +344,8 @@ def verify_bundle(
         Folder of the full reference labkit to prove the stripping against
         with :func:`labkit.stripping.verify_stripped` (call graph: cores and
         callers of graded functions stubbed, no copies); None skips that proof.
+    reference_graph : CallGraph, optional
+        The reference's call graph, when already built.
 
     Returns
     -------
@@ -361,7 +366,7 @@ def verify_bundle(
         defined = _top_level_functions(_module_file(base, module))
         problems += [f"{module}.{n} is missing" for n in funcs if n not in defined]
     if reference is not None:
-        problems += verify_stripped(reference, base, graded)
+        problems += verify_stripped(reference, base, graded, reference_graph=reference_graph)
     for nb in sorted((base / "notebooks").rglob("*.ipynb")):
         text = nb.read_text(encoding="utf-8")
         problems += [f"{nb.name} contains {m!r}" for m in _MARKERS if m in text]

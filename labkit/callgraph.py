@@ -31,7 +31,6 @@ computed name, ``importlib``), which labkit's numerical modules do not use.
 from __future__ import annotations
 
 import ast
-import copy
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,10 +167,13 @@ class _Module:
     #: local name -> module it stands for
     modules: dict[str, str] = field(default_factory=dict)
 
-    def imported(self) -> set[str]:
-        """Return the module itself and the package's modules it imports (or imports from)."""
+    #: this module and the package's modules it imports (or imports from), once scanned
+    imported: set[str] = field(default_factory=set)
+
+    def scanned(self) -> None:
+        """Fill :attr:`imported` from the names and modules found."""
         from_names = (n.split(":")[0] for n in self.names.values())
-        return {self.name, *self.modules.values(), *from_names}
+        self.imported = {self.name, *self.modules.values(), *from_names}
 
 
 def _scan_imports(mod: _Module, package: str, known_modules: set[str]) -> None:
@@ -196,15 +198,19 @@ def _scan_imports(mod: _Module, package: str, known_modules: set[str]) -> None:
                     mod.names[local] = f"{stmt.module}:{alias.name}"
 
 
-def _strip_annotations(node: ast.AST) -> None:
-    """Blank the annotations under ``node`` (a type named in a hint is not a use)."""
-    for sub in ast.walk(node):
-        if isinstance(sub, ast.arg):
-            sub.annotation = None
-        elif isinstance(sub, ast.FunctionDef | ast.AsyncFunctionDef):
-            sub.returns = None
-        elif isinstance(sub, ast.AnnAssign):
-            sub.annotation = ast.Constant(value=None)
+def _walk_uses(node: ast.AST) -> Iterator[ast.AST]:
+    """``ast.walk`` without the annotations (a type named in a hint is not a use)."""
+    todo = [node]
+    while todo:
+        sub = todo.pop()
+        yield sub
+        for name, value in ast.iter_fields(sub):
+            if name in ("annotation", "returns"):
+                continue
+            if isinstance(value, ast.AST):
+                todo.append(value)
+            elif isinstance(value, list):
+                todo.extend(v for v in value if isinstance(v, ast.AST))
 
 
 def build_call_graph(root: Path | str, package: str = "labkit") -> CallGraph:
@@ -260,6 +266,8 @@ def build_call_graph(root: Path | str, package: str = "labkit") -> CallGraph:
                             properties.add(name)
                         if not (sub.name.startswith("__") and sub.name.endswith("__")):
                             methods_by_name.setdefault(sub.name, set()).add(name)
+    for mod in modules:
+        mod.scanned()
     edges: dict[str, set[str]] = {}
     calls: dict[str, set[str]] = {}
     likely_calls: dict[str, set[str]] = {}
@@ -318,16 +326,16 @@ def _references(
     ``unlikely`` gets the candidate methods of ``obj.name`` from modules that
     ``mod`` does not import.
     """
-    tree = copy.deepcopy(node)
-    _strip_annotations(tree)
-    local = _local_names(tree)
+    nodes = list(_walk_uses(node))
+    local = _local_names(node, nodes)
     callees: set[int] = set()
-    for sub in ast.walk(tree):
+    for sub in nodes:
         if isinstance(sub, ast.Call):
             callees.add(id(sub.func))
         elif isinstance(sub, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
             callees.update(id(d.func if isinstance(d, ast.Call) else d) for d in sub.decorator_list)
-    for sub in ast.walk(tree):
+    known = mod.imported
+    for sub in nodes:
         hits: set[str] = set()
         if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load):
             if sub.id in mod.names and sub.id not in local:
@@ -335,7 +343,6 @@ def _references(
         elif isinstance(sub, ast.Attribute):
             hits = _attribute(sub, mod, owner, class_methods, methods_by_name, local)
             if hits and hits <= methods_by_name.get(sub.attr, set()):
-                known = mod.imported()
                 unlikely |= {h for h in hits if h.split(":")[0] not in known}
         found |= hits
         if id(sub) in callees:
@@ -370,7 +377,7 @@ def _attribute(
     return set(methods_by_name.get(attr, ()))
 
 
-def _local_names(node: ast.AST) -> set[str]:
+def _local_names(node: ast.AST, nodes: list[ast.AST]) -> set[str]:
     """Return the names a function binds itself (parameters, assignments, loop targets).
 
     They shadow the module's. Empty for anything but a function or lambda; names
@@ -382,7 +389,7 @@ def _local_names(node: ast.AST) -> set[str]:
     bound: set[str] = set()
     imported: set[str] = set()
     declared: set[str] = set()
-    for sub in ast.walk(node):
+    for sub in nodes:
         if isinstance(sub, ast.arg):
             bound.add(sub.arg)
         elif isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Store | ast.Del):

@@ -442,6 +442,7 @@ def verify_stripped(
     graded: Mapping[str, Mapping[str, str]],
     *,
     shared: Iterable[str] | None = None,
+    reference_graph: CallGraph | None = None,
 ) -> list[str]:
     """List every way the stripped package still holds a graded function's answer.
 
@@ -455,6 +456,8 @@ def verify_stripped(
         ``{module: {graded name: notebook}}``.
     shared : iterable of str, optional
         Patterns of shared building blocks (default :data:`SHARED`).
+    reference_graph : CallGraph, optional
+        The reference's call graph, when already built.
 
     Returns
     -------
@@ -471,7 +474,7 @@ def verify_stripped(
     def is_shared(name: str) -> bool:
         return any(fnmatch.fnmatchcase(name, p) for p in patterns)
 
-    ref = build_call_graph(Path(reference_root))
+    ref = reference_graph or build_call_graph(Path(reference_root))
     out = build_call_graph(Path(stripped_root))
     nodes = _graded_nodes(graded)
     problems: list[str] = []
