@@ -45,6 +45,7 @@ import json
 import re
 import shutil
 import tempfile
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -166,26 +167,34 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
             reason = " ".join(str(err).split())  # one line
             msg = f"nbgrader autograde refuses to run student code: {reason}"
             raise SystemExit(msg) from err
-        graded = {hook_function(c) for c in nb.cells} - {None}
         contract = load_contract()
+        known = {f.name for f in contract.functions}
+        graded = sorted({str(hook_function(c)) for c in nb.cells} & known)
         seconds = float(contract.limits.get("call_seconds", 10.0))
+        clock = [time.monotonic()]
         run = Path(tempfile.mkdtemp(prefix="labkit-nbgrader-"))
         try:
-            for name in sorted(n for n in graded if n is not None):
+            for name in graded:
                 write_inputs(run / "inputs", name, hidden_inputs(name), seconds)
             (run / "inputs").mkdir(exist_ok=True)
             (run / "sockets").mkdir()
             _copy_hook(run / "hook")
             write_kernelspec(run, self._student_folder(resources), rt)
             self._run = run
+            clock.append(time.monotonic())
             nb, resources = super().preprocess(nb, resources)
+            clock.append(time.monotonic())
         finally:
             self._run = None
             shutil.rmtree(run, ignore_errors=True)
         for cell in nb.cells:
             function = hook_function(cell)
             if function is not None:
-                cell.outputs = _judged_outputs(cell, function)
+                cell.outputs = _judged_outputs(cell, function, function in known)
+        clock.append(time.monotonic())
+        inputs, executed, judged = (b - a for a, b in zip(clock, clock[1:], strict=False))
+        self.log.info("sandboxed run: inputs of %d functions %.1f s, kernel and cells %.1f s, "
+                      "judging %.1f s", len(graded), inputs, executed, judged)
         return nb, resources
 
     def create_kernel_manager(self) -> KernelManager:
@@ -213,11 +222,14 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
         return Path(path).resolve().parent
 
 
-def _judged_outputs(cell: NotebookNode, name: str) -> list[NotebookNode]:
+def _judged_outputs(cell: NotebookNode, name: str, graded: bool) -> list[NotebookNode]:
     """The verdicts and the points that replace an autograded cell's outputs."""
     outputs: Sequence[Mapping[str, Any]] = cell.get("outputs", [])
     points = float(cell["metadata"]["nbgrader"].get("points", 0.0))
-    text, score = judge_cell(name, list(outputs), points)
+    if graded:
+        text, score = judge_cell(name, list(outputs), points)
+    else:
+        text, score = f"{name} is not a graded function of this course: 0 points", 0.0
     errors = [o for o in outputs if o.get("output_type") == "error"]
     if errors:
         text += f"\n  (the cell stopped: {str(errors[-1].get('ename', ''))[:100]})"

@@ -150,3 +150,21 @@ def test_nbgrader_reads_the_sandboxed_score_as_partial_credit(tmp_path: Path):
     text = "".join(o.get("text", "") for c in nb.cells for o in c.outputs)
     assert re.search(r"se2_exp: [0-9.]+ / 6 points", text)
     assert "se2_compose is not implemented yet" in text
+
+
+def test_sandboxed_kernel_is_interrupted_at_the_cell_timeout(tmp_path: Path):
+    """Does a cell spinning at top level time out (interrupted by message), the rest still run?"""
+    from autograder.kernel import SandboxedExecute
+
+    nb = _with_hidden_cells({"wheel_speeds_to_twist": CORRECT_01["wheel_speeds_to_twist"]})
+    spin = copy.deepcopy(nb.cells[0])
+    spin.source, spin.id, spin.metadata = "while True:\n    pass\n", "spin", {}
+    nb.cells.insert(1, spin)
+    folder = tmp_path / "alice" / "01_motion"
+    folder.mkdir(parents=True)
+    nb, _ = SandboxedExecute(timeout=3).preprocess(nb, {"metadata": {"path": str(folder)}})
+    assert "CellTimeoutError" in [o.get("ename") for o in nb.cells[1].outputs]
+    grades = {c.metadata["nbgrader"]["grade_id"]: determine_grade(c) for c in nb.cells
+              if c.metadata.get("nbgrader", {}).get("grade")}
+    assert grades["test_wheel_speeds_to_twist"] == (5.0, 5.0)
+    assert grades["test_se2_exp"] == (0.0, 6.0)  # not defined: nothing, not nbgrader's full marks

@@ -194,3 +194,19 @@ def test_feedback_reveals_no_known_outputs(course):
     assert "not implemented yet" in feedback
     assert "fixtures" not in feedback
     assert "nbgrader_hook" not in feedback  # hidden regions are cleared in feedback too
+
+
+def test_autograde_refuses_without_bubblewrap(course, tmp_path):
+    """Without a working bwrap, does autograde refuse in one line saying why and what to do?"""
+    copy = tmp_path / "course"
+    shutil.copytree(course["course"], copy)
+    env = {**os.environ, "LABKIT_NBGRADER_DB": f"sqlite:///{copy / 'gradebook.db'}",
+           "LABKIT_BWRAP": ""}
+    run = subprocess.run([sys.executable, "-m", "nbgrader", "autograde", NB, "--force",
+                          "--student", "alice"], cwd=copy, env=env, capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert run.returncode != 0
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("nbgrader autograde refuses to run student code: "), run.stderr
+    assert "apt-get install bubblewrap" in last
+    assert "Traceback" not in run.stderr
