@@ -443,6 +443,7 @@ def verify_stripped(
     *,
     shared: Iterable[str] | None = None,
     reference_graph: CallGraph | None = None,
+    package: str = "labkit",
 ) -> list[str]:
     """List every way the stripped package still holds a graded function's answer.
 
@@ -458,6 +459,8 @@ def verify_stripped(
         Patterns of shared building blocks (default :data:`SHARED`).
     reference_graph : CallGraph, optional
         The reference's call graph, when already built.
+    package : str
+        The package's name (its folder in both roots).
 
     Returns
     -------
@@ -474,8 +477,8 @@ def verify_stripped(
     def is_shared(name: str) -> bool:
         return any(fnmatch.fnmatchcase(name, p) for p in patterns)
 
-    ref = reference_graph or build_call_graph(Path(reference_root))
-    out = build_call_graph(Path(stripped_root))
+    ref = reference_graph or build_call_graph(Path(reference_root), package)
+    out = build_call_graph(Path(stripped_root), package)
     nodes = _graded_nodes(graded)
     problems: list[str] = []
     shared_nodes = {n for n in ref.defs if is_shared(n)}
