@@ -14,6 +14,8 @@ io          map_server maps, ROS bags, CMU / CARMEN text logs
 sim         a TurtleBot3 Burger simulator that records bags
 plotting    figures (the only module importing matplotlib)
 demos, cli  the ``labkit`` command
+bundle      the student bundle; stripping and callgraph: what its labkit leaves out
+            (graded functions, their cores, their callers) and the proof of it
 """
 
 from pathlib import Path
