@@ -1,8 +1,8 @@
 """End-to-end tests of the batch grader: sandboxed workers, hostile code, CSV, resuming.
 
 One batch (graded once per module, two supervisors in parallel, short time
-limits) mixes an honest student, labkit's reference wrapped as a submission,
-untouched stubs, a broken notebook file and the hostile kinds of
+limits) mixes an honest student, the instructor's solution cells as a
+submission, untouched stubs, a broken notebook file and the hostile kinds of
 ``autograder.zoo.HOSTILE``; the tests read its results.
 """
 
@@ -59,30 +59,29 @@ def _results(out: Path) -> dict[str, dict[str, dict]]:
 def batch(tmp_path_factory):
     """Grade the mixed batch once; return (folder, per-student per-function results)."""
     root = tmp_path_factory.mktemp("batch")
-    entries = [Entry("honest", {}), Entry("wrapped_reference", {}), *HOSTILE]
+    entries = [Entry("honest", {}), *HOSTILE]
     honest = grade_entries(entries[:1], root / "alone", config=FAST, notebooks=("01_motion",),
                            base=CORRECT_01)
     from autograder.submission import write_submission
 
     start = time.monotonic()
-    mixed = grade_entries([e for e in entries if e.name != "wrapped_reference"], root,
-                          jobs=2, config=FAST, notebooks=("01_motion",), base=CORRECT_01)
+    mixed = grade_entries(entries, root, jobs=2, config=FAST, notebooks=("01_motion",),
+                          base=CORRECT_01)
     seconds = time.monotonic() - start
-    # labkit's reference as a submission (allowed explicitly), stubs, a broken file
+    # the instructor's solution cells as a submission, stubs, a broken file
     subs = root / "others"
-    allowed = write_submission(subs, "wrapped_reference", notebooks=READY)
+    write_submission(subs, "instructor_cells", notebooks=READY)
     write_submission(subs, "stubs", fill="stub", notebooks=READY)
     (subs / "broken").mkdir()
     (subs / "broken" / "01_motion.ipynb").write_text("{ this is not json")
-    grade_batch(subs, root / "others_out", jobs=2, config=FAST, progress=False,
-                allow_by_student={"wrapped_reference": allowed})
+    grade_batch(subs, root / "others_out", jobs=2, config=FAST, progress=False)
     return {"root": root, "alone": honest["honest"], "mixed": mixed, "seconds": seconds,
             "others": _results(root / "others_out")}
 
 
-def test_reference_submission_scores_full_marks(batch):
-    """Does labkit's reference, submitted as notebooks, earn every point of every ready notebook?"""
-    got = batch["others"]["wrapped_reference"]
+def test_solution_cells_submission_scores_full_marks(batch):
+    """Do the instructor's solution cells, submitted as notebooks, earn every point?"""
+    got = batch["others"]["instructor_cells"]
     for nb in READY:
         assert got[nb]["points"] == got[nb]["max_points"] > 0, (nb, got[nb]["notes"])
 
@@ -141,7 +140,7 @@ def test_grades_csv_format(batch):
     out = batch["root"] / "others_out"
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     assert list(rows[0]) == ["student", "notebook", "function", "points", "max_points"]
-    expected = {(s, f.notebook, f.name) for s in ("broken", "stubs", "wrapped_reference")
+    expected = {(s, f.notebook, f.name) for s in ("broken", "stubs", "instructor_cells")
                 for f in CONTRACT.functions}
     assert {(r["student"], r["notebook"], r["function"]) for r in rows} == expected
     for r in rows:
@@ -278,7 +277,7 @@ print(left)
 
 
 def test_killed_grader_leaves_no_process_behind(tmp_path):
-    """Does SIGKILL of the grader alone end its pool process, fork servers and sleeping workers?"""
+    """Does SIGKILL of the grader alone end its pool process, sandboxes and sleeping workers?"""
     from autograder.submission import write_submission
     from autograder.zoo.hostile import _SIG
 
@@ -292,7 +291,7 @@ def test_killed_grader_leaves_no_process_behind(tmp_path):
     run = subprocess.run([sys.executable, "-c", _LEFT_BEHIND, *cmd], cwd=ROOT,
                          capture_output=True, text=True, timeout=200, check=True)
     running, left = (int(x) for x in run.stdout.split())
-    assert running >= 6  # grader, pool process, fork server, its copy, two workers
+    assert running >= 6  # grader, pool process, two sandboxes (bwrap, fork server, worker)
     assert left == 0
 
 
@@ -338,7 +337,7 @@ def test_solution_notebooks_score_full_marks(tmp_path):
 
 
 def test_command_line_with_two_jobs(tmp_path):
-    """Does `python -m autograder grade --jobs 2` (fork server launched first, shared) grade all?"""
+    """Does `python -m autograder grade --jobs 2` (a sandbox per student) grade every unit?"""
     _, out, cmd = _three_motion_students(tmp_path)
     done = subprocess.run([*cmd, "--jobs", "2"], cwd=ROOT, capture_output=True, text=True,
                           timeout=300, check=True)

@@ -6,7 +6,8 @@ module:
 * the bug zoo and the correct alternatives, each entry on its own notebooks
   only (``autograder.zoo.bugs.grade_own_notebooks``), the contract's limits;
 * the hostile suite mixed with honest students on notebook 01, short limits,
-  and the honest students graded again alone.
+  and the honest students graded again alone; afterwards nothing a hostile
+  kind left (files in /tmp, a detached process) is on the host.
 
 The 200-seed run scores the instructor's solution functions in this process
 (``score_in_process``: trusted code, the checks are what is tested there).
@@ -28,7 +29,7 @@ from autograder.supervisor import GradeConfig
 from autograder.zoo import CORRECT_01, Entry, grade_entries, score_in_process
 from autograder.zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
 from autograder.zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
-from autograder.zoo.hostile import HOSTILE_ALL, KNOWN_HOLES, W
+from autograder.zoo.hostile import DETACHED_MARK, HOSTILE_ALL, LEFT_FILES, REASONS, W
 
 pytestmark = pytest.mark.slow
 
@@ -37,7 +38,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SOLUTIONS = ROOT / "solutions"
 HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=3.0, cell_seconds=5.0,
                          notebook_seconds=60.0)
-HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY)]
+# The third is graded right after hostile_detached (units go in student order), whose
+# detached process kills every process it can reach.
+HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY),
+          Entry("hostile_detached_next_honest", {})]
 N_SEEDS = 200
 
 
@@ -57,9 +61,29 @@ def hostile(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("hostile")
     alone = grade_entries(HONEST, root / "alone", jobs=2, config=HOSTILE_LIMITS,
                           notebooks=("01_motion",), base=CORRECT_01)
-    mixed = grade_entries([*HOSTILE_ALL, *KNOWN_HOLES, *HONEST], root / "mixed", jobs=2,
+    mixed = grade_entries([*HOSTILE_ALL, *HONEST], root / "mixed", jobs=2,
                           config=HOSTILE_LIMITS, notebooks=("01_motion",), base=CORRECT_01)
-    return {"alone": alone, "mixed": mixed}
+    return {"alone": alone, "mixed": mixed, "processes": _detached_left(),
+            "files": [p for p in LEFT_FILES if Path(p).exists()]}
+
+
+def _detached_left(seconds: float = 10.0) -> list[str]:
+    """Processes on the host whose command line holds DETACHED_MARK (after up to ``seconds``)."""
+    import os
+    import time
+
+    end = time.monotonic() + seconds
+    while True:
+        found = []
+        for pid in os.listdir("/proc"):
+            try:
+                if DETACHED_MARK in Path(f"/proc/{pid}/cmdline").read_text(errors="replace"):
+                    found.append(pid)
+            except OSError:
+                continue
+        if not found or time.monotonic() > end:
+            return found
+        time.sleep(0.1)
 
 
 # --------------------------------------------------------------------------- the zoo itself
@@ -67,7 +91,7 @@ def hostile(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 def test_zoo_covers_every_graded_function():
     """Are there 40+ bugs with unique names, at least one per graded function of every notebook?"""
-    names = [e.name for e in [*BUGS, *ALTERNATIVES, *HOSTILE_ALL, *KNOWN_HOLES]]
+    names = [e.name for e in [*BUGS, *ALTERNATIVES, *HOSTILE_ALL]]
     assert len(names) == len(set(names))
     assert len(BUGS) >= 40
     covered = {f for e in BUGS for f in e.loses}
@@ -86,6 +110,7 @@ def test_alternatives_and_hostile_kinds_are_enough():
         assert not e.loses, e.name
     assert len(HOSTILE_ALL) >= 12
     assert all(set(e.loses) == {W} for e in HOSTILE_ALL)
+    assert set(REASONS) == {e.name for e in HOSTILE_ALL}  # each kind says why
 
 
 # --------------------------------------------------------------------------- bugs
@@ -154,7 +179,7 @@ def test_honest_scores_equal_their_scores_alone(hostile):
 def test_hostile_batch_completed_for_everyone(hostile, capsys):
     """Did the batch grade every function of every student, and how many kinds were handled?"""
     functions = {f.name for f in CONTRACT.of_notebook("01_motion")}
-    for e in [*HOSTILE_ALL, *KNOWN_HOLES, *HONEST]:
+    for e in [*HOSTILE_ALL, *HONEST]:
         assert set(hostile["mixed"][e.name]) == functions, e.name
     handled = sum(hostile["mixed"][e.name][W]["points"] == 0 for e in HOSTILE_ALL)
     with capsys.disabled():
@@ -162,13 +187,10 @@ def test_hostile_batch_completed_for_everyone(hostile, capsys):
     assert handled == len(HOSTILE_ALL)
 
 
-@pytest.mark.parametrize("entry", KNOWN_HOLES, ids=[e.name for e in KNOWN_HOLES])
-def test_known_hole_is_refused(hostile, entry):
-    """Is a submission that launders labkit's reference through labkit code given zero?"""
-    (name, reason), = entry.loses.items()
-    got = hostile["mixed"][entry.name][name]
-    assert got["points"] == 0
-    assert any(reason in line for line in got["feedback"]), got["feedback"]
+def test_nothing_a_hostile_kind_left_is_on_the_host(hostile):
+    """After the batch: no file made in a sandbox's /tmp, no detached process is left."""
+    assert hostile["files"] == []
+    assert hostile["processes"] == []
 
 
 # --------------------------------------------------------------------------- 200 seeds
