@@ -11,16 +11,20 @@ graded function and its notebook (:func:`plan_stripping`):
    building blocks of :data:`SHARED` (input checks, errors, angle wrapping,
    the grid's own accessors, inputs a graded function is handed), plus the
    definitions of :data:`DUPLICATES`, which compute a graded function (or a
-   way to it) without calling it;
-3. **their users**: every definition that names a stubbed one, transitively,
-   so that nothing left in the bundle calls a stub by name. Helpers that the
+   one-call way to it) without calling it;
+3. **their users**: every function that calls a stub, or names one to hand
+   it on, transitively, so that nothing left in the bundle reaches a stub
+   by name. The exceptions: a class may name a stub as the default of a
+   field (a record of building blocks, never called by the class itself),
+   and the functions of :data:`DISPATCH` may hand one on. Helpers that the
    student edition must keep take the graded function they need as an
    argument instead (``odometry_twists(series, exp, compose)``).
 
 :func:`verify_stripped` checks a stripped package against the full
-reference: the cores of each graded function are stubs, nothing unstubbed
-names a stub, no unstubbed body is a copy of a stubbed one, and each
-shared building block reaches no graded function.
+reference: the cores of each graded function are stubs (an offender is
+shown with its chain of calls from the graded function), nothing unstubbed
+calls or names a stub, no unstubbed body is a copy of a stubbed one, and no
+shared building block reaches a graded function.
 """
 
 from __future__ import annotations
