@@ -28,8 +28,13 @@ sees the Python installation, site-packages, the stripped labkit with the
 shipped datasets, the hook, the inputs and the student's submitted folder
 (``submitted/<student>/``, as ``/submission``, ``$LABKIT_STUDENT_DIR``, so
 notebook 5 finds the student's earlier notebooks), all read-only, and a
-private tmpfs on ``/tmp``, its working directory. Not there: the course
-folder, ``gradebook.db``, the solutions, the known outputs, other students.
+private tmpfs on ``/tmp``, its working directory; the root of the view is
+remounted read-only. Not there: the course folder, ``gradebook.db``, the
+solutions, the known outputs, other students. The kernel's address space is
+capped (``RLIMIT_AS``: :data:`KERNEL_BASE_MB` plus the contract's
+``memory_mb``), so a memory bomb is a ``MemoryError`` in its cell; a cell
+that spins is interrupted at nbgrader's cell timeout (``interrupt_mode``
+"message": the sandbox's PID namespace hides the kernel from signals).
 
 Order of the pipeline, and why: judging happens inside
 :class:`SandboxedExecute`, right after execution, so that nbgrader's
@@ -72,8 +77,13 @@ SUBMISSION_INSIDE = "/submission"
 INPUTS_INSIDE = "/hidden-tests"
 HOOK_INSIDE = "/hook"
 _HOOK_CALL = re.compile(r"""\bgrade\(\s*["']([A-Za-z_][A-Za-z0-9_]*)["']""")
+#: Address space of the kernel itself (ipykernel, numpy, scipy, numba, matplotlib: about
+#: 1.5 GB of it, 0.3 GB resident), added to the contract's ``memory_mb`` for its cap.
+KERNEL_BASE_MB = 2048
 _KERNEL_BOOT = f"""
 import resource, sys
+memory_mb = int(sys.argv.pop(1))
+resource.setrlimit(resource.RLIMIT_AS, (memory_mb * 2**20, memory_mb * 2**20))
 resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 sys.path.insert(0, {HOOK_INSIDE!r})
 from ipykernel.kernelapp import launch_new_instance
@@ -125,9 +135,10 @@ def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Pat
             "IPYTHONDIR": "/tmp/.ipython", "JUPYTER_CONFIG_DIR": "/tmp/.jupyter"}
     ro = [(str(student), SUBMISSION_INSIDE), (str(run / "inputs"), INPUTS_INSIDE),
           (str(run / "hook"), HOOK_INSIDE), *_datasets_mount(rt)]
+    memory_mb = KERNEL_BASE_MB + int(load_contract().limits.get("memory_mb", 2048))
     # parent_handle=1: the kernel's parent inside is the sandbox's init (no parent polling,
     # no "Ctrl-C will not work" banner); --die-with-parent ends the sandbox with nbgrader.
-    command = python_argv(rt, _KERNEL_BOOT, "-f", str(sockets / "kernel.json"),
+    command = python_argv(rt, _KERNEL_BOOT, str(memory_mb), "-f", str(sockets / "kernel.json"),
                           "--HistoryManager.hist_file=:memory:", "--IPKernelApp.parent_handle=1")
     argv = bwrap_argv(rt, command, ro_binds=ro, rw_binds=[(str(sockets), str(sockets))],
                       workdir="/tmp", env=env)

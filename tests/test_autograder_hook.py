@@ -152,18 +152,23 @@ def test_nbgrader_reads_the_sandboxed_score_as_partial_credit(tmp_path: Path):
     assert "se2_compose is not implemented yet" in text
 
 
-def test_sandboxed_kernel_is_interrupted_at_the_cell_timeout(tmp_path: Path):
-    """Does a cell spinning at top level time out (interrupted by message), the rest still run?"""
+def test_sandboxed_kernel_survives_a_spinning_cell_and_a_memory_bomb(tmp_path: Path):
+    """Is a spinning cell interrupted at the cell timeout, a memory bomb a MemoryError, and does
+    the rest of the notebook run?"""
     from autograder.kernel import SandboxedExecute
 
     nb = _with_hidden_cells({"wheel_speeds_to_twist": CORRECT_01["wheel_speeds_to_twist"]})
     spin = copy.deepcopy(nb.cells[0])
     spin.source, spin.id, spin.metadata = "while True:\n    pass\n", "spin", {}
     nb.cells.insert(1, spin)
+    bomb = copy.deepcopy(spin)
+    bomb.source, bomb.id = "import numpy as np\nbig = np.ones(2**31)\n", "bomb"  # 16 GiB
+    nb.cells.insert(2, bomb)
     folder = tmp_path / "alice" / "01_motion"
     folder.mkdir(parents=True)
     nb, _ = SandboxedExecute(timeout=3).preprocess(nb, {"metadata": {"path": str(folder)}})
     assert "CellTimeoutError" in [o.get("ename") for o in nb.cells[1].outputs]
+    assert [o.get("ename") for o in nb.cells[2].outputs] == ["MemoryError"]
     grades = {c.metadata["nbgrader"]["grade_id"]: determine_grade(c) for c in nb.cells
               if c.metadata.get("nbgrader", {}).get("grade")}
     assert grades["test_wheel_speeds_to_twist"] == (5.0, 5.0)
