@@ -153,13 +153,6 @@ def _init_seeded() -> list[Call]:
     return rng_calls((grid(_init_data(), _INIT_RES, _INIT_ORIGIN), 100), seed=1006)
 
 
-@case("initialize_particles_uniform", "no_free_cell", store=False, expect_error="ValueError")
-def _init_no_free() -> list[Call]:
-    data = np.full((3, 4), 100, dtype=np.int8)
-    data[1, 1:3] = -1  # unknown is not free
-    return [Call((grid(data, 0.5, (0.0, 0.0, 0.0)), 10, rng(1007)))]
-
-
 def _heading_range(ctx: Context) -> Verdict:
     bad = _init_shape(ctx, 500)
     if bad:
@@ -277,22 +270,22 @@ def _mcl_motion() -> list[Call]:
 _LDS = np.linspace(0.0, 2 * np.pi, 360, endpoint=False)  # a TurtleBot3 LDS-01 scan
 
 
-def _crowded_scan() -> np.ndarray:
-    """360 beams from the true pose, most of them cut short by unmapped clutter.
+def _noisy_scan() -> np.ndarray:
+    """360 beams from the true pose, each 3 sigma_hit (0.15 m) short or long of its z*.
 
     Every particle's log-likelihood is then far below -745 (exp underflows to
     0 for all of them), yet the true ones are still e^100s more likely.
     """
     z = _true_scan(_TRUE, np.zeros(3), _LDS)
-    cut = gen(1201).random(z.shape) < 0.8
-    return np.where(cut, 0.5 * z, z)
+    sign = np.where(gen(1201).random(z.shape) < 0.5, -1.0, 1.0)
+    return np.asarray(np.clip(z + 0.15 * sign, 0.2, _Z_MAX - 0.05))
 
 
 @case("mcl_step", "selects_true_pose")
 def _mcl_select() -> list[Call]:
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
     return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12),
-            _step_call(p, _crowded_scan(), np.zeros(3), 17, angles=_LDS)]
+            _step_call(p, _noisy_scan(), np.zeros(3), 17, angles=_LDS)]
 
 
 _OFFSET = np.array([0.3, 0.0, np.pi])

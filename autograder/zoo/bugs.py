@@ -29,7 +29,7 @@ from autograder.contract import load_contract
 from autograder.submission import SETUP, write_submission
 from autograder.zoo import Entry
 
-__all__ = ["BUGS", "bug", "grade_own_notebooks", "notebooks_of"]
+__all__ = ["BUGS", "KINDS", "bug", "grade_own_notebooks", "notebooks_of"]
 
 
 def bug(name: str, function: str, source: str, symptom: str) -> Entry:
@@ -430,7 +430,7 @@ MAPPING = [
             p = np.asarray(p, dtype=float)
             with np.errstate(divide="ignore"):
                 return np.log((1 - p) / p)  # odds upside down
-        ''', "[values] probabilities in (0, 1), 1-D and 2-D"),
+        ''', "[values] probabilities strictly between 0 and 1, 1-D and 2-D"),
     bug("logit_clipped", "logit", '''
         import numpy as np
 
@@ -576,13 +576,13 @@ MAPPING = [
 
         def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
             return np.asarray(l_prev, float) + np.asarray(l_ism, float) - l0  # no clamping
-        ''', "[clamped] results beyond the limits are clamped (default and custom limits)"),
+        ''', "[clamped] results beyond [l_min, l_max] are clamped (default and custom limits)"),
     bug("update_clamps_before_adding", "update_log_odds", '''
         import numpy as np
 
         def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
             return np.clip(np.asarray(l_prev, float), l_min, l_max) + l_ism - l0
-        ''', "[clamped] results beyond the limits are clamped (default and custom limits)"),
+        ''', "[clamped] results beyond [l_min, l_max] are clamped (default and custom limits)"),
     bug("trinary_thresholds_swapped", "to_trinary", '''
         import numpy as np
 
@@ -858,7 +858,226 @@ MCL = [
 ''', "raised"),
 ]
 
-BUGS: list[Entry] = [*MOTION, *BEAM, *MAPPING, *RESAMPLING, *MCL]
+# ------------------------------------------------------------- kinds the held-out zoo found
+# One entry per kind of mistake that used to keep full marks (issue 10), each caught now by
+# the check its symptom names.
+
+KINDS = [
+    # a stochastic function that ignores its generator: a fixed seed, numpy's global state
+    bug("sampler_fixed_seed", "sample_motion_model_velocity", _COMPOSE + """
+def sample_motion_model_velocity(poses, twist, dt, cov, rng):
+    poses = np.asarray(poses, dtype=float)
+    own = np.random.default_rng(0)  # a generator of its own: every call draws the same noise
+    dv = own.multivariate_normal(np.zeros(3), cov, size=len(poses))
+    return se2_compose(poses, se2_exp(dt * (np.asarray(twist, dtype=float) + dv)))
+""", "different seeds gave the same samples"),
+    bug("init_global_rng", "initialize_particles_uniform", _INIT_HEAD + """
+    free = np.argwhere(grid.free)
+    cells = free[np.random.randint(0, len(free), n)]  # numpy's global state, not rng
+    xy = grid.to_world(cells + np.random.random((n, 2)) - 0.5)
+    return np.column_stack([xy, np.random.uniform(-np.pi, np.pi, n)])
+""", "same seed gave different particles"),
+    bug("mcl_fixed_seed", "mcl_step", _STEP_HEAD.replace(
+        "def mcl_step(particles, twist, dt, z, angles, raycaster, params, rng):\n",
+        "def mcl_step(particles, twist, dt, z, angles, raycaster, params, rng):\n"
+        "    rng = np.random.default_rng(42)  # the rng argument replaced by a fixed seed\n") + """
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+    return predicted[resample(w, rng)]
+""", "different seeds gave the same particles"),
+    # angles far beyond 2 pi: wrapping by one subtraction of 2 pi
+    bug("exp_wrap_once", "se2_exp", """
+import numpy as np
+
+def se2_exp(xi):
+""" + _EXP_BODY + """
+    theta = np.where(w >= np.pi, w - 2 * np.pi, np.where(w < -np.pi, w + 2 * np.pi, w))
+    return np.stack([a * vx - b * vy, b * vx + a * vy, theta], axis=-1)
+""", "not wrapped to [-pi, pi)"),
+    bug("compose_wrap_once", "se2_compose", """
+import numpy as np
+
+def se2_compose(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    t = a[..., 2] + b[..., 2]
+    t = np.where(t >= np.pi, t - 2 * np.pi, np.where(t < -np.pi, t + 2 * np.pi, t))  # once
+    return np.stack(np.broadcast_arrays(x, y, t), axis=-1)
+""", "not wrapped to [-pi, pi)"),
+    # inputs exactly on a threshold or at an interval's end
+    bug("p_rand_half_open", "p_rand", """
+        import numpy as np
+
+        def p_rand(z, z_max):
+            z = np.asarray(z, dtype=float)
+            return np.where((z >= 0) & (z < z_max), 1.0 / z_max, 0.0)  # z_max left out
+        """, "[values] 1/z_max on [0, z_max], z = 0 and z = z_max included"),
+    bug("p_max_open_below", "p_max", """
+        import numpy as np
+
+        def p_max(z, z_max, width):
+            z = np.asarray(z, dtype=float)
+            return np.where((z > z_max - width) & (z <= z_max), 1.0 / width, 0.0)
+        """, "[values] 1/width on [z_max - width, z_max], both ends included"),
+    bug("p_short_open_at_z_star", "p_short", """
+        import numpy as np
+
+        def p_short(z, z_star, lambda_short):
+            z, zs = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+            eta = 1.0 / (1.0 - np.exp(-lambda_short * zs))
+            inside = (z >= 0) & (z < zs)  # z = z* left out
+            return np.where(inside, eta * lambda_short * np.exp(-lambda_short * z), 0.0)
+        """, "[beyond_z_star] zero beyond z* and for z < 0; z = 0 and z = z* are inside"),
+    bug("scan_range_min_exclusive", "scan_log_likelihood", """
+        import numpy as np
+
+        def scan_log_likelihood(z, z_star, params):
+            z = np.asarray(z, dtype=float)
+            ok = np.isfinite(z) & (z > params.range_min) & (z <= params.z_max)  # > not >=
+            p = beam_mixture(z[None, ok], np.asarray(z_star, float)[:, ok], params)
+            return np.sum(np.log(p), axis=1)
+        """, "[invalid_beams]"),
+    bug("trinary_inclusive", "to_trinary", """
+        import numpy as np
+
+        def to_trinary(log_odds, occupied_thresh=0.65, free_thresh=0.196):
+            lo = np.asarray(log_odds, dtype=float)
+            out = np.full(lo.shape, -1, dtype=np.int8)
+            out[lo >= np.log(occupied_thresh / (1 - occupied_thresh))] = 100  # >= not >
+            out[lo <= np.log(free_thresh / (1 - free_thresh))] = 0  # <= not <
+            return out
+        """, "[thresholds]"),
+    bug("ism_near_max_range_dropped", "inverse_sensor_model", """
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            out = np.full(r.shape, params.l0)
+            if z < z_max - params.alpha / 2:  # a hit within alpha/2 of z_max taken for max range
+                out[r < z - params.alpha / 2] = params.l_free
+                out[np.abs(r - z) <= params.alpha / 2] = params.l_occ
+            else:
+                out[r <= z_max] = params.l_free
+            return out
+        """, "[max_range]"),
+    bug("ism_open_band", "inverse_sensor_model", """
+        import numpy as np
+
+        def inverse_sensor_model(cell_ranges, z, z_max, params):
+            r = np.asarray(cell_ranges, dtype=float)
+            out = np.full(r.shape, params.l0)
+            if z < z_max:
+                out[r <= z - params.alpha / 2] = params.l_free
+                out[np.abs(r - z) < params.alpha / 2] = params.l_occ  # the band's ends left out
+            else:
+                out[r <= z_max] = params.l_free
+            return out
+        """, "[thickness]"),
+    bug("world_to_cell_ceil_minus_one", "world_to_cell", """
+        import numpy as np
+
+        def world_to_cell(points, origin, resolution):
+            p = np.asarray(points, dtype=float)
+            ox, oy, yaw = np.asarray(origin, dtype=float)
+            c, s = np.cos(yaw), np.sin(yaw)
+            dx, dy = p[..., 0] - ox, p[..., 1] - oy
+            u, v = (c * dx + s * dy) / resolution, (-s * dx + c * dy) / resolution
+            cells = np.stack([np.ceil(v) - 1, np.ceil(u) - 1], axis=-1)  # wrong on cell edges
+            return cells.astype(np.int64)
+        """, "[negative]"),
+    # mixture weights all distinct: two weights swapped
+    bug("mixture_max_rand_swapped", "beam_mixture", """
+        import numpy as np
+
+        def beam_mixture(z, z_star, params):
+            q = params
+            return (q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max)
+                    + q.w_short * p_short(z, z_star, q.lambda_short)
+                    + q.w_rand * p_max(z, q.z_max, q.max_width)  # w_max and w_rand swapped
+                    + q.w_max * p_rand(z, q.z_max))
+        """, "[custom_params]"),
+    # hundreds of beams and log-likelihoods below -745
+    bug("scan_product_underflows", "scan_log_likelihood", """
+        import numpy as np
+
+        def scan_log_likelihood(z, z_star, params):
+            z = np.asarray(z, dtype=float)
+            ok = np.isfinite(z) & (z >= params.range_min) & (z <= params.z_max)
+            p = beam_mixture(z[None, ok], np.asarray(z_star, float)[:, ok], params)
+            with np.errstate(divide="ignore"):
+                return np.log(np.prod(p, axis=1))  # the product underflows to 0
+        """, "[many_beams]"),
+    bug("mcl_weights_without_max_shift", "mcl_step", _STEP_HEAD + """
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = np.exp(scan_log_likelihood(z, z_star, params.beam))  # all 0 below -745
+    w = w / w.sum()
+    return predicted[resample(w, rng)]
+""", "[selects_true_pose]"),
+    # documented errors that are never raised
+    bug("resample_unknown_method_default", "resample", """
+        import numpy as np
+
+        def resample(w, rng, method="systematic"):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            if method == "multinomial":
+                u = rng.random(n)
+            else:  # an unknown method quietly becomes systematic
+                u = (rng.random() + np.arange(n)) / n
+            return np.minimum(np.searchsorted(c, u, side="right"), n - 1)
+        """, "[unknown_method]"),
+    bug("lse_all_minus_inf_nan", "log_sum_exp", """
+        import numpy as np
+
+        def log_sum_exp(log_w):
+            lw = np.asarray(log_w, dtype=float)
+            top = np.max(lw)
+            with np.errstate(invalid="ignore"):
+                return float(top + np.log(np.sum(np.exp(lw - top))))  # -inf - -inf is NaN
+        """, "[one_finite]"),
+    # a small bias in resampling that a plain binomial bound is too wide to see
+    bug("resample_small_bias", "resample", """
+        import numpy as np
+
+        def resample(w, rng, method="systematic"):
+            w = np.asarray(w, dtype=float)
+            n = len(w)
+            c = np.cumsum(w)
+            c = c / c[-1]
+            if method == "systematic":
+                u = (rng.random() + np.arange(n)) / n
+            elif method == "multinomial":
+                u = rng.random(n) ** 1.05  # uniforms pushed slightly towards 0
+            else:
+                raise ValueError(f"unknown method {method!r}")
+            return np.minimum(np.searchsorted(c, u, side="right"), n - 1)
+        """, "method 'multinomial' is biased"),
+    # a sensor offset applied in the wrong frame
+    bug("mcl_offset_unrotated", "mcl_step", _STEP_HEAD + """
+    off = np.asarray(params.sensor_offset, dtype=float)
+    laser = predicted + off  # the offset added in the world frame, not turned with the robot
+    z_star = raycaster.cast(laser, angles)
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+    return predicted[resample(w, rng)]
+""", "the offset turned with the robot"),
+    # density tails many sigma out
+    bug("p_hit_cut_at_3_sigma", "p_hit", _NDTR + """
+import numpy as np
+
+def p_hit(z, z_star, sigma_hit, z_max):
+    z, zs = np.broadcast_arrays(np.asarray(z, float), np.asarray(z_star, float))
+    eta = 1.0 / (ndtr((z_max - zs) / sigma_hit) - ndtr(-zs / sigma_hit))
+    g = eta * np.exp(-0.5 * ((z - zs) / sigma_hit) ** 2) / (sigma_hit * np.sqrt(2 * np.pi))
+    near = np.abs(z - zs) <= 3 * sigma_hit  # tails dropped beyond 3 sigma
+    return np.where((z >= 0) & (z <= z_max) & near, g, 0.0)
+""", "[tails]"),
+]
+
+BUGS: list[Entry] = [*MOTION, *BEAM, *MAPPING, *RESAMPLING, *MCL, *KINDS]
 
 
 def notebooks_of(entry: Entry) -> tuple[str, ...]:
