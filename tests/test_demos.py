@@ -169,14 +169,15 @@ def test_a_symmetric_map_is_reported_ambiguous():
 def test_particle_clusters_on_known_clouds():
     """Are two separated blobs found with their weights, and one blob found once?"""
     from labkit.demos import particle_clusters
+    from labkit.mcl import estimate_pose
 
     rng = np.random.default_rng(0)
     a = np.column_stack([rng.normal(1, 0.05, 300), rng.normal(1, 0.05, 300), np.zeros(300)])
     b = np.column_stack([rng.normal(4, 0.05, 100), rng.normal(2, 0.05, 100), np.ones(100)])
-    clusters = particle_clusters(np.vstack([a, b]), np.ones(400))
+    clusters = particle_clusters(np.vstack([a, b]), np.ones(400), estimate_pose=estimate_pose)
     assert [round(c.weight, 2) for c in clusters] == [0.75, 0.25]
     np.testing.assert_allclose(clusters[1].pose, [4, 2, 1], atol=0.03)
-    assert len(particle_clusters(a, np.ones(300))) == 1
+    assert len(particle_clusters(a, np.ones(300), estimate_pose=estimate_pose)) == 1
 
 
 def test_function_mapper_on_the_reference_agrees_with_the_compiled_mapper():

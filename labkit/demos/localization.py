@@ -22,7 +22,7 @@ import numpy as np
 
 from labkit._checks import FloatArray
 from labkit.errors import InputError
-from labkit.geometry import angle_diff, wrap_angle
+from labkit.geometry import angle_diff
 from labkit.grid import OccupancyGrid
 from labkit.io.recording import Recording, interpolate_poses, twists_at
 from labkit.mcl import FilterConfig, MCLFunctions, ParticleFilter
@@ -58,6 +58,7 @@ AMBIGUOUS_RATIO = 0.25
 MIN_CLUSTER_WEIGHT = 0.05
 
 BeamEndpoints = Callable[..., object]
+EstimatePose = Callable[..., object]
 
 
 @dataclass
@@ -84,6 +85,9 @@ class LocalizationRun:
         The cloud after the last scan, normalised weights.
     cluster_radius : float [m]
         The filter's ``cluster_radius`` (see :func:`particle_clusters`).
+    estimate_pose : callable or None
+        The filter's ``estimate_pose``, which gives the clusters' poses
+        (None: no cluster metrics).
     """
 
     times: FloatArray
@@ -98,6 +102,7 @@ class LocalizationRun:
     final_particles: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     final_weights: FloatArray = field(default_factory=lambda: np.zeros(0))
     cluster_radius: float = 0.75
+    estimate_pose: EstimatePose | None = None
 
 
 def scan_fit(recording: Recording, field_: DistanceField, poses: FloatArray, steps: Iterable[int],
@@ -164,7 +169,8 @@ class Cluster:
 
 
 def particle_clusters(particles: FloatArray, weights: FloatArray, radius: float = 0.75,
-                      min_weight: float = MIN_CLUSTER_WEIGHT) -> list[Cluster]:  # fmt: skip
+                      min_weight: float = MIN_CLUSTER_WEIGHT, *,
+                      estimate_pose: EstimatePose) -> list[Cluster]:  # fmt: skip
     """Split a weighted particle cloud into position clusters, heaviest first.
 
     The heaviest cell of a histogram with cells of ``radius`` seeds three
@@ -180,6 +186,9 @@ def particle_clusters(particles: FloatArray, weights: FloatArray, radius: float 
     radius : float [m]
     min_weight : float
         Clusters lighter than this share of the cloud are not returned.
+    estimate_pose : callable
+        The graded ``estimate_pose(particles, w)`` (the reference's or the
+        student's), which gives each cluster's pose from its members.
 
     Returns
     -------
@@ -212,14 +221,16 @@ def particle_clusters(particles: FloatArray, weights: FloatArray, radius: float 
         if mass_k < min_weight:
             continue
         wm = w[members] / mass_k
-        theta = np.arctan2(wm @ np.sin(p[members, 2]), wm @ np.cos(p[members, 2]))
-        pose = np.array([*(wm @ p[members, :2]), float(wrap_angle(theta))])
+        pose = np.asarray(estimate_pose(p[members], wm), dtype=np.float64).reshape(3)
         out.append(Cluster(mass_k, pose, int(members.sum())))
     return sorted(out, key=lambda c: -c.weight)
 
 
 def _cluster_metrics(run: LocalizationRun) -> dict[str, Any]:
-    clusters = particle_clusters(run.final_particles, run.final_weights, run.cluster_radius)
+    if run.estimate_pose is None:
+        return {"clusters": None, "cluster_weights": [], "cluster_poses": [], "ambiguous": False}
+    clusters = particle_clusters(run.final_particles, run.final_weights, run.cluster_radius,
+                                 estimate_pose=run.estimate_pose)  # fmt: skip
     ambiguous = len(clusters) >= 2 and clusters[1].weight >= AMBIGUOUS_RATIO * clusters[0].weight
     return {
         "clusters": len(clusters),
@@ -336,7 +347,7 @@ def localize(
         times=(stamps - stamps[0]) * 1e-9, estimates=est, spreads=spread, truth=truth, fit=fit,
         frames=frames, frame_steps=list(frame_steps), prior=prior, seconds_per_scan=elapsed / n,
         final_particles=pf.particles.copy(), final_weights=pf.weights.copy(),
-        cluster_radius=config.cluster_radius,
+        cluster_radius=config.cluster_radius, estimate_pose=fns.estimate_pose,
     )  # fmt: skip
 
 
