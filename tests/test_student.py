@@ -211,3 +211,18 @@ def test_a_copied_bundle_folder_loads(tmp_path: Path) -> None:
     os.utime(tmp_path / "01_motion" / "01_motion.ipynb")
     fns = load_functions("01_motion", "04_resampling", near=tmp_path / "05_mcl")
     assert fns.origin("resample") == tmp_path / "04_resampling" / "04_resampling.ipynb"
+
+
+@pytest.mark.usefixtures("no_env")
+def test_a_graded_functions_own_notebook_wins(tmp_path: Path) -> None:
+    """Does resample come from 04_resampling even when 05_mcl, loaded later, pastes a copy?"""
+    setup = _cell("from labkit.checks import todo", "setup")
+    _notebook(tmp_path / "04_resampling" / "04_resampling.ipynb", setup,
+              _cell("def resample(w, rng, method='systematic'):\n    return 4", "resample",
+                    solution=True))  # fmt: skip
+    _notebook(tmp_path / "05_mcl" / "05_mcl.ipynb", setup,
+              _cell("def resample(w, rng, method='systematic'):\n    return 5", "helpers",
+                    solution=True))  # fmt: skip
+    fns = load_functions("04_resampling", "05_mcl", near=tmp_path)
+    assert fns["resample"](None, None) == 4
+    assert fns.origin("resample").parent.name == "04_resampling"
