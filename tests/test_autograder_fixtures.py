@@ -259,3 +259,59 @@ def test_spread_floor_is_below_multinomial_and_above_systematic():
     assert floor < spreads.min()
     assert floor > 0.4 * mean  # a low-variance resampler (spread 0) is far below it
     assert upper_spread(np.round(n * w), n, w) < 1e-9
+
+
+# --------------------------------------------------------------------------- held-out kinds
+
+
+def test_a_small_resampling_bias_shows_over_many_draws_only():
+    """Does a 5 % bias in multinomial uniforms pass one draw's binomial bounds, not 'unbiased'?"""
+    ref = _ref("resample")
+
+    def biased(w, rng, method="systematic"):
+        if method != "multinomial":
+            return ref(w, rng, method)
+        w = np.asarray(w, dtype=float)
+        c = np.cumsum(w) / np.sum(w)
+        u = rng.random(len(w)) ** 1.05
+        return np.minimum(np.searchsorted(c, u, side="right"), len(w) - 1)
+
+    lost = _lost("resample", biased)
+    assert set(lost) == {"unbiased"}, lost
+    assert "method 'multinomial' is biased" in lost["unbiased"]
+
+
+def test_a_biased_systematic_comb_loses_unbiased():
+    """Does systematic resampling with u0 from [0, 0.1) lose 'unbiased' (floor/ceil holds)?"""
+    ref_sys = _ref("systematic_resample")
+    ref = _ref("resample")
+
+    def half_comb(w, rng, method="systematic"):
+        if method != "systematic":
+            return ref(w, rng, method)
+        return ref_sys(w, 0.1 * rng.random())
+
+    lost = _lost("resample", half_comb)
+    assert "unbiased" in lost
+    assert "method 'systematic' is biased" in lost["unbiased"]
+    assert "systematic_default" not in lost
+
+
+@pytest.mark.parametrize("name", ["sample_motion_model_velocity", "resample",
+                                  "initialize_particles_uniform", "mcl_step"])
+def test_generator_checks_catch_global_state_and_fixed_seeds(name):
+    """Do numpy's global state and a fixed seed each lose a stochastic function's 'seeded'?"""
+    ref = _ref(name)
+
+    def global_state(*args, **kwargs):
+        args = [np.random.default_rng(np.random.randint(2**31))  # noqa: NPY002
+                if isinstance(a, np.random.Generator) else a for a in args]
+        return ref(*args, **kwargs)
+
+    def fixed_seed(*args, **kwargs):
+        args = [np.random.default_rng(3) if isinstance(a, np.random.Generator) else a
+                for a in args]
+        return ref(*args, **kwargs)
+
+    assert "same seed gave different" in _lost(name, global_state)["seeded"]
+    assert "different seeds gave the same" in _lost(name, fixed_seed)["seeded"]
