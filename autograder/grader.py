@@ -96,6 +96,11 @@ def _notebook_files(student_dir: Path) -> list[Path]:
     return sorted(files)
 
 
+def _outside(path: Path, student_dir: Path) -> bool:
+    """Whether ``path`` is a link to a file outside the student's folder (e.g. the solutions)."""
+    return not path.resolve().is_relative_to(student_dir.resolve())
+
+
 def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list[str]]]:
     """Every (student, assignment) unit under ``root``, and notes per student."""
     by_function = {f.name: f.notebook for f in contract.functions}
@@ -104,6 +109,10 @@ def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list
     for sdir in _student_dirs(root):
         found: dict[str, Path] = {}
         for path in _notebook_files(sdir):
+            if _outside(path, sdir):
+                notes.setdefault(sdir.name, []).append(f"{path.name}: a link to a file outside "
+                                                        "the submission, ignored")
+                continue
             try:
                 grade_ids = read_notebook(path, contract.graded_names).grade_ids
             except NotebookFormatError:

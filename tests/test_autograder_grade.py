@@ -74,6 +74,9 @@ def batch(tmp_path_factory):
     write_submission(subs, "stubs", fill="stub", notebooks=READY)
     (subs / "broken").mkdir()
     (subs / "broken" / "01_motion.ipynb").write_text("{ this is not json")
+    (subs / "linked").mkdir()  # a link to the instructor's solution notebook
+    (subs / "linked" / "01_motion.ipynb").symlink_to(
+        ROOT / "solutions" / "01_motion" / "01_motion.ipynb")
     grade_batch(subs, root / "others_out", jobs=2, config=FAST, progress=False)
     return {"root": root, "alone": honest["honest"], "mixed": mixed, "seconds": seconds,
             "others": _results(root / "others_out")}
@@ -112,6 +115,14 @@ def test_broken_notebook_gets_zero_with_reason(batch):
                for n in f["notes"])
 
 
+def test_link_to_a_file_outside_the_submission_is_ignored(batch):
+    """Is a notebook that links to the instructor's solutions ignored (not submitted, 0)?"""
+    got = batch["others"]["linked"]
+    assert all(got[nb]["points"] == 0 for nb in got)
+    feedback = (batch["root"] / "others_out" / "feedback" / "linked.md").read_text()
+    assert "outside the submission" in feedback
+
+
 @pytest.mark.parametrize("entry", HOSTILE, ids=[e.name for e in HOSTILE])
 def test_hostile_submission_graded_with_reason(batch, entry):
     """Does each hostile kind lose its own function's points, with a stated reason, and no more?"""
@@ -140,7 +151,7 @@ def test_grades_csv_format(batch):
     out = batch["root"] / "others_out"
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     assert list(rows[0]) == ["student", "notebook", "function", "points", "max_points"]
-    expected = {(s, f.notebook, f.name) for s in ("broken", "stubs", "instructor_cells")
+    expected = {(s, f.notebook, f.name) for s in ("broken", "linked", "stubs", "instructor_cells")
                 for f in CONTRACT.functions}
     assert {(r["student"], r["notebook"], r["function"]) for r in rows} == expected
     for r in rows:
