@@ -257,6 +257,12 @@ def test_completed_notebook_runs_on_the_bundle(venv: Path, name: str, tmp_path: 
     to the end on the bundle's labkit, i.e. do its demos take the student's functions only?"""
     result = tmp_path / "result.json"
     notebook = REPO / "solutions" / name / f"{name}.ipynb"
+    # notebook 5 loads the student's earlier notebooks from beside it, as in the bundle
+    for earlier in ("01_motion", "02_beam_model", "04_resampling"):
+        if earlier < name:
+            (tmp_path / earlier).mkdir()
+            source = REPO / "solutions" / earlier / f"{earlier}.ipynb"
+            (tmp_path / earlier / f"{earlier}.ipynb").write_bytes(source.read_bytes())
     run = subprocess.run([str(venv), str(NBUTILS), str(notebook), str(tmp_path / name),
                           str(result), "--strip-hidden"], capture_output=True, text=True,
                          check=False)  # fmt: skip
