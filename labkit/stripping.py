@@ -99,6 +99,8 @@ DUPLICATES: dict[str, tuple[str, str]] = {
         "se2_compose", "with pose2mat, compose(a, b) = mat2pose(pose2mat(a) @ pose2mat(b))"),
     "labkit.geometry:se2_hat": (
         "se2_exp", "Exp(xi) = mat2pose(expm(se2_hat(xi))) with scipy's matrix exponential"),
+    "labkit.motion:twist_to_wheel_speeds": (
+        "wheel_speeds_to_twist", "its inverse: a 2 x 2 linear solve of it gives the forward map"),
     "labkit.grid:OccupancyGrid.to_cell": (
         "world_to_cell", "the same arithmetic, bit for bit, on the grid's origin and resolution"),
     "labkit.sim.record:_compose": ("se2_compose", "pose . offset for single poses"),
