@@ -92,13 +92,13 @@ SHARED: dict[str, str] = {
 #: reading the package for helpers that compute the same thing): stubbed with it.
 DUPLICATES: dict[str, tuple[str, str]] = {
     "labkit.geometry:transform_points": (
-        "se2_compose", "the translation of a composition: compose(a, b)[:2]"),
+        "se2_compose", "applies a pose to points: the translation part of a composition"),
     "labkit.geometry:pose2mat": (
-        "se2_compose", "with mat2pose, compose(a, b) = mat2pose(pose2mat(a) @ pose2mat(b))"),
+        "se2_compose", "with mat2pose, a composition is one matrix product away"),
     "labkit.geometry:mat2pose": (
-        "se2_compose", "with pose2mat, compose(a, b) = mat2pose(pose2mat(a) @ pose2mat(b))"),
+        "se2_compose", "with pose2mat, a composition is one matrix product away"),
     "labkit.geometry:se2_hat": (
-        "se2_exp", "Exp(xi) = mat2pose(expm(se2_hat(xi))) with scipy's matrix exponential"),
+        "se2_exp", "with a library's matrix exponential, it gives Exp"),
     "labkit.motion:twist_to_wheel_speeds": (
         "wheel_speeds_to_twist", "its inverse: a 2 x 2 linear solve of it gives the forward map"),
     "labkit.grid:OccupancyGrid.to_cell": (
