@@ -6,10 +6,13 @@ passes the student's own implementations. Sliders use
 not while it moves. Figures come from :mod:`labkit.plotting`; this module
 does not import matplotlib.
 
-Every explorer returns an ``ipywidgets.VBox`` (controls above, figure below);
-it is shown when it is the value of a notebook cell. The figure is drawn
-once when the explorer is built, so an executed notebook shows a first
-state even without a live kernel.
+Every explorer returns an ``ipywidgets.VBox`` (controls above, figure below,
+then a one-line caption); it is shown when it is the value of a notebook
+cell. The figure is drawn once when the explorer is built. A notebook saved
+with its widget state (nbclient does it; JupyterLab does it when its
+``@jupyter-widgets/jupyterlab-manager`` setting ``saveState`` is on, as the
+student bundle sets it) shows that state when it is reopened without a
+kernel, and the caption says to run the cell again to use the sliders.
 """
 
 from __future__ import annotations
@@ -90,7 +93,15 @@ def explorer(
     out = widgets.interactive_output(show, controls)
     boxes = list(controls.values())
     rows = [widgets.HBox(boxes[i : i + columns]) for i in range(0, len(boxes), columns)]
-    return widgets.VBox([*rows, out])
+    return widgets.VBox([*rows, out, widgets.HTML(_CAPTION)])
+
+
+#: Under every explorer: a reopened notebook shows the explorer's saved last state
+#: (JupyterLab saves widget state with the notebook), whose sliders need the kernel.
+_CAPTION = (
+    '<span style="color: #666; font-size: 0.85em">The figure is redrawn when a slider is '
+    "released. After reopening the notebook, run this cell again to use the sliders.</span>"
+)
 
 
 def motion_explorer(
