@@ -1,0 +1,145 @@
+"""Figures of notebook 3 (log-odds occupancy mapping)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labkit._checks import as_batch, as_vector
+from labkit.errors import InputError
+from labkit.grid import OccupancyGrid
+from labkit.plotting.base import COLORS, format_number, new_figure
+from labkit.plotting.maps import plot_log_odds, plot_map
+
+if TYPE_CHECKING:  # the figure machinery is imported where used (about 0.5 s)
+    from matplotlib.figure import Figure
+
+
+def fig_bresenham(
+    cells: Any, start: tuple[float, float], end: tuple[float, float], *, title: str | None = None
+) -> Figure:
+    """Cells ``(M, 2)`` ``[row, col]`` of a traced line, with the ideal segment in cell units.
+
+    ``start`` and ``end`` are ``(row, col)`` in (fractional) cell coordinates
+    of cell centres; the plot has col on x and row on y, row 0 at the bottom.
+    """
+    rc = np.asarray(cells, dtype=np.int64)
+    if rc.ndim != 2 or rc.shape[1] != 2:
+        msg = f"cells must have shape (M, 2), got {rc.shape}"
+        raise InputError(msg)
+    from matplotlib.patches import Rectangle
+
+    fig, (ax,) = new_figure(figsize=(6.0, 4.5))
+    for r, c in rc:
+        ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, color="tab:blue", alpha=0.5))
+    ax.plot([start[1], end[1]], [start[0], end[0]], "k-", lw=1.5, label="ideal segment")
+    ax.plot(rc[:, 1], rc[:, 0], "o", color="tab:blue", markersize=3, label="cell centres")
+    lo, hi = rc.min(axis=0) - 1, rc.max(axis=0) + 1
+    ax.set_xlim(lo[1] - 0.5, hi[1] + 0.5)
+    ax.set_ylim(lo[0] - 0.5, hi[0] + 0.5)
+    ax.set_xticks(np.arange(lo[1], hi[1] + 1))
+    ax.set_yticks(np.arange(lo[0], hi[0] + 1))
+    ax.set_aspect("equal")
+    ax.set_xlabel("col (x)")
+    ax.set_ylabel("row (y)")
+    ax.legend(loc="upper left")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_inverse_sensor_model(
+    cell_ranges: Any,
+    log_odds: Mapping[str, Any],
+    *,
+    z: float,
+    alpha: float,
+    z_max: float,
+    title: str | None = None,
+) -> Figure:
+    """Inverse sensor model log-odds against the range of a cell along the beam.
+
+    One panel per case (``log_odds`` maps a label to ``(M,)`` values over
+    ``cell_ranges`` ``(M,)`` [m]), stacked with a shared range axis; the hit
+    band ``z +- alpha / 2`` is marked where a case has occupied cells, ``z_max`` everywhere.
+    """
+    r = as_vector(cell_ranges, "cell_ranges")
+    n = max(len(log_odds), 1)
+    fig, axes = new_figure(n, 1, figsize=(7.0, 2.3 * n + 0.6))
+    for ax, (name, lo) in zip(axes, log_odds.items(), strict=False):
+        values = as_vector(lo, f"log_odds[{name!r}]")
+        ax.step(r, values, where="mid", color="tab:blue", lw=1.8)
+        if np.any(values > 0):  # a hit: mark the occupied band (a max-range return has none)
+            ax.axvspan(
+                z - alpha / 2, z + alpha / 2, color="0.85",
+                label=f"z +- alpha/2 (z = {format_number(z)} m)",
+            )  # fmt: skip
+        ax.axvline(z_max, color="0.4", ls=":", label=f"z_max = {format_number(z_max)} m")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel("log-odds")
+        ax.set_title(name, loc="left", fontsize=10)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("range of the cell along the beam r [m]")
+    every = np.concatenate([np.zeros(1)] + [as_vector(v, "log_odds") for v in log_odds.values()])
+    low, high = min(float(every.min()), 0.0), max(float(every.max()), 0.0)
+    pad = 0.1 * max(high - low, 1e-3)
+    for ax in axes:
+        ax.set_ylim(low - pad, high + pad)  # the same scale in every panel
+    for ax in axes[:-1]:
+        ax.sharex(axes[-1])
+        ax.tick_params(labelbottom=False)
+    if title is not None:
+        fig.suptitle(title)
+    return fig
+
+
+def fig_log_odds(
+    log_odds: Any, resolution: float, origin: Any, *, poses: Any = None, title: str | None = None
+) -> Figure:
+    """Draw a log-odds map as occupancy probability, with an optional path ``(T, 3)``."""
+    fig, (ax,) = new_figure(figsize=(6.0, 5.5))
+    plot_log_odds(ax, log_odds, resolution, origin, title=title)
+    if poses is not None:
+        p = as_batch(poses, "poses", 3)
+        ax.plot(p[:, 0], p[:, 1], "-", color=COLORS["truth"], lw=1, label="robot path")
+        ax.legend(loc="upper right")
+    return fig
+
+
+def fig_map_comparison(
+    built: OccupancyGrid, reference: OccupancyGrid, *, title: str | None = None
+) -> Figure:
+    """Built map, reference map and their differing cells, side by side."""
+    if built.shape != reference.shape:
+        msg = f"maps must have the same shape, got {built.shape} and {reference.shape}"
+        raise InputError(msg)
+    fig, axes = new_figure(1, 3, figsize=(10.5, 4.0))
+    plot_map(axes[0], built, title="built (trinary)")
+    plot_map(axes[1], reference, title="reference")
+    diff = _trinary(built.data) != _trinary(reference.data)
+    plot_map(axes[2], reference, title=f"differing cells: {100 * diff.mean():.2f} %")
+    shown = np.ma.masked_where(~diff, diff.astype(float))
+    axes[2].imshow(
+        shown,
+        origin="lower",
+        extent=reference.extent,
+        cmap="autumn",
+        vmin=0,
+        vmax=1,
+        interpolation="nearest",
+        alpha=0.9,
+    )
+    if title is not None:
+        fig.suptitle(title)
+    return fig
+
+
+def _trinary(data: NDArray[np.int8]) -> NDArray[np.int8]:
+    """Map occupancy percent to map_server's trinary classes {-1, 0, 100} (65 / 19.6 %)."""
+    out = np.full(data.shape, -1, dtype=np.int8)
+    out[(data >= 0) & (data <= 19)] = 0
+    out[data >= 65] = 100
+    return out
