@@ -13,14 +13,15 @@
    (:func:`write_kernelspec`) whose argv is ``bwrap ... python -m ipykernel``;
 3. runs the notebook in that kernel (nbgrader's ``Execute``), with ZMQ over
    the ``ipc`` transport: the connection file and the sockets live in the
-   run folder's ``sockets/``, the one writable mount, at the same path inside
-   and out, so the sandbox's network namespace stays empty;
+   run folder's ``sockets/``, the one host folder mounted writable, at the
+   same path inside and out, so the sandbox's network namespace stays empty;
 4. judges every autograded cell (:func:`autograder.judge.judge_cell`): the
    outputs the kernel returned in the cell's ``execute_result`` are scored
    against the known outputs, and the cell's outputs are *replaced* by the
    verdicts (stdout) and the points (a numeric ``execute_result``), which
    nbgrader 0.9.6's ``determine_grade`` reads as partial credit. A cell
-   without outputs earns nothing (nbgrader alone would give it full marks).
+   without a record of outputs earns nothing (nbgrader alone would give a
+   cell without output full marks).
 
 Inside the sandbox (:func:`autograder.sandbox.bwrap_argv`: new user, PID,
 network, IPC, UTS and mount namespaces, ``--die-with-parent``) the kernel
@@ -34,7 +35,8 @@ solutions, the known outputs, other students. The kernel's address space is
 capped (``RLIMIT_AS``: :data:`KERNEL_BASE_MB` plus the contract's
 ``memory_mb``), so a memory bomb is a ``MemoryError`` in its cell; a cell
 that spins is interrupted at nbgrader's cell timeout (``interrupt_mode``
-"message": the sandbox's PID namespace hides the kernel from signals).
+"message": a signal to the kernel's process would reach ``bwrap``, not the
+kernel inside).
 
 Order of the pipeline, and why: judging happens inside
 :class:`SandboxedExecute`, right after execution, so that nbgrader's
