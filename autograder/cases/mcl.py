@@ -105,7 +105,7 @@ def _uniform_score(ctx: Context) -> Verdict:
         (np.mean(theta**2), np.pi**2 / 3, np.pi**2, "the heading (spread)"),
     ]
     for value, target, width, what in tests:
-        if abs(value - target) > hoeffding(_N_INIT, width, a):
+        if not abs(value - target) <= hoeffding(_N_INIT, width, a):
             return Verdict(False, f"{what} is not uniform: statistic {value:.4g}, "
                                   f"expected {target:.4g}")
     return Verdict(True)

@@ -45,7 +45,7 @@ def _wrapped_verdict(ctx: Context) -> Verdict:
         if out.shape != exp.shape:
             return Verdict(False, f"returned shape {out.shape}, expected shape {exp.shape}")
         err = pose_error(out, exp)
-        if err > 1e-6:
+        if not err <= 1e-6:
             return Verdict(False, f"poses are off by {err:.3g} (headings compared modulo 2 pi)")
     theta = np.concatenate([o[..., 2].ravel() for o in ctx.outputs])
     bad = ~((theta >= -np.pi - 1e-12) & (theta <= np.pi + 1e-12))
@@ -97,12 +97,13 @@ def _exp_inverse_score(ctx: Context) -> Verdict:
     """Exp(xi) Exp(-xi) = identity, and |translation of Exp(xi)| = |v| |sinc(omega / 2)|."""
     xi = ctx.calls[0].args[0]
     out = ctx.outputs[0]
-    if out.shape != xi.shape:
-        return Verdict(False, f"returned shape {out.shape} for twists of shape {xi.shape}")
+    for o in ctx.outputs:
+        if o.shape != xi.shape:
+            return Verdict(False, f"returned shape {o.shape} for twists of shape {xi.shape}")
     half = xi[:, 2] / 2
     length = np.hypot(xi[:, 0], xi[:, 1]) * np.abs(np.sinc(half / np.pi))
     err = float(np.max(np.abs(np.hypot(out[:, 0], out[:, 1]) - length)))
-    if err > 1e-9:
+    if not err <= 1e-9:
         return Verdict(False, f"the distance travelled, |v| |sin(omega/2) / (omega/2)|, is off "
                               f"by up to {err:.3g}")
     return _identity_verdict(ctx, "Exp(xi) . Exp(-xi)")
@@ -139,11 +140,14 @@ def _compose_inverse_score(ctx: Context) -> Verdict:
     """``a . a^-1`` is the identity and the identity is neutral: ``0 . a = a``."""
     a = ctx.calls[0].args[0]
     atol = float(ctx.tolerance.get("atol", 1e-9))
+    for o in ctx.outputs:
+        if o.shape != a.shape:
+            return Verdict(False, f"returned shape {o.shape} for poses of shape {a.shape}")
     err = pose_error(ctx.outputs[0], np.zeros_like(a))
-    if err > atol:
+    if not err <= atol:
         return Verdict(False, f"a . a^-1 is off the identity by {err:.3g} (tolerance {atol:.0e})")
     err = pose_error(ctx.outputs[1], a)
-    if err > atol:
+    if not err <= atol:
         return Verdict(False, f"identity . a differs from a by {err:.3g} (tolerance {atol:.0e})")
     return Verdict(True)
 

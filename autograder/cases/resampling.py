@@ -47,7 +47,8 @@ def _lse_one_finite() -> list[Call]:
 
 
 def _shift_score(ctx: Context) -> Verdict:
-    a, b = (float(o.reshape(-1)[0]) if o.size == 1 else np.nan for o in ctx.outputs)
+    # one number each (the call spec's plain output makes a float a (1,) array)
+    a, b = (float(o.reshape(-1)[0]) if o.shape in ((), (1,)) else np.nan for o in ctx.outputs)
     shift = 5000.0
     if np.isfinite(a) and np.isfinite(b) and abs((b - a) - shift) <= 1e-9 * shift:
         return Verdict(True)
