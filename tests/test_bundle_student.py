@@ -157,6 +157,30 @@ def test_nbgrader_validate_lists_what_fails(bundle: Path) -> None:
     assert 'check("se2_exp", se2_exp)' in out
 
 
+VALIDATE_CONFIG = """
+import os
+from jupyter_core.paths import jupyter_config_path
+from nbgrader.apps import NbGrader
+from nbgrader.validator import Validator
+
+paths = jupyter_config_path()
+paths.insert(0, os.getcwd())  # as nbgrader's Validate button loads its configuration
+app = NbGrader()
+app.config_file_paths.append(paths)
+app.load_config_file()
+print(Validator(config=app.config).validate_all)
+"""
+
+
+def test_the_validate_button_validates_every_cell(bundle: Path) -> None:
+    """Does the configuration the Validate button loads (server started in the bundle) set
+    validate_all?"""
+    run = subprocess.run([sys.executable, "-c", VALIDATE_CONFIG], cwd=bundle, capture_output=True,
+                         text=True, check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split()[-1] == "True"
+
+
 def test_jupyter_setup_disables_the_instructor_tools(bundle: Path, tmp_path: Path) -> None:
     """After labkit jupyter-setup, are Formgrader, Create Assignment and the lists disabled?"""
     from jupyter_server.extension.config import ExtensionConfigManager
