@@ -169,3 +169,22 @@ def test_student_notebook_stops_at_its_first_stub(name: str, tmp_path: Path) -> 
     assert len(shown.traceback) == 1, shown.traceback  # the message alone, no labkit internals
     assert "labkit" not in shown.traceback[0]
     assert f"{first} is not written yet" in shown.traceback[0]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reference_figures_ship_beside_the_notebooks(name: str) -> None:
+    """Are the reference figures beside both notebooks, listed in their README, and small?"""
+    folders = [SOLUTIONS / name / "figures", NOTEBOOKS / name / "figures"]
+    listed = re.findall(r"`([^`]+\.png)`", (folders[0] / "README.md").read_text(encoding="utf-8"))
+    assert listed, f"{name}: no reference figures (run `python -m labkit.plotting.reference`)"
+    for folder in folders:
+        assert sorted(p.name for p in folder.glob("*.png")) == sorted(listed), folder
+        for png in folder.glob("*.png"):
+            assert png.read_bytes().startswith(b"\x89PNG")
+            assert png.stat().st_size < 60_000, f"{png} is not small"
+        readme = (folder / "README.md").read_text(encoding="utf-8")
+        assert readme == (folders[0] / "README.md").read_text(encoding="utf-8")
+    nb = nbformat.read(NOTEBOOKS / name / f"{name}.ipynb", as_version=4)
+    intro = nb.cells[0].source
+    assert "**What is graded.**" in intro
+    assert "figures/" in intro

@@ -347,3 +347,40 @@ def test_figures_are_legible_at_the_notebook_size(grid: OccupancyGrid, rng) -> N
     assert not {k: v for k, v in problems.items() if v}
     for name, fig in figs.items():
         assert fig.get_figwidth() <= 10.5, f"{name} is wider than a notebook's output area"
+
+
+def test_reference_figures_come_from_outputs_and_explorers() -> None:
+    """Are a cell's PNG and an explorer's first frame (widget state) found, named by section?"""
+    import base64
+    import io as _io
+
+    from labkit.plotting import reference
+
+    fig, (ax,) = plotting.new_figure()
+    ax.plot([0, 1], [0, 1])
+    png = plotting.figure_to_png(fig, dpi=40)
+    b64 = base64.b64encode(png).decode()
+    view = "application/vnd.jupyter.widget-view+json"
+    nb = {
+        "cells": [
+            {"cell_type": "markdown", "source": "## 2. Following a twist\ntext"},
+            {"cell_type": "code", "source": "fig()", "outputs": [
+                {"output_type": "display_data", "data": {"image/png": b64}}]},
+            {"cell_type": "code", "source": "explorer()", "outputs": [
+                {"output_type": "display_data", "data": {view: {"model_id": "box"}}}]},
+        ],
+        "metadata": {"widgets": {reference.WIDGET_STATE: {"state": {
+            "box": {"state": {"children": ["IPY_MODEL_slider", "IPY_MODEL_out"]}},
+            "slider": {"state": {"value": 1}},
+            "out": {"state": {"outputs": [{"output_type": "display_data",
+                                           "data": {"image/png": b64}}]}},
+        }}}},
+    }  # fmt: skip
+    figures = reference.extract_figures(nb)
+    assert [f.name for f in figures] == ["01-2-following-a-twist.png",
+                                         "02-2-following-a-twist-explorer.png"]  # fmt: skip
+    assert [f.cell for f in figures] == [1, 2]
+    assert all(f.png == png for f in figures)
+    with Image.open(_io.BytesIO(reference._small_png(png))) as small:
+        assert small.mode == "P"
+        assert small.size == Image.open(_io.BytesIO(png)).size

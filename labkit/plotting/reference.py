@@ -67,8 +67,13 @@ class ReferenceFigure:
 
 
 def _slug(text: str) -> str:
-    words = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
-    return words[:48].rstrip("-") or "figure"
+    words = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-").split("-")
+    kept: list[str] = []
+    for word in words:  # whole words, at most 40 characters
+        if len("-".join([*kept, word])) > 40:
+            break
+        kept.append(word)
+    return "-".join(kept) or "figure"
 
 
 def _widget_pngs(model_id: str, state: Mapping[str, Any]) -> Iterator[bytes]:
