@@ -89,6 +89,9 @@ def _check_function(path: Path, name: str, fns: StudentFunctions) -> FunctionRep
     if failed:
         first = failed[0]
         failure = f"{first.description}: {first.detail}"
+        if "raised NameError" in first.detail:
+            failure += ("\n      (only the setup and solution cells are loaded: define helpers "
+                        "in the function's own cell)")  # fmt: skip
         if first.hint:
             failure += f"\n      hint: {first.hint}"
     return FunctionReport(path, name, len(results) - len(failed), len(results), failure)

@@ -221,3 +221,20 @@ def test_jupyter_setup_writes_the_configs(tmp_path: Path) -> None:
     server = json.loads((etc / "jupyter_server_config.d" / "zz-labkit-student.json").read_text())
     enabled = server["ServerApp"]["jpserver_extensions"]
     assert enabled["nbgrader.server_extensions.formgrader"] is False
+
+
+def test_check_says_where_helpers_go(tmp_path: Path) -> None:
+    """Does a function calling a helper defined outside the solution cells get a hint?"""
+    from labkit.checking import check_notebooks, format_reports
+
+    repo = Path(__file__).resolve().parents[1]
+    nb = json.loads((repo / "notebooks" / "04_resampling" / "04_resampling.ipynb").read_text())
+    for cell in nb["cells"]:
+        if (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id") == "log_sum_exp":
+            cell["source"] = "def log_sum_exp(log_w):\n    return my_helper(log_w)\n"
+    nb["cells"].append({"cell_type": "code", "metadata": {}, "outputs": [],
+                        "execution_count": None, "source": "def my_helper(x):\n    return 0.0\n"})
+    (tmp_path / "04_resampling.ipynb").write_text(json.dumps(nb))
+    out = format_reports(check_notebooks([str(tmp_path / "04_resampling.ipynb")]))
+    assert "NameError" in out
+    assert "define helpers in the function's own cell" in out

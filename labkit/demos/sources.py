@@ -134,7 +134,11 @@ def _guard(name: str, func: Function, origin: Path) -> Function:
         except Exception as err:
             first = str(err).splitlines()[0] if str(err) else ""
             msg = f"your {name} (notebook {origin.stem}, {origin}) raised {type(err).__name__}"
-            raise StudentCodeError(f"{msg}: {first}" if first else msg) from err
+            msg = f"{msg}: {first}" if first else msg
+            if isinstance(err, NameError):
+                msg += (" (only the setup and solution cells are loaded: define helpers in the "
+                        "function's own cell)")  # fmt: skip
+            raise StudentCodeError(msg) from err
 
     return call
 
