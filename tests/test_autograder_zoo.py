@@ -196,10 +196,19 @@ def test_nothing_a_hostile_kind_left_is_on_the_host(hostile):
 # --------------------------------------------------------------------------- 200 seeds
 
 
+def _loaded_notebooks(tree: ast.Module) -> list[str]:
+    """The notebooks a setup cell loads with ``load_functions("01_motion", ...)``."""
+    return [a.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+            and getattr(node.func, "id", getattr(node.func, "attr", "")) == "load_functions"
+            for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
+
+
 def _solution_functions(notebook: str) -> dict[str, Any]:
     """The instructor's solution cells of one notebook, run here (trusted code).
 
-    The setup cell contributes its imports only (not its plotting set-up).
+    The setup cell contributes its imports only (not its plotting set-up), and
+    the functions of the notebooks it loads with ``load_functions`` (notebook
+    5 uses notebooks 1, 2 and 4), taken from their solution cells the same way.
     """
     code = read_notebook(SOLUTIONS / notebook / f"{notebook}.ipynb", CONTRACT.graded_names)
     ns: dict[str, Any] = {"__name__": f"solutions_{notebook}"}
@@ -207,6 +216,9 @@ def _solution_functions(notebook: str) -> dict[str, Any]:
         source = cell.source
         if cell.label == "setup":
             tree = ast.parse(source)
+            for earlier in _loaded_notebooks(tree):
+                ns.update({k: v for k, v in _solution_functions(earlier).items()
+                           if k in CONTRACT.graded_names})
             tree.body = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
             source = ast.unparse(tree)
         exec(compile(source, f"<{notebook}:{cell.label}>", "exec"), ns)  # noqa: S102
