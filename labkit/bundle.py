@@ -245,8 +245,9 @@ def build_stripped_labkit(dest: Path | str, *, repo: Path | str = REPO) -> Path:
     if pkg.exists():
         shutil.rmtree(pkg)
     _copy_tree(src / "labkit", pkg)
-    graph = build_call_graph(src)
-    plan = plan_stripping(src, graded, graph)
+    # the plan and the proof read the copy before it is stripped: one snapshot of the reference
+    graph = build_call_graph(target)
+    plan = plan_stripping(target, graded, graph)
     strip_package(pkg, plan)
     flat = {name: nb for funcs in graded.values() for name, nb in sorted(funcs.items())}
     helpers = {node: graded_name for node, (graded_name, _) in sorted(plan.items())}

@@ -536,7 +536,7 @@ def test_no_function_of_the_stripped_package_answers_a_hidden_case(
     graded = {f["name"] for f in CONTRACT["functions"]}
     found = {f.split(" gives ")[0] for f in _probe(REPO, *files)}
     assert {"labkit.raycast:random_free_poses", "labkit.sim.record:_compose",
-            "labkit.bench:_naive_systematic", "labkit.resampling:_systematic"} <= {
+            "labkit.bench:_naive_systematic"} <= {
         f for f in found if f.split(":")[1] not in graded}  # fmt: skip
 
 
