@@ -173,6 +173,7 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
     def preprocess(self, nb: NotebookNode,
                    resources: dict[str, Any]) -> tuple[NotebookNode, dict[str, Any]]:
         """Execute ``nb`` in a sandboxed kernel, then judge its autograded cells."""
+        clock = [time.monotonic()]
         try:
             check()
             rt = runtime()
@@ -184,7 +185,7 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
         known = {f.name for f in contract.functions}
         graded = sorted({str(hook_function(c)) for c in nb.cells} & known)
         seconds = float(contract.limits.get("call_seconds", 10.0))
-        clock = [time.monotonic()]
+        clock.append(time.monotonic())
         run = Path(tempfile.mkdtemp(prefix="labkit-nbgrader-"))
         try:
             for name in graded:
@@ -205,9 +206,10 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
             if function is not None:
                 cell.outputs = _judged_outputs(cell, function, function in known)
         clock.append(time.monotonic())
-        inputs, executed, judged = (b - a for a, b in zip(clock, clock[1:], strict=False))
-        self.log.info("sandboxed run: inputs of %d functions %.1f s, kernel and cells %.1f s, "
-                      "judging %.1f s", len(graded), inputs, executed, judged)
+        ready, inputs, executed, judged = (b - a for a, b in zip(clock, clock[1:], strict=False))
+        self.log.info("sandboxed run: sandbox check and runtime %.1f s, inputs of %d functions "
+                      "%.1f s, kernel and cells %.1f s, judging %.1f s",
+                      ready, len(graded), inputs, executed, judged)
         return nb, resources
 
     def create_kernel_manager(self) -> KernelManager:
