@@ -119,7 +119,9 @@ class Zygote:
                 env["LABKIT_STUDENT_DIR"] = SUBMISSION_DIR
             argv = sandbox.bwrap_argv(rt, command, ro_binds=binds, env=env)
         else:
-            env = sandbox.sandbox_env(rt, home=scratch, numba_cache=os.path.join(scratch, "numba"))
+            # trusted code: numba compiles into (or loads) the runtime's own cache, in place
+            env = {**sandbox.sandbox_env(rt, home=scratch, numba_cache=rt.numba_cache),
+                   "LABKIT_NUMBA_SEED": ""}
             if folder is not None:
                 env["LABKIT_STUDENT_DIR"] = folder
             argv = command
@@ -216,18 +218,27 @@ class Zygote:
         """The fork server can still be asked (its sandbox runs, no request of ours failed)."""
         return not self.broken and self.proc.poll() is None
 
-    def close(self) -> None:
-        """End the sandbox: bwrap is killed and its PID namespace with everything in it."""
+    def close(self, grace: float = 1.0) -> None:
+        """End the sandbox and everything in it.
+
+        Closing the control socket has the fork server kill and reap every
+        other process of the sandbox and exit, which ends bwrap; if that takes
+        more than ``grace`` seconds, bwrap is killed, and its PID namespace
+        with everything in it.
+        """
         self.broken = True
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            pass
         self.sock.close()
+        try:
+            self.proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 

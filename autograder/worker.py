@@ -298,11 +298,28 @@ class ForkServer:
         self.control = control
         self.warmed = {"raycast"}
         self.exited: dict[int, int] = {}
+        self.children: set[int] = set()
 
     def serve_forever(self) -> None:
-        """Answer requests until the supervisor goes away."""
+        """Answer requests until the supervisor goes away, then end everything in the sandbox.
+
+        Its workers (their process groups) are killed and reaped before the
+        server exits, so that their CPU time reaches the supervisor through
+        the chain of waits (bwrap's init reaps this process, bwrap its init,
+        the supervisor bwrap); whatever else is left in the sandbox ends with
+        its PID namespace. Nothing is signalled beyond the server's own
+        children (``kill(-1)`` would reach every process of the uid when the
+        server runs unsandboxed).
+        """
         while self._handle():
             pass
+        for pid in self.children:  # each worker leads its own process group
+            self._kill(pid)
+        while True:
+            try:
+                os.wait()
+            except OSError:  # ChildProcessError: none left
+                break
         os._exit(0)
 
     def _handle(self) -> bool:
@@ -342,6 +359,7 @@ class ForkServer:
         if pid == 0:
             _forked_child(fds[0], fds[1], fds[2], self.control)
         self.exited.pop(pid, None)  # a reused pid: the status kept is an earlier child's
+        self.children.add(pid)
         return pid
 
     def _kill(self, pid: int) -> bool:
@@ -366,6 +384,7 @@ class ForkServer:
             if pid == 0:
                 return
             self.exited[pid] = os.waitstatus_to_exitcode(status)
+            self.children.discard(pid)
             if len(self.exited) > 4096:  # a batch asks only for recent ones
                 del self.exited[next(iter(self.exited))]
 
@@ -380,6 +399,7 @@ class ForkServer:
         if not done:
             return {"status": None, "running": True}
         self.exited[pid] = os.waitstatus_to_exitcode(status)
+        self.children.discard(pid)
         return {"status": self.exited[pid], "running": False}
 
 
