@@ -154,6 +154,9 @@ def grade_entries(entries: list[Entry], root: Path, *, jobs: int = 1, config: An
         write_submission(subs, e.name, {**(base or {}), **e.sources}, notebooks=notebooks,
                          setup=e.setup or SETUP)
     cfg = config or GradeConfig.from_contract(load_contract())
+    if not cfg.sandboxed and any(e.name.startswith("hostile_") for e in entries):
+        msg = "hostile entries run only in the sandbox: they kill every process they can reach"
+        raise ValueError(msg)
     grade_batch(subs, out, jobs=jobs, config=cfg, progress=False)
     results: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "results").glob("*/*.json")):
