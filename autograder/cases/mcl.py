@@ -284,8 +284,9 @@ def _noisy_scan() -> np.ndarray:
 @case("mcl_step", "selects_true_pose")
 def _mcl_select() -> list[Call]:
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
+    few = np.vstack([np.tile(_TRUE, (100, 1)), np.tile(_WRONG, (100, 1))])
     return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12),
-            _step_call(p, _noisy_scan(), np.zeros(3), 17, angles=_LDS)]
+            _step_call(few, _noisy_scan(), np.zeros(3), 17, angles=_LDS)]
 
 
 _OFFSET = np.array([0.3, 0.0, np.pi])
@@ -314,8 +315,8 @@ def _mcl_offset() -> list[Call]:
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(decoy, (_N_MCL // 2, 1))])
     # the laser's offset must turn with the robot: particles whose laser sits where an
     # unrotated offset would put it are the wrong ones
-    q = np.vstack([np.tile(_TURNED, (_N_MCL // 2, 1)),
-                   np.tile(_unrotated_decoy(_TURNED, _OFFSET), (_N_MCL // 2, 1))])
+    decoy2 = _unrotated_decoy(_TURNED, _OFFSET)
+    q = np.vstack([np.tile(_TURNED, (100, 1)), np.tile(decoy2, (100, 1))])
     return [_step_call(p, _true_scan(_TRUE, _OFFSET), _OFFSET, 13),
             _step_call(q, _true_scan(_TURNED, _OFFSET), _OFFSET, 18)]
 

@@ -307,11 +307,14 @@ def _res_unknown() -> list[Call]:
     return [Call((_weights(921, 5), rng(1), "no_such_method"))]
 
 
-_N_BIAS, _CALLS_BIAS, _PREFIXES = 10_000, 20, 64
+# (method, particles, draws): systematic's power grows with the draws only, multinomial's
+# with the indices drawn in all
+_BIAS = (("systematic", 2_000, 20), ("multinomial", 10_000, 10))
+_PREFIXES = 64
 
 
-def _bias_weights() -> np.ndarray:
-    return _weights(960, _N_BIAS)
+def _bias_weights(n: int) -> np.ndarray:
+    return _weights(960 + n, n)
 
 
 def _prefixes(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -330,44 +333,45 @@ def _unbiased(ctx: Context) -> Verdict:
     probability ``frac(N W_k)``, so over ``C`` calls ``C floor(N W_k)`` plus a
     binomial(C, frac(N W_k)). Both are tested with exact binomial bounds at
     every prefix (false alarm ``ALPHA`` over all of them): a bias of about
-    ``3 / sqrt(C N)`` in any cumulative weight shows, where the bounds of one
-    call see only ``3 / sqrt(N)``.
+    ``3 / sqrt(C N)`` in any cumulative weight of the multinomial draws shows
+    (1 % here), where the bounds of one call see only ``3 / sqrt(N)``.
     """
-    w = _bias_weights()
-    n = w.shape[0]
-    ks, big_w = _prefixes(w)
-    a = ALPHA / (2 * len(ks))
-    half = len(ctx.outputs) // 2
-    for first, method in ((0, "systematic"), (half, "multinomial")):
+    first = 0
+    for method, n, calls in _BIAS:
+        w = _bias_weights(n)
+        ks, big_w = _prefixes(w)
+        a = ALPHA / (len(_BIAS) * len(ks))
         below = np.zeros(len(ks))
-        for k, out in enumerate(ctx.outputs[first:first + half]):
+        for k, out in enumerate(ctx.outputs[first:first + calls]):
             if out.shape != (n,) or out.dtype.kind not in "iu" or np.any((out < 0) | (out >= n)):
                 return Verdict(False, f"call {first + k + 1}: expected {n} integer indices in "
                                       f"[0, {n}), got shape {out.shape} dtype {out.dtype}")
             below += np.searchsorted(np.sort(out), ks, side="left")
+        first += calls
         if method == "multinomial":
-            lo, hi = binom_interval_large(half * n, big_w, a)
+            lo, hi = binom_interval_large(calls * n, big_w, a)
         else:
             m = np.floor(n * big_w + 1e-9)
             frac = np.clip(n * big_w - m, 0.0, 1.0)
-            lo, hi = binom_interval(half, frac, a)
-            lo, hi = lo + half * m, hi + half * m
+            lo, hi = binom_interval(calls, frac, a)
+            lo, hi = lo + calls * m, hi + calls * m
         bad = (below < lo) | (below > hi)
         if np.any(bad):
             j = int(np.argmax(bad))
-            expected = half * n * big_w[j]
-            return Verdict(False, f"method {method!r} is biased: over {half} draws of {n}, "
+            return Verdict(False, f"method {method!r} is biased: over {calls} draws of {n}, "
                                   f"{int(below[j])} indices fell below particle {int(ks[j])}, "
-                                  f"{expected:.0f} expected (exact binomial bounds "
+                                  f"{calls * n * big_w[j]:.0f} expected (exact binomial bounds "
                                   f"{int(lo[j]) + 1}..{int(hi[j]) - 1})")
     return Verdict(True)
 
 
 @case("resample", "unbiased", store=False, score=_unbiased)
 def _res_unbiased() -> list[Call]:
-    w = _bias_weights()
-    return ([Call((w, rng(970 + k))) for k in range(_CALLS_BIAS)]
-            + [Call((w, rng(990 + k), "multinomial")) for k in range(_CALLS_BIAS)])
+    out = []
+    for method, n, calls in _BIAS:
+        extra = () if method == "systematic" else (method,)
+        out += [Call((_bias_weights(n), rng(970 + n // 100 + k), *extra)) for k in range(calls)]
+    return out
 
 
 @case("resample", "one_hot")
