@@ -159,8 +159,9 @@ def world_to_cell(points: Any, origin: Any, resolution: float) -> IntArray:
     Returns
     -------
     (..., 2) ndarray of intp
-        ``[row, col]`` with row along y and col along x; cells may lie outside
-        the map.
+        ``[row, col]`` with row along y and col along x (the floor of the
+        coordinate in cells: a point exactly on a cell edge belongs to the
+        cell that starts there); cells may lie outside the map.
 
     Raises
     ------

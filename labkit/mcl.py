@@ -195,7 +195,8 @@ def mcl_step(
     angles : (K,) array_like [rad]
         Beam angles in the sensor frame.
     raycaster : Raycaster
-        Gives the expected ranges z* on the map.
+        Gives the expected ranges z* on the map, cast from the laser poses
+        ``particle . params.sensor_offset`` (the offset turns with each particle).
     params : MCLParams
     rng : numpy.random.Generator
 

@@ -22,7 +22,8 @@ Each component, and so the mixture, integrates to one on ``[0, z_max]``
 Valid beams (LaserScan rules)
 -----------------------------
 A range is *invalid* when it is NaN or infinite, below ``range_min``, above
-``range_max``, or exactly 0.0 (the LDS-01 and Neato drivers' "no return").
+``range_max``, or exactly 0.0 (the LDS-01 and Neato drivers' "no return"):
+the valid ranges are ``[range_min, range_max]``, both ends included.
 Invalid beams are skipped by every likelihood here: they add nothing,
 never ``-inf``.
 
