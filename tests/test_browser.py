@@ -186,7 +186,8 @@ def _solution_sources(name: str) -> dict[str, str]:
 
 
 def _open(page: Any, lab: Lab, name: str) -> None:
-    page.goto(f"{lab.url}/lab/tree/{name}/{name}.ipynb?token={lab.token}")
+    # reset: a fresh workspace, so the notebooks closed before are not reopened (with kernels)
+    page.goto(f"{lab.url}/lab/tree/{name}/{name}.ipynb?token={lab.token}&reset")
     page.wait_for_function(
         "() => window.jupyterapp && window.jupyterapp.shell.currentWidget"
         " && window.jupyterapp.shell.currentWidget.sessionContext"
