@@ -139,6 +139,10 @@ def test_solution_notebook_runs_and_scores_full_marks(name: str, tmp_path: Path)
     result = execute(notebook, timeout=int(TIME_LIMIT))
     assert result["error"] is None, f"{name} failed: {result['error']}"
     assert result["seconds"] < TIME_LIMIT, f"{name} took {result['seconds']:.0f} s"
+    if name == "05_mcl":  # alone, notebook 5 localizes in the shipped map; it converges there too
+        log = "".join(o.get("text", "") for c in result["nb"].cells for o in c.get("outputs", []))
+        assert "map: the shipped reference map" in log, log
+        assert "within 0.2 m for good" in log, log
     cells = _cells_by_id(result["nb"])
     for f in _graded(name):
         fn = f["name"]
