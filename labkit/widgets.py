@@ -209,7 +209,7 @@ def beam_mixture_explorer(
             "sigma_hit": (0.01, 0.5, 0.01, params.sigma_hit),
             "lambda_short": (0.1, 5.0, 0.1, params.lambda_short),
         },
-        columns=4,
+        columns=3,
     )
 
 
@@ -274,7 +274,7 @@ def mapping_explorer(
             "alpha": (0.01, 0.3, 0.01, 0.05),
             "use_range": (0.5, 3.5, 0.1, 2.0),
         },
-        columns=4,
+        columns=2,
     )
 
 
