@@ -123,3 +123,17 @@ def test_strip_source_keeps_every_other_line() -> None:
     head = "x = 1\n\n\nclass A:\n    def m(self):\n        raise NotImplementedError('no')\n"
     assert out.startswith(head)
     assert "def b(*args, **kwargs):" in out
+
+
+def test_every_listed_definition_exists_in_labkit() -> None:
+    """Does every entry of DUPLICATES and DISPATCH, and every SHARED pattern, name (or match)
+    a definition of labkit, so that a rename cannot leave a duplicate unlisted?"""
+    import fnmatch
+
+    from labkit.bundle import REPO
+    from labkit.callgraph import build_call_graph
+    from labkit.stripping import DISPATCH, DUPLICATES, SHARED
+
+    graph = build_call_graph(REPO)
+    assert [n for n in [*DUPLICATES, *DISPATCH] if n not in graph.defs] == []
+    assert [p for p in SHARED if not fnmatch.filter(graph.defs, p)] == []
