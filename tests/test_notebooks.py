@@ -192,3 +192,26 @@ def test_reference_figures_ship_beside_the_notebooks(name: str) -> None:
     intro = nb.cells[0].source
     assert "**What is graded.**" in intro
     assert "figures/" in intro
+
+
+def test_a_check_names_the_earlier_notebook_of_an_unwritten_function(capsys, tmp_path) -> None:
+    """When mcl_step calls notebook 1's stub, does its check say to finish notebook 1?"""
+    from labkit.checks import check
+    from labkit.student import load_functions
+
+    for name in NAMES:
+        copy_notebook(NOTEBOOKS / name / f"{name}.ipynb", tmp_path / name)
+    namespace: dict = dict(load_functions("01_motion", "02_beam_model", "04_resampling",
+                                          near=tmp_path / "05_mcl"))  # fmt: skip
+    solution = nbformat.read(SOLUTIONS / "05_mcl" / "05_mcl.ipynb", as_version=4)
+    cells = _cells_by_id(solution)
+    exec(cells["setup"][1].source.split("globals().update")[0], namespace)  # noqa: S102
+    exec(cells["mcl_step"][1].source, namespace)  # noqa: S102
+    with pytest.raises(NotImplementedError) as info:
+        check("mcl_step", namespace["mcl_step"])
+    out = capsys.readouterr().out
+    assert out.startswith("[todo] mcl_step calls sample_motion_model_velocity, which is not")
+    assert "finish it in notebook 01_motion" in out
+    assert str(tmp_path / "01_motion" / "01_motion.ipynb") in out
+    (line,) = info.value._render_traceback_()
+    assert "sample_motion_model_velocity (notebook 01_motion) is not written yet" in line

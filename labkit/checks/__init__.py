@@ -154,8 +154,18 @@ def check(name: str, func: Callable[..., Any]) -> None:
             ok, detail = _run_case(func, case, arrays)
         except NotImplementedError as err:
             msg = str(err) or f"{name} is not implemented yet"
-            print(f"[todo] {msg}")
+            stub, notebook = _raised_in(err)
             shown = f"{name} is not written yet (the message above says where)"
+            if stub not in (None, name) and notebook is not None:
+                # a function of an earlier notebook (loaded with labkit.student) is the stub
+                msg = (f"{name} calls {stub}, which is not written yet: finish it in "
+                       f"notebook {notebook.stem} ({notebook}), save that notebook and run "
+                       f"the first cell of this one again")  # fmt: skip
+                shown = f"{stub} (notebook {notebook.stem}) is not written yet"
+            elif stub not in (None, name, "<module>"):
+                msg = f"{name} calls {stub}, which is not written yet: write {stub} first"
+                shown = f"{stub} is not written yet"
+            print(f"[todo] {msg}")
             raise _message_only(NotImplementedError(msg), shown) from None
         if ok:
             print(f"[pass] {name}: {case['description']}")
@@ -167,6 +177,24 @@ def check(name: str, func: Callable[..., Any]) -> None:
         msg = f"{n_failed} of {len(cases)} visible checks of {name} failed (see above)"
         raise _message_only(AssertionError(msg), msg) from None
     print(f"all {len(cases)} visible checks of {name} passed")
+
+
+def _raised_in(err: BaseException) -> tuple[str | None, Path | None]:
+    """The function that raised ``err``, and its notebook if a notebook's cell defined it.
+
+    :mod:`labkit.student` compiles each cell it loads under the file name
+    ``<notebook path>#<grade_id>``, so the innermost frame of the traceback
+    tells which notebook the raising function was written in.
+    """
+    tb = err.__traceback__
+    if tb is None:
+        return None, None
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    code = tb.tb_frame.f_code
+    file, _, cell = code.co_filename.rpartition("#")
+    notebook = Path(file) if file.endswith(".ipynb") and cell else None
+    return code.co_name, notebook
 
 
 _RED = "\x1b[0;31m"
