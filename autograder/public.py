@@ -224,4 +224,33 @@ PUBLIC: dict[str, list[PublicCase]] = {
                          mcl_params(1e-14 * np.eye(3), beam_params(), np.zeros(3)), rng(0))),
                    {"kind": "close", "atol": 1e-5, "rtol": 0, "angles": [2]}),
     ],
+    "mcl_step_weighted": [
+        PublicCase("no_resampling", "all beams invalid: the weights stay as they were, "
+                   "normalised, and nothing is resampled", "add log p(z | x) to log_w, subtract "
+                   "the log-sum-exp; resample only when ESS < ess_threshold N",
+                   Call((np.tile([1.5, 1.0, 0.0], (4, 1)), np.log([1.0, 2.0, 3.0, 4.0]),
+                         np.array([0.2, 0.0, 0.0]), 1.0, np.full(4, np.nan), _ANG[::2],
+                         raycaster(_room(), 3.5),
+                         mcl_params(1e-14 * np.eye(3), beam_params(), np.zeros(3)), rng(0), 0.5)),
+                   {"kind": "close", "atol": 1e-5, "rtol": 0, "angles": [2]}),
+    ],
+    "augmented_mcl_update": [
+        PublicCase("underflow", "w_slow, w_fast and w_avg around exp(-2000)", "log((1 - a) w + "
+                   "a w_avg) with np.logaddexp and np.log1p", Call((-2000.0, -1999.0, -1990.0,
+                                                                   0.01, 0.2))),
+    ],
+    "random_particle_count": [
+        PublicCase("quarter", "w_fast / w_slow = 0.75 around exp(-2000)", "n max(0, 1 - "
+                   "exp(log w_fast - log w_slow)), rounded",
+                   Call((100, -2000.0, -2000.0 + float(np.log(0.75)))), EQUAL),
+    ],
+    "inject_random_particles": [
+        PublicCase("all", "fraction 1 on a 3 x 3 map with one free cell: every particle is "
+                   "replaced by one in the free cell", "replace round(fraction N) particles, "
+                   "picked with rng.choice(N, k, replace=False), by initialize_particles_uniform",
+                   Call((np.zeros((50, 3)), 1.0,
+                         grid(np.array([[100, 100, 100], [100, 0, 100], [100, 100, 100]]), 0.5,
+                              (1.0, 2.0, 0.0)), rng(0))),
+                   {"kind": "within"}, ((1.5, 2.5, -np.pi), (2.0, 3.0, np.pi))),
+    ],
 }

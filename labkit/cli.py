@@ -109,6 +109,9 @@ def _cmd_demo_trials(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         source=source,
         max_scans=args.max_scans,
+        injection=args.injection,
+        n_global=args.global_particles,
+        n_beams=args.beams,
     )
     print(json.dumps(summary, indent=2, sort_keys=True))
     return 0
@@ -247,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--particles", type=int, default=None)
     tr.add_argument("--no-progress", action="store_true")
     tr.add_argument("--max-scans", type=int, default=None, help="stop each run after this many")
+    tr.add_argument("--injection", choices=["augmented", "fixed", "none"], default="augmented",
+                    help="random particles: augmented MCL, a fixed 10 %%, or none")
+    tr.add_argument("--global-particles", type=int, default=None,
+                    help="particles while lost (default 20000)")
+    tr.add_argument("--beams", type=int, default=None, help="beams per scan (default 60)")
     _add_student_option(tr)
     tr.set_defaults(func=_cmd_demo_trials)
 

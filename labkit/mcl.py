@@ -3,17 +3,20 @@
 Design
 ------
 The graded functions (:func:`initialize_particles_uniform`,
-:func:`estimate_pose`, :func:`mcl_step`) are plain functions with everything
-they need passed in, so a student's versions can stand in for them.
+:func:`estimate_pose`, :func:`mcl_step`, :func:`mcl_step_weighted`,
+:func:`augmented_mcl_update`, :func:`random_particle_count`,
+:func:`inject_random_particles`) are plain functions with everything they
+need passed in, so a student's versions can stand in for them.
 :class:`ParticleFilter` is the full filter used by the demos: augmented MCL
 (Probabilistic Robotics Table 8.3) with ``w_slow`` / ``w_fast`` random
-particle injection, resampling only when the effective sample size falls
-below a threshold, prediction from commanded twists (velocity model) or
-from wheel odometry (odometry model, Table 5.6), and weighting by the beam
-model (Table 6.1, z* from :class:`labkit.raycast.Raycaster`) or the
-likelihood field (Table 6.3). The filter calls its building blocks through
-an :class:`MCLFunctions` record, whose defaults are the reference
-implementations; :meth:`MCLFunctions.from_namespace` takes a student's.
+particle injection (or a fixed fraction of random particles, or none),
+resampling only when the effective sample size falls below a threshold,
+prediction from commanded twists (velocity model) or from wheel odometry
+(odometry model, Table 5.6), and weighting by the beam model (Table 6.1, z*
+from :class:`labkit.raycast.Raycaster`) or the likelihood field (Table 6.3).
+The filter calls its building blocks through an :class:`MCLFunctions`
+record, whose defaults are the reference implementations;
+:meth:`MCLFunctions.from_namespace` takes a student's.
 
 Particles are ``(N, 3)`` poses of the robot base in the map frame; weights are
 kept as log-weights ``log_w`` ``(N,)`` between steps.
@@ -33,7 +36,12 @@ from labkit.geometry import se2_compose, wrap_angle
 from labkit.grid import OccupancyGrid
 from labkit.motion import sample_motion_model_odometry, sample_motion_model_velocity
 from labkit.raycast import Raycaster
-from labkit.resampling import effective_sample_size, normalize_log_weights, resample
+from labkit.resampling import (
+    effective_sample_size,
+    log_sum_exp,
+    normalize_log_weights,
+    resample,
+)
 from labkit.sensor import (
     BeamModelParams,
     DistanceField,
@@ -48,10 +56,14 @@ __all__ = [
     "MCLFunctions",
     "MCLParams",
     "ParticleFilter",
+    "augmented_mcl_update",
     "estimate_pose",
     "initialize_particles_uniform",
+    "inject_random_particles",
     "mcl_step",
+    "mcl_step_weighted",
     "pose_spread",
+    "random_particle_count",
 ]
 
 
@@ -223,6 +235,248 @@ def mcl_step(
     return predicted[resample(w, rng)]
 
 
+def mcl_step_weighted(
+    particles: Any,
+    log_w: Any,
+    twist: Any,
+    dt: float,
+    z: Any,
+    angles: Any,
+    raycaster: Raycaster,
+    params: MCLParams,
+    rng: np.random.Generator,
+    ess_threshold: float = 0.5,
+) -> FloatArray:
+    """One MCL step that carries log-weights and resamples only when the ESS is low.
+
+    Parameters
+    ----------
+    particles : (N, 3) array_like [m, m, rad]
+    log_w : (N,) array_like
+        Log-weights of the particles (any constant offset; ``-inf`` for a
+        particle of weight zero).
+    twist, dt, z, angles, raycaster, params, rng
+        As in :func:`mcl_step`.
+    ess_threshold : float
+        Resample when the effective sample size of the new weights is below
+        ``ess_threshold * N``; in ``[0, 1]`` (0 never resamples, 1 resamples
+        unless the weights are exactly uniform).
+
+    Returns
+    -------
+    (N, 4) ndarray [m, m, rad, -]
+        The particles and their new log-weights in the last column,
+        ``out[:, :3]`` and ``out[:, 3]``, normalised so that
+        ``exp(out[:, 3])`` sums to one. Without resampling the particles
+        are the predicted ones and ``log_w' = log_w + log p(z | x', m) -
+        LSE(...)``; after resampling every log-weight is ``-log N``.
+
+    Raises
+    ------
+    InputError
+        If ``log_w`` does not have shape ``(N,)``, is NaN or ``+inf``, or
+        ``ess_threshold`` is outside ``[0, 1]``.
+
+    Notes
+    -----
+    Probabilistic Robotics Table 4.3 / 8.2 with the weights kept between
+    steps (Section 4.3.4, "sampling variance"): resampling every step
+    throws away the information in the weights and adds sampling noise.
+    All in logs, because a 360-beam log-likelihood is far below -745::
+
+        for i in range(N):
+            x_i = sample_motion_model_velocity(x_i, u, dt)
+            log_w_i = log_w_i + log p(z | x_i, m)
+        log_w = log_w - LSE(log_w)
+        if ESS(exp(log_w)) < ess_threshold * N:
+            draw N particles with probability exp(log_w_i); log_w_i = -log N
+
+    Examples
+    --------
+    >>> from labkit.grid import OccupancyGrid
+    >>> rc = Raycaster(OccupancyGrid(np.zeros((10, 10), np.int8), 0.1), 3.5)
+    >>> out = mcl_step_weighted(np.zeros((4, 3)), np.log([0.1, 0.2, 0.3, 0.4]), [0, 0, 0], 0.1,
+    ...                         [np.nan], [0.0], rc, MCLParams(), np.random.default_rng(0))
+    >>> out.shape, np.round(np.exp(out[:, 3]), 6).tolist()
+    ((4, 4), [0.1, 0.2, 0.3, 0.4])
+    """
+    p = as_batch(particles, "particles", 3)
+    lw = as_vector(log_w, "log_w", finite=False)
+    n = len(p)
+    if lw.shape != (n,) or np.any(np.isnan(lw)) or np.any(lw == np.inf):
+        msg = f"log_w must be ({n},) log-weights without NaN or +inf, got shape {lw.shape}"
+        raise InputError(msg)
+    if not 0.0 <= float(ess_threshold) <= 1.0:
+        msg = f"ess_threshold must be in [0, 1], got {ess_threshold!r}"
+        raise InputError(msg)
+    predicted = sample_motion_model_velocity(p, twist, dt, params.motion_cov, rng)
+    z_star = raycaster.cast(se2_compose(predicted, params.sensor_offset), angles)
+    new_log_w = lw + scan_log_likelihood(z, z_star, params.beam)
+    w = normalize_log_weights(new_log_w)
+    if effective_sample_size(w) < float(ess_threshold) * n:
+        return np.column_stack([predicted[resample(w, rng)], np.full(n, -np.log(n))])
+    return np.column_stack([predicted, new_log_w - log_sum_exp(new_log_w)])
+
+
+def augmented_mcl_update(
+    log_w_slow: float,
+    log_w_fast: float,
+    log_w_avg: float,
+    alpha_slow: float,
+    alpha_fast: float,
+) -> FloatArray:
+    """Augmented MCL's two running averages of the scan likelihood, in logs.
+
+    Parameters
+    ----------
+    log_w_slow, log_w_fast : float
+        ``log w_slow`` and ``log w_fast`` before this scan; ``-inf`` for the
+        book's start ``w_slow = w_fast = 0``.
+    log_w_avg : float
+        ``log w_avg``, the log of this scan's mean likelihood over the
+        particles (far below -745 for a 360-beam scan).
+    alpha_slow, alpha_fast : float
+        Averaging rates in ``[0, 1]``, ``alpha_slow << alpha_fast``.
+
+    Returns
+    -------
+    (2,) ndarray
+        ``[log w_slow', log w_fast']`` with ``w' = w + alpha (w_avg - w) =
+        (1 - alpha) w + alpha w_avg``, computed without leaving log space:
+        ``log w' = logaddexp(log(1 - alpha) + log w, log(alpha) + log w_avg)``.
+        ``alpha = 0`` keeps ``w``; ``alpha = 1`` gives ``w_avg``.
+
+    Raises
+    ------
+    InputError
+        If an alpha is outside ``[0, 1]`` or a log is NaN or ``+inf``.
+
+    References
+    ----------
+    Probabilistic Robotics, Table 8.3 (lines 8, 10 and 11).
+
+    Examples
+    --------
+    >>> np.round(augmented_mcl_update(-1000.0, -1000.0, -1000.0 + np.log(3), 0.5, 0.5), 6)
+    array([-999.306853, -999.306853])
+    """
+    logs = np.array([log_w_slow, log_w_fast, log_w_avg], dtype=np.float64)
+    if np.any(np.isnan(logs)) or np.any(logs == np.inf):
+        msg = f"log w_slow, log w_fast and log w_avg must not be NaN or +inf, got {logs.tolist()}"
+        raise InputError(msg)
+    out = np.empty(2)
+    for i, alpha in enumerate((alpha_slow, alpha_fast)):
+        a = float(alpha)
+        if not 0.0 <= a <= 1.0:
+            msg = f"alpha_slow and alpha_fast must be in [0, 1], got {alpha_slow}, {alpha_fast}"
+            raise InputError(msg)
+        keep = np.log1p(-a) if a < 1 else -np.inf
+        take = np.log(a) if a > 0 else -np.inf
+        out[i] = np.logaddexp(keep + logs[i], take + logs[2])
+    return out
+
+
+def random_particle_count(n: int, log_w_slow: float, log_w_fast: float) -> int:
+    """How many of ``n`` particles augmented MCL replaces by random ones.
+
+    Parameters
+    ----------
+    n : int
+        Particles drawn in this resampling, >= 0.
+    log_w_slow, log_w_fast : float
+        The running averages of :func:`augmented_mcl_update`.
+
+    Returns
+    -------
+    int
+        ``n max(0, 1 - w_fast / w_slow)`` rounded to the nearest integer,
+        the ratio taken as ``exp(log w_fast - log w_slow)`` (both ``w`` may
+        underflow to 0). 0 while ``w_slow = 0`` (``log_w_slow = -inf``:
+        nothing averaged yet); ``n`` when ``w_fast = 0 < w_slow``.
+
+    Raises
+    ------
+    InputError
+        If ``n`` is not a non-negative integer or a log is NaN or ``+inf``.
+
+    References
+    ----------
+    Probabilistic Robotics, Table 8.3 (line 12: each particle is random with
+    probability ``max(0, 1 - w_fast / w_slow)``; this is its expected count).
+
+    Examples
+    --------
+    >>> random_particle_count(100, -2000.0, -2000.0 + np.log(0.75))
+    25
+    """
+    if int(n) != n or n < 0:
+        msg = f"n must be a non-negative integer, got {n!r}"
+        raise InputError(msg)
+    logs = np.array([log_w_slow, log_w_fast], dtype=np.float64)
+    if np.any(np.isnan(logs)) or np.any(logs == np.inf):
+        msg = f"log_w_slow and log_w_fast must not be NaN or +inf, got {logs.tolist()}"
+        raise InputError(msg)
+    if logs[0] == -np.inf:
+        return 0
+    ratio = float(np.exp(logs[1] - logs[0]))
+    return int(np.rint(int(n) * max(0.0, 1.0 - ratio)))
+
+
+def inject_random_particles(
+    particles: Any, fraction: float, grid: OccupancyGrid, rng: np.random.Generator
+) -> FloatArray:
+    """Replace a fixed fraction of the particles by poses drawn uniformly over free space.
+
+    Parameters
+    ----------
+    particles : (N, 3) array_like [m, m, rad]
+    fraction : float
+        In ``[0, 1]``; ``k = round(fraction N)`` particles are replaced.
+    grid : OccupancyGrid
+        The map whose free space the new poses are drawn from.
+    rng : numpy.random.Generator
+        Picks which particles go (``k`` distinct indices, every set of ``k``
+        equally likely) and draws their replacements
+        (:func:`initialize_particles_uniform`).
+
+    Returns
+    -------
+    (N, 3) ndarray [m, m, rad]
+        A copy of ``particles`` with ``k`` rows replaced; the others unchanged
+        and in place.
+
+    Raises
+    ------
+    InputError
+        If ``fraction`` is outside ``[0, 1]``.
+
+    Notes
+    -----
+    The fixed-fraction alternative to augmented MCL (Probabilistic Robotics
+    Section 8.3.5): random particles are always there, whether the robot is
+    lost or not, so a converged filter pays for them in accuracy.
+
+    Examples
+    --------
+    >>> from labkit.grid import OccupancyGrid
+    >>> g = OccupancyGrid(np.zeros((10, 10), np.int8), 0.1)
+    >>> out = inject_random_particles(np.full((20, 3), 5.0), 0.1, g, np.random.default_rng(1))
+    >>> int(np.sum(np.any(out != 5.0, axis=1)))
+    2
+    """
+    p = as_batch(particles, "particles", 3).copy()
+    f = float(fraction)
+    if not 0.0 <= f <= 1.0:
+        msg = f"fraction must be in [0, 1], got {fraction!r}"
+        raise InputError(msg)
+    k = round(f * len(p))
+    if k == 0:
+        return p
+    slots = rng.choice(len(p), size=k, replace=False)
+    p[slots] = initialize_particles_uniform(grid, k, rng)
+    return p
+
+
 @dataclass(frozen=True)
 class MCLFunctions:
     """The building blocks :class:`ParticleFilter` and the demos call; defaults are the references.
@@ -246,6 +500,9 @@ class MCLFunctions:
     estimate_pose: Callable[..., Any] = estimate_pose
     se2_compose: Callable[..., Any] = se2_compose
     beam_endpoints: Callable[..., Any] = beam_endpoints
+    augmented_mcl_update: Callable[..., Any] = augmented_mcl_update
+    random_particle_count: Callable[..., Any] = random_particle_count
+    inject_random_particles: Callable[..., Any] = inject_random_particles
 
     @classmethod
     def from_namespace(cls, namespace: Mapping[str, object]) -> MCLFunctions:
@@ -287,16 +544,25 @@ class FilterConfig:
         independent.
     resample_ess : float
         Resample when ESS < ``resample_ess * N``.
+    injection : {"augmented", "fixed", "none"}
+        Random particles at each resampling: augmented MCL's count
+        (Table 8.3, :func:`random_particle_count`), a fixed fraction
+        ``random_fraction`` (:func:`inject_random_particles`), or none.
+    random_fraction : float
+        The fraction replaced at each resampling with ``injection="fixed"``.
     alpha_slow, alpha_fast : float
-        Augmented MCL averaging rates (Table 8.3); ``alpha_fast = 0``
-        disables random-particle injection.
+        Augmented MCL averaging rates (Table 8.3, :func:`augmented_mcl_update`);
+        ``alpha_fast = 0`` disables random-particle injection. Both averages
+        start at the first scan's mean likelihood (the book starts them at 0,
+        which keeps ``w_fast / w_slow`` high for about ``1 / alpha_slow`` scans).
     injection_threshold : float
         Random particles are injected only when ``w_fast / w_slow`` falls
         below this ratio, then a fraction ``1 - ratio / threshold`` of them
-        (the book's ``max(0, 1 - w_fast / w_slow)`` with a dead band, so that a
-        few cluttered scans do not scatter a good cloud). While injecting, the
-        cloud grows towards ``n_global`` in proportion, so a kidnapped robot is
-        searched for with as many particles as a robot waking up.
+        (the book's ``max(0, 1 - w_fast / w_slow)`` with ``w_slow`` scaled by
+        the threshold, a dead band so that a few cluttered scans do not
+        scatter a good cloud). While injecting, the cloud grows towards
+        ``n_global`` in proportion, so a kidnapped robot is searched for with
+        as many particles as a robot waking up.
     update_min_d, update_min_a : float [m, rad]
         After the first scan, a scan is used only once the robot has moved
         this far or turned this much since the last used scan (as AMCL
@@ -320,6 +586,8 @@ class FilterConfig:
     beam: BeamModelParams = field(default_factory=BeamModelParams)
     field_params: LikelihoodFieldParams = field(default_factory=LikelihoodFieldParams)
     resample_ess: float = 0.5
+    injection: Literal["augmented", "fixed", "none"] = "augmented"
+    random_fraction: float = 0.1
     alpha_slow: float = 0.001
     alpha_fast: float = 0.1
     injection_threshold: float = 0.5
@@ -339,6 +607,12 @@ class FilterConfig:
             raise InputError(msg)
         if self.measurement not in ("field", "beam"):
             msg = f"measurement must be 'field' or 'beam', got {self.measurement!r}"
+            raise InputError(msg)
+        if self.injection not in ("augmented", "fixed", "none"):
+            msg = f"injection must be 'augmented', 'fixed' or 'none', got {self.injection!r}"
+            raise InputError(msg)
+        if not 0.0 <= self.random_fraction <= 1.0:
+            msg = f"random_fraction must be in [0, 1], got {self.random_fraction}"
             raise InputError(msg)
         if not 0.0 <= self.alpha_slow <= self.alpha_fast <= 1.0:
             msg = (
@@ -446,9 +720,8 @@ class ParticleFilter:
     def predict_odometry(self, odom_prev: Any, odom_now: Any) -> None:
         """Move every particle by the odometry increment between two odometry poses."""
         self.particles = self.fn.sample_motion_model_odometry(
-            self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng,
-            self.fn.se2_compose,
-        )  # fmt: skip
+            self.particles, odom_prev, odom_now, self.config.odom_alphas, self.rng
+        )
         a = as_poses(odom_prev, "odom_prev").reshape(3)
         b = as_poses(odom_now, "odom_now").reshape(3)
         self._moved += [np.hypot(b[0] - a[0], b[1] - a[1]), abs(float(wrap_angle(b[2] - a[2])))]
@@ -500,7 +773,7 @@ class ParticleFilter:
         self.log_w = np.log(np.maximum(w, 1e-300))
         n = len(self.particles)
         ess = float(self.fn.effective_sample_size(w))
-        if ess >= self.config.resample_ess * n and self._injection_probability() == 0.0:
+        if ess >= self.config.resample_ess * n and self._random_count(n) == 0:
             return False
         self._resample(w)
         return True
@@ -515,32 +788,40 @@ class ParticleFilter:
             self.log_w_slow = self.log_w_fast = log_avg
             return
         c = self.config
-        self.log_w_slow = _running_log_mean(self.log_w_slow, log_avg, c.alpha_slow)
-        self.log_w_fast = _running_log_mean(self.log_w_fast, log_avg, c.alpha_fast)
+        slow, fast = np.asarray(
+            self.fn.augmented_mcl_update(
+                self.log_w_slow, self.log_w_fast, log_avg, c.alpha_slow, c.alpha_fast
+            ),
+            dtype=np.float64,
+        ).reshape(2)
+        self.log_w_slow, self.log_w_fast = float(slow), float(fast)
 
-    def _injection_probability(self) -> float:
-        if self.config.alpha_fast == 0 or not np.isfinite(self.log_w_slow):
-            return 0.0
-        ratio = float(np.exp(self.log_w_fast - self.log_w_slow))
-        return max(0.0, 1.0 - ratio / self.config.injection_threshold)
+    def _random_count(self, n: int) -> int:
+        """Augmented MCL's random particles among ``n`` (0 unless ``injection="augmented"``)."""
+        c = self.config
+        if c.injection != "augmented" or c.alpha_fast == 0 or not np.isfinite(self.log_w_slow):
+            return 0
+        # the dead band: w_fast / (threshold w_slow)
+        slow = self.log_w_slow + float(np.log(c.injection_threshold))
+        return int(self.fn.random_particle_count(int(n), slow, self.log_w_fast))
 
     def _resample(self, w: FloatArray) -> None:
         c = self.config
         idx = np.asarray(self.fn.resample(w, self.rng), dtype=np.intp)
         n = len(idx)
-        p_inject = self._injection_probability()
-        if p_inject > 0:
-            n = max(n, c.n_particles + round(p_inject * (c.n_global - c.n_particles)))
+        grow = self._random_count(c.n_global - c.n_particles)
+        if grow > 0:
+            n = max(n, c.n_particles + grow)
         elif n > c.n_particles and self.spread()[0] < c.shrink_spread:
             n = c.n_particles
         if n != len(idx):
             idx = idx[self.rng.choice(len(idx), size=n, replace=n > len(idx))]
         new = self.particles[idx]
-        n_inject = int(self.rng.binomial(n, p_inject))
+        fraction = c.random_fraction if c.injection == "fixed" else self._random_count(n) / n
+        n_inject = round(fraction * n)
         if n_inject:
-            slots = self.rng.choice(n, size=n_inject, replace=False)
-            new[slots] = as_batch(
-                self.fn.initialize_particles_uniform(self.grid, n_inject, self.rng), "particles", 3
+            new = as_batch(
+                self.fn.inject_random_particles(new, fraction, self.grid, self.rng), "particles", 3
             )
         self.injected = n_inject
         self.particles = new
@@ -587,13 +868,6 @@ class ParticleFilter:
             keep = near
             centre = w[keep] @ p[keep, :2] / w[keep].sum()
         return keep
-
-
-def _running_log_mean(log_mean: float, log_x: float, alpha: float) -> float:
-    """``log((1 - alpha) exp(log_mean) + alpha exp(log_x))``: an average kept in logs."""
-    if alpha <= 0:
-        return log_mean
-    return float(np.logaddexp(np.log1p(-alpha) + log_mean, np.log(alpha) + log_x))
 
 
 def _spread_valid(z: FloatArray, range_min: float, range_max: float, k: int) -> np.ndarray:

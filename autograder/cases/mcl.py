@@ -284,7 +284,8 @@ def _noisy_scan() -> np.ndarray:
 @case("mcl_step", "selects_true_pose")
 def _mcl_select() -> list[Call]:
     p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
-    few = np.vstack([np.tile(_TRUE, (100, 1)), np.tile(_WRONG, (100, 1))])
+    # the wrong ones first: NaN weights (exp underflowed, 0 / 0) resample index 0
+    few = np.vstack([np.tile(_WRONG, (100, 1)), np.tile(_TRUE, (100, 1))])
     return [_step_call(p, _true_scan(_TRUE, np.zeros(3)), np.zeros(3), 12),
             _step_call(few, _noisy_scan(), np.zeros(3), 17, angles=_LDS)]
 
@@ -404,3 +405,231 @@ def _mcl_invalid() -> list[Call]:
     z = np.full(_ANGLES.shape, np.nan)
     z[::3] = 0.0
     return [_step_call(p, z, np.zeros(3), 16, sigma_hit=0.1)]
+
+
+# --------------------------------------------------------------------------- mcl_step_weighted
+
+
+def _wstep_call(particles: np.ndarray, log_w: np.ndarray, z: np.ndarray, seed: int,
+                threshold: float, *, sigma_hit: float = 0.05, cov: np.ndarray = _TINY,
+                angles: np.ndarray = _ANGLES) -> Call:
+    params = mcl_params(cov, beam_params(sigma_hit=sigma_hit), np.zeros(3))
+    return Call((particles, log_w, _TWIST, _DT, z, angles, _rc(), params, rng(seed), threshold))
+
+
+def _weighted_score(ctx: Context) -> Verdict:
+    """Particles as the reference's (1e-5), weights ``exp(log_w)`` as its (1e-9), normalised."""
+    for k, (out, exp) in enumerate(zip(ctx.outputs, ctx.expected, strict=True)):
+        where = f"call {k + 1}: " if len(ctx.outputs) > 1 else ""
+        if out.shape != exp.shape:
+            return Verdict(False, f"{where}expected shape {exp.shape} (particles and their "
+                                  f"log-weights in the last column), got {out.shape}")
+        d = np.abs(out[:, :3] - exp[:, :3])
+        d[:, 2] = np.abs(wrap(out[:, 2] - exp[:, 2]))
+        if np.max(d) > 1e-5:
+            return Verdict(False, f"{where}particles differ from the expected ones by up to "
+                                  f"{np.max(d):.3g} (predict every particle; resample only when "
+                                  f"the ESS is below the threshold)")
+        w, w_exp = np.exp(out[:, 3]), np.exp(exp[:, 3])
+        if abs(w.sum() - 1.0) > 1e-9:
+            return Verdict(False, f"{where}exp(log-weights) sum to {w.sum():.6g}, not one "
+                                  f"(normalise: subtract their log-sum-exp)")
+        if not np.allclose(w, w_exp, rtol=1e-6, atol=1e-9):
+            return Verdict(False, f"{where}weights differ from the expected ones by up to "
+                                  f"{np.max(np.abs(w - w_exp)):.3g} (add the scan's "
+                                  f"log-likelihood to the previous log-weights)")
+    return Verdict(True)
+
+
+def _uneven_log_w(seed: int, n: int) -> np.ndarray:
+    return np.asarray(gen(seed).uniform(-3.0, 0.0, n))
+
+
+@case("mcl_step_weighted", "carries_weights", score=_weighted_score)
+def _w_carries() -> list[Call]:
+    near = _cloud(1301, 200, tuple(_TRUE), 0.05)
+    one = _one_beam_scan()
+    return [_wstep_call(near, _uneven_log_w(1302, 200), _true_scan(_TRUE, np.zeros(3)), 21, 0.0,
+                        sigma_hit=0.2),
+            _wstep_call(_cluster_particles([50, 50, 50, 50]), _uneven_log_w(1303, 200), one, 22,
+                        0.5, sigma_hit=1.0)]
+
+
+@case("mcl_step_weighted", "underflow", score=_weighted_score)
+def _w_underflow() -> list[Call]:
+    few = np.vstack([np.tile(_TRUE, (100, 1)), np.tile(_WRONG, (100, 1))])
+    return [_wstep_call(few, np.zeros(200), _noisy_scan(), 23, 0.2, angles=_LDS)]
+
+
+@case("mcl_step_weighted", "threshold", score=_weighted_score)
+def _w_threshold() -> list[Call]:
+    p = np.vstack([np.tile(_TRUE, (_N_MCL // 2, 1)), np.tile(_WRONG, (_N_MCL // 2, 1))])
+    z = _true_scan(_TRUE, np.zeros(3))
+    lw = np.full(_N_MCL, -7.0)
+    return [_wstep_call(p, lw, z, 24, 0.6), _wstep_call(p, lw, z, 25, 0.4)]
+
+
+_PRIOR = np.log(np.array([0.1, 0.2, 0.3, 0.4]) / 500)
+
+
+def _prior_log_w() -> np.ndarray:
+    return np.repeat(_PRIOR, 500)
+
+
+def _prior_expect(calls: list[Call]) -> list[np.ndarray]:
+    """Propagated cluster poses and prior x likelihood resampling probabilities (reference)."""
+    from labkit.checks.spec import decode, encode
+    from labkit.motion import propagate
+    from labkit.sensor import scan_log_likelihood
+
+    out: list[np.ndarray] = []
+    for call in calls:
+        z = call.args[4]
+        spec, arrays = encode(call.args[7])
+        beam = decode(spec, arrays).beam
+        centres = propagate(_cluster_poses(), _TWIST, _DT)
+        ll = scan_log_likelihood(z, _cast(centres), beam) + _PRIOR + np.log(500)
+        q = np.exp(ll - ll.max())
+        out.append(np.column_stack([centres, q / q.sum()]))
+    return out
+
+
+def _prior_score(ctx: Context) -> Verdict:
+    for out in ctx.outputs:
+        if out.shape != (_N_MCL, 4):
+            return Verdict(False, f"expected a ({_N_MCL}, 4) array, got {out.shape}")
+        if not np.allclose(out[:, 3], -np.log(_N_MCL), rtol=0, atol=1e-9):
+            return Verdict(False, "after resampling every log-weight must be -log N")
+    return _cluster_score(Context([o[:, :3] for o in ctx.outputs], ctx.expected, ctx.calls,
+                                  ctx.tolerance))
+
+
+@case("mcl_step_weighted", "proportional", score=_prior_score, expect=_prior_expect)
+def _w_prop() -> list[Call]:
+    p = _cluster_particles([500, 500, 500, 500])
+    return [_wstep_call(p, _prior_log_w(), _one_beam_scan(), 26 + k, 1.0, sigma_hit=0.1)
+            for k in range(2)]
+
+
+def _w_uses_rng(ctx: Context) -> Verdict:
+    return uses_its_rng(ctx, "particles")
+
+
+@case("mcl_step_weighted", "seeded", store=False, score=_w_uses_rng)
+def _w_seeded() -> list[Call]:
+    p = _cluster_particles([50, 50, 50, 50])
+    params = mcl_params(np.diag([0.01, 0.005, 0.02]), beam_params(sigma_hit=0.1), np.zeros(3))
+    return rng_calls((p, np.zeros(200), _TWIST, _DT, _one_beam_scan(), _ANGLES, _rc(), params),
+                     (1.0,), seed=28)
+
+
+# --------------------------------------------------------------------------- augmented MCL
+
+
+@case("augmented_mcl_update", "values")
+def _aug_values() -> list[Call]:
+    return [Call((-2.0, -1.5, -1.0, 0.05, 0.5)), Call((-0.3, -2.5, 0.4, 0.001, 0.1)),
+            Call((1.0, 1.2, -3.0, 0.2, 0.9))]
+
+
+@case("augmented_mcl_update", "underflow")
+def _aug_underflow() -> list[Call]:
+    return [Call((-5000.0, -4990.0, -5100.0, 0.001, 0.1)),
+            Call((-3000.0, -3100.0, -2950.0, 0.05, 0.3))]
+
+
+@case("augmented_mcl_update", "start_and_limits")
+def _aug_start() -> list[Call]:
+    return [Call((-np.inf, -np.inf, -900.0, 0.001, 0.1)),  # the book's w_slow = w_fast = 0
+            Call((-4.0, -3.0, -1.0, 0.0, 1.0)),  # alpha 0 keeps, alpha 1 takes w_avg
+            Call((-4.0, -3.0, -np.inf, 0.3, 0.6))]  # a scan of likelihood 0
+
+
+@case("random_particle_count", "values")
+def _count_values() -> list[Call]:
+    return [Call((100, -2.0, -2.0 + float(np.log(0.75)))), Call((1000, -3.0, -3.5)),
+            Call((50, -10.0, -9.0)), Call((7, 0.4, 0.4 - float(np.log(4.0))))]
+
+
+@case("random_particle_count", "underflow_and_start")
+def _count_edges() -> list[Call]:
+    return [Call((200, -6000.0, -6000.0 + float(np.log(0.1)))),  # both w underflow to 0
+            Call((300, -np.inf, -5.0)),  # w_slow = 0: nothing averaged yet
+            Call((40, -800.0, -np.inf))]  # w_fast = 0: every particle random
+
+
+# ------------------------------------------------------------------- inject_random_particles
+
+_WALL = np.array([-1.3 + 0.1, 0.7 + 0.1, 0.5])  # inside the top-left (occupied) cell
+
+
+def _inject_call(n: int, fraction: float, seed: int) -> Call:
+    return Call((np.tile(_WALL, (n, 1)), fraction, grid(_init_data(), _INIT_RES, _INIT_ORIGIN),
+                 rng(seed)))
+
+
+def _replaced(out: np.ndarray) -> np.ndarray:
+    return np.any(out != _WALL, axis=1)
+
+
+def _inject_count_score(ctx: Context) -> Verdict:
+    for k, (out, call) in enumerate(zip(ctx.outputs, ctx.calls, strict=True)):
+        n, fraction = len(call.args[0]), float(call.args[1])
+        if out.shape != (n, 3):
+            return Verdict(False, f"call {k + 1}: expected shape ({n}, 3), got {out.shape}")
+        moved = _replaced(out)
+        want = round(fraction * n)
+        if int(moved.sum()) != want:
+            return Verdict(False, f"call {k + 1}: {int(moved.sum())} of {n} particles replaced "
+                                  f"with fraction {fraction}, expected round(fraction N) = {want} "
+                                  f"(the others must stay as they were)")
+        row, col, _, _ = _cells(out[moved])
+        inside = (row >= 0) & (row < 5) & (col >= 0) & (col < 7)
+        if not np.all(inside) or not np.all(_free_mask()[row, col]):
+            return Verdict(False, f"call {k + 1}: replaced particles must be drawn from free "
+                                  f"space (initialize_particles_uniform)")
+    return Verdict(True)
+
+
+@case("inject_random_particles", "count_and_free_space", store=False, score=_inject_count_score)
+def _inject_count() -> list[Call]:
+    return [_inject_call(1000, 0.1, 31), _inject_call(10, 0.3, 32), _inject_call(40, 1.0, 33),
+            _inject_call(20, 0.0, 34)]
+
+
+_N_INJ, _BINS = 20000, 20
+
+
+def _inject_slots_score(ctx: Context) -> Verdict:
+    out = ctx.outputs[0]
+    if out.shape != (_N_INJ, 3):
+        return Verdict(False, f"expected shape ({_N_INJ}, 3), got {out.shape}")
+    moved = _replaced(out)
+    k = int(moved.sum())
+    if k != _N_INJ // 10:
+        return Verdict(False, f"{k} particles replaced, expected {_N_INJ // 10}")
+    # which are replaced: k of N without replacement, each bin's count is hypergeometric, more
+    # concentrated than the binomial (Hoeffding 1963), so the binomial bounds are conservative
+    counts = moved.reshape(_BINS, -1).sum(axis=1)
+    lo, hi = binom_interval(_N_INJ // _BINS, k / _N_INJ, ALPHA / _BINS)
+    if np.any((counts < lo) | (counts > hi)):
+        return Verdict(False, f"the replaced particles are not a uniform pick: per block of "
+                              f"{_N_INJ // _BINS} particles {counts.min()}..{counts.max()} "
+                              f"replaced, expected about {k // _BINS} (pick the indices with "
+                              f"rng.choice(N, k, replace=False))")
+    return Verdict(True)
+
+
+@case("inject_random_particles", "uniform_pick", store=False, score=_inject_slots_score)
+def _inject_slots() -> list[Call]:
+    return [_inject_call(_N_INJ, 0.1, 35)]
+
+
+def _inject_uses_rng(ctx: Context) -> Verdict:
+    return uses_its_rng(ctx, "particles")
+
+
+@case("inject_random_particles", "seeded", store=False, score=_inject_uses_rng)
+def _inject_seeded() -> list[Call]:
+    return rng_calls((np.tile(_WALL, (200, 1)), 0.1, grid(_init_data(), _INIT_RES, _INIT_ORIGIN)),
+                     seed=36)

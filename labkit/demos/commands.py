@@ -20,6 +20,7 @@ from labkit.mcl import FilterConfig, MCLFunctions
 __all__ = [
     "DEFAULT_BAG",
     "DEFAULT_MAP",
+    "INJECTIONS",
     "MISMATCH_FIT",
     "localization_needs",
     "run_localize_demo",
@@ -41,12 +42,22 @@ def localization_needs(config: FilterConfig) -> list[str]:
               else ["se2_compose"])  # fmt: skip
     names += (["likelihood_field_log_likelihood"] if config.measurement == "field"
               else ["se2_compose", "scan_log_likelihood"])  # fmt: skip
-    return [*names, "normalize_log_weights", "effective_sample_size", "resample", "estimate_pose",
-            "beam_endpoints"]  # fmt: skip
+    names += ["normalize_log_weights", "effective_sample_size", "resample", "estimate_pose",
+              "beam_endpoints"]  # fmt: skip
+    if config.injection == "augmented" and config.alpha_fast > 0:
+        names += ["augmented_mcl_update", "random_particle_count", "inject_random_particles"]
+    elif config.injection == "fixed" and config.random_fraction > 0:
+        names += ["inject_random_particles"]
+    return names
+
+
+#: The random-particle strategies ``labkit demo trials --injection`` compares.
+INJECTIONS = ("augmented", "fixed", "none")
 
 
 def _filter_config(recording: Recording, n_particles: int | None, measurement: str, motion: str,
-                   augmented: bool) -> FilterConfig:  # fmt: skip
+                   augmented: bool, **settings: Any) -> FilterConfig:  # fmt: skip
+    """The demo's filter settings; ``settings`` are further :class:`FilterConfig` fields."""
     config = FilterConfig(measurement=cast(Any, measurement),
                           motion=cast(Any, motion_kind(recording, motion)))  # fmt: skip
     changes: dict[str, Any] = {}
@@ -54,8 +65,12 @@ def _filter_config(recording: Recording, n_particles: int | None, measurement: s
         changes["n_particles"] = n_particles
         changes["n_global"] = max(config.n_global, n_particles)
     if not augmented:
+        changes["injection"] = "none"
         changes["alpha_fast"] = 0.0
         changes["alpha_slow"] = 0.0
+    changes.update({k: v for k, v in settings.items() if v is not None})
+    if "n_global" in settings and settings["n_global"] is not None:
+        changes["n_global"] = max(settings["n_global"], changes.get("n_particles", 0))
     return config.with_(**changes)
 
 
@@ -144,6 +159,11 @@ def run_trials(
     progress: bool = True,
     source: FunctionSource | None = None,
     max_scans: int | None = None,
+    injection: str = "augmented",
+    n_global: int | None = None,
+    n_beams: int | None = None,
+    random_fraction: float | None = None,
+    functions: MCLFunctions | None = None,
 ) -> dict[str, Any]:
     """Relocalize one recording with ``n_seeds`` seeds and count successes.
 
@@ -151,12 +171,25 @@ def run_trials(
     kidnapping; otherwise it is convergence (errors under 0.2 m and 10
     degrees from some time to the end). An ambiguous run (two clusters of
     comparable weight at the end) is never a success.
+
+    ``injection`` is the random-particle strategy (:data:`INJECTIONS`:
+    augmented MCL, a fixed fraction ``random_fraction`` or none);
+    ``n_global`` and ``n_beams`` as in :class:`~labkit.mcl.FilterConfig`.
+    ``functions`` (e.g. ``MCLFunctions.from_namespace(globals())`` in a
+    notebook) replaces the ones ``source`` would hand out. Each run's row
+    has its ``recovery_time_s`` (None when not kidnapped or not recovered).
     """
+    if injection not in INJECTIONS:
+        msg = f"injection must be one of {', '.join(INJECTIONS)}, got {injection!r}"
+        raise InputError(msg)
     src = source or FunctionSource()
     recording = _read(dataset, None, src)
     grid = load_grid(map_name or _map_of(datasets.dataset_info(dataset)))
-    config = _filter_config(recording, n_particles, measurement, "auto", True)
-    functions = MCLFunctions.from_namespace(src.take(*localization_needs(config)))
+    config = _filter_config(recording, n_particles, measurement, "auto", True,
+                            injection=injection, n_global=n_global, n_beams=n_beams,
+                            random_fraction=random_fraction)  # fmt: skip
+    if functions is None:
+        functions = MCLFunctions.from_namespace(src.take(*localization_needs(config)))
     rows = []
     for seed in with_progress(range(n_seeds), progress, f"seeds of {dataset}"):
         run = localize(recording, grid, config, np.random.default_rng(seed), functions=functions,
@@ -165,6 +198,7 @@ def run_trials(
         ok = m.get("recovered", m.get("converged", m["success"])) and not m["ambiguous"]
         rows.append({"seed": seed, "success": bool(ok), "outcome": m["outcome"],
                      "convergence_time_s": m.get("convergence_time_s"),
+                     "recovery_time_s": m.get("recovery_time_s"),
                      "final_position_error_m": m.get("final_position_error_m")})  # fmt: skip
     wins = sum(bool(r["success"]) for r in rows)
     return {
@@ -174,6 +208,7 @@ def run_trials(
         "summary": f"{wins}/{n_seeds} seeds succeeded on {dataset}",
         "runs": rows,
         "particles": config.n_particles,
+        "injection": injection,
         "measurement": measurement,
         "functions": dict(src.origins),
     }

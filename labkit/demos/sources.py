@@ -64,6 +64,9 @@ REFERENCE_MODULES: dict[str, str] = {
     "resample": "labkit.resampling",
     "initialize_particles_uniform": "labkit.mcl",
     "estimate_pose": "labkit.mcl",
+    "augmented_mcl_update": "labkit.mcl",
+    "random_particle_count": "labkit.mcl",
+    "inject_random_particles": "labkit.mcl",
 }
 
 
