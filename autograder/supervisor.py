@@ -167,10 +167,8 @@ class Worker:
                 os.close(fd)
             msg = f"could not be started in the sandbox ({err})"
             raise WorkerLost(msg) from err
-        finally:
-            if self.zygote.alive():
-                for fd in (req_r, resp_w, out_w):
-                    os.close(fd)
+        for fd in (req_r, resp_w, out_w):  # the worker's ends, passed to it
+            os.close(fd)
         os.set_blocking(self.req_w, False)
         self._drain = threading.Thread(target=self._drain_output, daemon=True)
         self._drain.start()
