@@ -26,9 +26,14 @@ from labkit.mapping import benchmark_map_update
 from labkit.mcl import MCLParams, mcl_step
 from labkit.raycast import Raycaster, benchmark_raycast, make_benchmark_map, random_free_poses
 from labkit.resampling import systematic_resample
-from labkit.sensor import BeamModelParams, benchmark_likelihood_field
+from labkit.sensor import (
+    BeamModelParams,
+    DistanceField,
+    LikelihoodFieldParams,
+    likelihood_field_log_likelihood,
+)
 
-__all__ = ["format_report", "run_benchmarks"]
+__all__ = ["benchmark_likelihood_field", "format_report", "run_benchmarks"]
 
 TARGETS = {
     "raycast_mrays_per_s": (">=", 20.0),
@@ -92,6 +97,26 @@ def bench_mcl_step(repeats: int) -> dict[str, float]:
     mcl_step(particles, twist, 0.2, z, angles, caster, params, rng)  # warm-up
     ms = _best_ms(lambda: mcl_step(particles, twist, 0.2, z, angles, caster, params, rng), repeats)
     return {"mcl_step_beam_ms": ms}
+
+
+def benchmark_likelihood_field(
+    n: int = 10_000, repeats: int = 5, seed: int = 0
+) -> dict[str, float]:
+    """Time :func:`~labkit.sensor.likelihood_field_log_likelihood`, ``n`` particles x 360 beams.
+
+    On :func:`labkit.raycast.make_benchmark_map` (384 x 384 at 0.05 m); the
+    figure ``likelihood_field_ms_10k`` [ms] is scaled to 10 000 particles.
+    """
+    grid = make_benchmark_map(seed)
+    rng = np.random.default_rng(seed)
+    poses = random_free_poses(grid, n, rng)
+    angles = np.arange(360) * (2 * np.pi / 360)
+    z = Raycaster(grid, 3.5).cast(random_free_poses(grid, 1, rng), angles)[0]
+    field = DistanceField(grid)
+    params = LikelihoodFieldParams()
+    likelihood_field_log_likelihood(poses, z, angles, field, params)  # warm-up
+    ms = _best_ms(lambda: likelihood_field_log_likelihood(poses, z, angles, field, params), repeats)
+    return {"likelihood_field_ms_10k": ms * 10_000 / n}
 
 
 def run_benchmarks(quick: bool = False) -> dict[str, Any]:

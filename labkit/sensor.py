@@ -40,8 +40,7 @@ map get ``max_distance``. A beam's likelihood is
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -64,13 +63,14 @@ from labkit.errors import InputError, ScanFormatError
 from labkit.grid import OccupancyGrid
 
 __all__ = [
-    "BEAM_DENSITIES",
+    "EM_FIELDS",
     "BeamModelParams",
     "DistanceField",
     "LikelihoodFieldParams",
+    "EMStep",
+    "beam_em_step",
     "beam_endpoints",
     "beam_mixture",
-    "benchmark_likelihood_field",
     "learn_beam_params",
     "likelihood_field_log_likelihood",
     "p_hit",
@@ -589,83 +589,151 @@ def subsample_beams(n_beams: int, k: int) -> NDArray[np.intp]:
 
 
 # -- learning the mixture (Table 6.2) ---------------------------------------------------------
-#: The densities :func:`learn_beam_params` needs, by name.
-BEAM_DENSITIES = ("p_hit", "p_short", "p_max", "p_rand")
+#: What :func:`beam_em_step` returns, in this order.
+EM_FIELDS = ("w_hit", "w_short", "w_max", "w_rand", "sigma_hit", "lambda_short")
+
+#: The signature of an EM step: ``(z (M,), z_star (M,), params) -> (6,)`` in :data:`EM_FIELDS`.
+EMStep = Callable[[FloatArray, FloatArray, BeamModelParams], object]
 
 
-def _densities(densities: Mapping[str, Callable[..., object]]) -> list[Callable[..., object]]:
-    missing = [n for n in BEAM_DENSITIES if not callable(densities.get(n))]
-    if missing:
-        msg = f"densities lacks the function(s) {', '.join(missing)} (give p_hit ... p_rand)"
+def beam_em_step(z: Any, z_star: Any, params: BeamModelParams) -> FloatArray:
+    r"""One EM iteration for the beam mixture's weights, ``sigma_hit`` and ``lambda_short``.
+
+    Parameters
+    ----------
+    z, z_star : (M,) array_like [m]
+        Measured and expected ranges of ``M`` readings, each in ``[0, z_max]``
+        (drop invalid readings first; :func:`learn_beam_params` does).
+    params : BeamModelParams
+        The current parameters; ``z_max`` and ``max_width`` are not learned.
+
+    Returns
+    -------
+    (6,) ndarray
+        The new ``[w_hit, w_short, w_max, w_rand, sigma_hit, lambda_short]``
+        (:data:`EM_FIELDS`), in [-, -, -, -, m, 1/m].
+
+    Raises
+    ------
+    InputError
+        Shapes differ, or a reading has density 0 under ``params`` (outside
+        ``[0, z_max]``, or ``w_rand = 0`` and no other component explains it).
+
+    Notes
+    -----
+    **E-step.** The responsibility of component ``c`` for reading ``i`` is
+    ``e_ci = w_c p_c(z_i | z*_i) / sum_c' w_c' p_c'(z_i | z*_i)`` (the book's
+    Table 6.2 writes ``eta p_c``; the mixture weights belong in it).
+
+    **M-step**, in closed form::
+
+        w_c          = sum_i e_ci / M
+        sigma_hit^2  = sum_i e_hit,i (z_i - z*_i)^2 / sum_i e_hit,i
+        lambda_short = sum_i e_short,i eta_i
+                       / sum_i e_short,i (z_i + (eta_i - 1) (z*_i + 1 / lambda))
+
+    with ``eta_i = 1 / (1 - exp(-lambda z*_i))`` the normaliser of
+    ``p_short`` and ``lambda`` the current ``lambda_short``. The book's
+    ``sum e_short / sum e_short z`` is the rate of an *untruncated*
+    exponential; ``p_short`` stops at ``z*``, and its update is the EM update
+    of the truncated one: a short reading stands for ``eta_i`` draws of an
+    untruncated exponential, of which ``eta_i - 1`` on average fell beyond
+    ``z*_i`` and were not seen, each at mean ``z*_i + 1 / lambda`` (the
+    exponential is memoryless). At ``lambda z* -> inf`` (``eta = 1``) it is the
+    book's. ``sigma_hit`` is the book's update, which ignores the truncation of
+    ``p_hit`` at 0 and ``z_max`` (exact when ``z*`` is many ``sigma_hit`` from
+    both). So the step never lowers the data's log-likelihood
+    ``sum_i log p(z_i | z*_i)`` (EM's monotonicity), up to that truncation.
+
+    A component with no responsibility (``sum_i e_ci = 0``, e.g. ``w_c = 0``,
+    or no reading in the ``p_max`` band) gets weight 0; ``sigma_hit`` or
+    ``lambda_short`` then stay as they were.
+
+    The loop it vectorises::
+
+        for i in range(M):
+            p = [w_hit p_hit(z_i), w_short p_short(z_i), w_max p_max(z_i), w_rand p_rand(z_i)]
+            e_i = p / sum(p)
+            n += e_i;  s2 += e_hit,i (z_i - z*_i)^2
+            num += e_short,i eta_i;  den += e_short,i (z_i + (eta_i - 1)(z*_i + 1/lambda))
+
+    References
+    ----------
+    Probabilistic Robotics, Table 6.2 (learn_intrinsic_parameters).
+
+    Examples
+    --------
+    >>> z = np.array([1.02, 0.98, 0.4, 3.5, 2.0])
+    >>> beam_em_step(z, np.full(5, 1.0), BeamModelParams()).round(4).tolist()
+    [0.397, 0.1782, 0.1989, 0.2258, 0.02, 1.0074]
+    """
+    zz = as_vector(z, "z")
+    zs = as_vector(z_star, "z_star")
+    if zz.shape != zs.shape:
+        msg = f"beam_em_step: z {zz.shape} and z_star {zs.shape} must have the same shape (M,)"
         raise InputError(msg)
-    return [densities[n] for n in BEAM_DENSITIES]
+    e = _responsibilities(zz, zs, params)
+    n = e.sum(axis=1)
+    w = n / zz.size
+    sigma, lam = params.sigma_hit, params.lambda_short
+    if n[0] > 0:
+        sigma = math.sqrt(float(np.sum(e[0] * (zz - zs) ** 2)) / float(n[0]))
+    if n[1] > 0:
+        with np.errstate(over="ignore", divide="ignore"):
+            eta = np.where(zs > 0, 1.0 / -np.expm1(-lam * np.where(zs > 0, zs, 1.0)), 1.0)
+        unseen = (eta - 1.0) * (zs + 1.0 / lam)
+        lam = float(np.sum(e[1] * eta)) / float(np.sum(e[1] * (zz + unseen)))
+    return np.array([w[0], w[1], w[2], w[3], sigma, lam])
 
 
-def _responsibilities(
-    z: FloatArray, z_star: FloatArray, q: BeamModelParams, p: list[Callable[..., object]]
-) -> FloatArray:
+def _responsibilities(z: FloatArray, z_star: FloatArray, q: BeamModelParams) -> FloatArray:
     """E-step: ``(4, M)`` posterior of hit, short, max, rand for every reading."""
-    p_hit, p_short, p_max, p_rand = p
     comps = np.stack([
-        q.w_hit * np.asarray(p_hit(z, z_star, q.sigma_hit, q.z_max), dtype=np.float64),
-        q.w_short * np.asarray(p_short(z, z_star, q.lambda_short), dtype=np.float64),
-        q.w_max * np.asarray(p_max(z, q.z_max, q.max_width), dtype=np.float64),
-        q.w_rand * np.asarray(p_rand(z, q.z_max), dtype=np.float64),
+        q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max),
+        q.w_short * p_short(z, z_star, q.lambda_short),
+        q.w_max * p_max(z, q.z_max, q.max_width),
+        q.w_rand * p_rand(z, q.z_max),
     ])  # fmt: skip
-    e: FloatArray = comps / np.maximum(comps.sum(axis=0), 1e-300)
+    total = comps.sum(axis=0)
+    if not np.all(total > 0):
+        bad = int(np.flatnonzero(~(total > 0))[0])
+        msg = (f"beam_em_step: reading {bad} (z = {z[bad]:.6g}, z* = {z_star[bad]:.6g}) has "
+               f"density 0 under the parameters (outside [0, z_max], or w_rand = 0)")
+        raise InputError(msg)
+    e: FloatArray = comps / total
     return e
 
 
-def _truncated_exp_mean(lam: float, z_star: FloatArray) -> FloatArray:
-    """Mean of ``lam e^{-lam z}`` truncated to ``[0, z*]``: ``1/lam - z* / (e^{lam z*} - 1)``."""
-    x = lam * z_star
-    with np.errstate(over="ignore", invalid="ignore"):
-        tail = np.where(x > 0, z_star * np.exp(-x) / -np.expm1(-np.maximum(x, 1e-300)), 1 / lam)
-    mean: FloatArray = 1.0 / lam - tail
-    return mean
-
-
-def _fit_lambda_short(z: FloatArray, z_star: FloatArray, e: FloatArray, lam: float) -> float:
-    """M-step for ``lambda_short``: the weighted maximum-likelihood rate of a truncated exponential.
-
-    Solves ``sum_i e_i (mean of the exponential truncated at z*_i) = sum_i e_i z_i``;
-    the book's ``sum e / sum e z`` is the untruncated answer, biased low on
-    ``w_short`` and high on ``lambda`` when ``lambda z*`` is small.
-    """
-    keep = (e > 1e-12) & (z_star > 0)
-    if e[keep].sum() <= 1e-9:
-        return lam
-    ek, zk, zsk = e[keep], z[keep], z_star[keep]
-    target = float(np.sum(ek * zk))  # not @: a BLAS call per step is slow on a busy machine
-
-    def gap(log_lam: float) -> float:
-        return float(np.sum(ek * _truncated_exp_mean(math.exp(log_lam), zsk))) - target
-
-    # gap decreases with lambda: bracket the root around the previous lambda, widening as needed
-    lo_lim, hi_lim = math.log(1e-6), math.log(1e4)
-    lo, hi = max(math.log(lam) - 0.5, lo_lim), min(math.log(lam) + 0.5, hi_lim)
-    while gap(lo) < 0.0:
-        if lo <= lo_lim:  # readings as long as uniform ones: the flattest exponential
-            return 1e-6
-        lo, hi = max(lo - 2.0, lo_lim), lo
-    while gap(hi) > 0.0:
-        if hi >= hi_lim:
-            return 1e4
-        lo, hi = hi, min(hi + 2.0, hi_lim)
-    from scipy.optimize import brentq  # here: importing scipy.optimize costs 0.35 s
-
-    return math.exp(brentq(gap, lo, hi, xtol=1e-10))
+def _as_params(out: object, like: BeamModelParams) -> BeamModelParams:
+    """The :class:`BeamModelParams` of an EM step's ``(6,)`` output, keeping ``like``'s ranges."""
+    try:
+        v = np.asarray(out, dtype=np.float64).reshape(len(EM_FIELDS))
+    except (TypeError, ValueError) as err:
+        msg = f"the EM step must return 6 numbers {EM_FIELDS}, got {type(out).__name__}"
+        raise InputError(msg) from err
+    w = v[:4]
+    if abs(float(w.sum()) - 1.0) <= 1e-6 and np.all(w >= 0):
+        w = w / w.sum()  # rounding of the step's sums: BeamModelParams wants 1 within 1e-9
+    try:
+        return BeamModelParams(
+            w_hit=float(w[0]), w_short=float(w[1]), w_max=float(w[2]), w_rand=float(w[3]),
+            sigma_hit=float(v[4]), lambda_short=float(v[5]), z_max=like.z_max,
+            max_width=like.max_width, range_min=like.range_min,
+        )
+    except InputError as err:
+        msg = f"the EM step returned invalid parameters {v.tolist()}: {err}"
+        raise InputError(msg) from err
 
 
 def learn_beam_params(
     z: Any,
     z_star: Any,
     init: BeamModelParams,
-    densities: Mapping[str, Callable[..., object]],
+    em_step: EMStep,
     iterations: int = 50,
     tol: float = 1e-9,
 ) -> BeamModelParams:
-    """Fit the mixture weights, ``sigma_hit`` and ``lambda_short`` by EM.
+    """Fit the mixture weights, ``sigma_hit`` and ``lambda_short`` by iterating an EM step.
 
     Parameters
     ----------
@@ -675,10 +743,10 @@ def learn_beam_params(
         ``init.range_min = 0`` when the data have them.
     init : BeamModelParams
         Starting point; ``z_max``, ``max_width`` and ``range_min`` are kept.
-    densities : mapping of str to callable
-        ``p_hit``, ``p_short``, ``p_max`` and ``p_rand`` with the signatures of
-        this module's (``vars(labkit.sensor)``, a student's
-        :class:`~labkit.student.StudentFunctions`, or ``globals()``).
+    em_step : callable
+        ``em_step(z, z_star, params) -> (6,)`` with the signature of
+        :func:`beam_em_step` (labkit's, or a student's from
+        :class:`~labkit.student.StudentFunctions`).
     iterations : int
         At most this many EM iterations, >= 1.
     tol : float
@@ -692,18 +760,9 @@ def learn_beam_params(
     Raises
     ------
     InputError
-        Shapes differ, fewer than 10 valid readings, ``iterations < 1``, a
-        density missing from ``densities``.
-
-    Notes
-    -----
-    Table 6.2, with two corrections that make it an EM for this mixture: the
-    responsibilities include the mixture weights
-    (``e_hit = w_hit p_hit / sum_c w_c p_c``; the book's table drops them),
-    and ``lambda_short`` maximises the truncated-exponential likelihood
-    (:func:`_fit_lambda_short`). ``sigma_hit`` is the book's
-    ``sqrt(sum e_hit (z - z*)^2 / sum e_hit)``, which ignores the truncation
-    of ``p_hit`` at 0 and ``z_max`` (negligible when ``sigma_hit`` is small).
+        Shapes differ, fewer than 10 valid readings, ``iterations < 1``,
+        ``em_step`` not callable or returning something that is not 6 valid
+        parameters.
 
     References
     ----------
@@ -717,7 +776,9 @@ def learn_beam_params(
     if int(iterations) < 1:
         msg = f"iterations must be >= 1, got {iterations!r}"
         raise InputError(msg)
-    p = _densities(densities)
+    if not callable(em_step):
+        msg = f"em_step must be a function like beam_em_step, got {type(em_step).__name__}"
+        raise InputError(msg)
     ok = valid_beams(zz, init.range_min, init.z_max)
     zz, zs = zz[ok], zs[ok]
     if zz.size < 10:
@@ -725,46 +786,13 @@ def learn_beam_params(
         raise InputError(msg)
     q = init
     for _ in range(int(iterations)):
-        e = _responsibilities(zz, zs, q, p)
-        w = e.sum(axis=1) / zz.size
-        sq = float(np.sum(e[0] * (zz - zs) ** 2))
-        sigma = math.sqrt(max(sq / max(float(e[0].sum()), 1e-12), 1e-8))
-        lam = _fit_lambda_short(zz, zs, e[1], q.lambda_short)
-        new = BeamModelParams(
-            w_hit=w[0], w_short=w[1], w_max=w[2], w_rand=1.0 - w[0] - w[1] - w[2],
-            sigma_hit=sigma, lambda_short=lam, z_max=q.z_max, max_width=q.max_width,
-            range_min=q.range_min,
-        )
+        new = _as_params(em_step(zz, zs, q), q)
         step = max(
-            float(np.max(np.abs(w - [q.w_hit, q.w_short, q.w_max, q.w_rand]))),
-            abs(sigma / q.sigma_hit - 1.0), abs(lam / q.lambda_short - 1.0),
+            abs(new.w_hit - q.w_hit), abs(new.w_short - q.w_short),
+            abs(new.w_max - q.w_max), abs(new.w_rand - q.w_rand),
+            abs(new.sigma_hit / q.sigma_hit - 1.0), abs(new.lambda_short / q.lambda_short - 1.0),
         )
         q = new
         if step < tol:
             break
     return q
-
-
-def benchmark_likelihood_field(
-    n: int = 10_000, repeats: int = 5, seed: int = 0
-) -> dict[str, float]:
-    """Time :func:`likelihood_field_log_likelihood` for ``n`` particles x 360 beams.
-
-    On :func:`labkit.raycast.make_benchmark_map` (384 x 384 at 0.05 m).
-    """
-    from labkit.raycast import Raycaster, make_benchmark_map, random_free_poses
-
-    grid = make_benchmark_map(seed)
-    rng = np.random.default_rng(seed)
-    poses = random_free_poses(grid, n, rng)
-    angles = np.arange(360) * (2 * np.pi / 360)
-    z = Raycaster(grid, 3.5).cast(random_free_poses(grid, 1, rng), angles)[0]
-    field = DistanceField(grid)
-    params = LikelihoodFieldParams()
-    likelihood_field_log_likelihood(poses, z, angles, field, params)  # warm-up
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        likelihood_field_log_likelihood(poses, z, angles, field, params)
-        best = min(best, time.perf_counter() - t0)
-    return {"likelihood_field_ms_10k": 1e3 * best * 10_000 / n}

@@ -23,9 +23,11 @@ from labkit.errors import InputError
 from labkit.geometry import se2_compose
 from labkit.grid import OccupancyGrid
 from labkit.sensor import (
+    EM_FIELDS,
     BeamModelParams,
     DistanceField,
     LikelihoodFieldParams,
+    beam_em_step,
     beam_endpoints,
     beam_mixture,
     learn_beam_params,
@@ -41,8 +43,6 @@ from labkit.sensor import (
 
 Z_MAX = 3.5
 Z_STARS = [0.0, 0.05, 0.7, 1.9, 3.45, 3.5]
-#: The densities learn_beam_params is handed: here, the references
-DENSITIES = {"p_hit": p_hit, "p_short": p_short, "p_max": p_max, "p_rand": p_rand}
 
 
 def _quad(f: object, points: list[float], z_max: float = Z_MAX) -> float:
@@ -377,7 +377,9 @@ def test_likelihood_field_shape_errors() -> None:
 
 def test_benchmark_likelihood_field_reports_milliseconds() -> None:
     """Does the benchmark helper return a positive time for 10 000 particles x 360 beams?"""
-    out = sensor.benchmark_likelihood_field(n=500, repeats=1)
+    from labkit.bench import benchmark_likelihood_field
+
+    out = benchmark_likelihood_field(n=500, repeats=1)
     assert set(out) == {"likelihood_field_ms_10k"}
     assert out["likelihood_field_ms_10k"] > 0
 
@@ -421,7 +423,7 @@ def test_em_recovers_known_parameters(rng: np.random.Generator) -> None:
     z = _sample_mixture(z_star, truth, rng)
     init = BeamModelParams(w_hit=0.4, w_short=0.3, w_max=0.1, w_rand=0.2, sigma_hit=0.2,
                            lambda_short=0.5, range_min=0.0)
-    fit = learn_beam_params(z, z_star, init, DENSITIES, iterations=300)
+    fit = learn_beam_params(z, z_star, init, beam_em_step, iterations=300)
     got = [fit.w_hit, fit.w_short, fit.w_max, fit.w_rand]
     assert_allclose(got, [0.7, 0.15, 0.05, 0.1], rtol=0, atol=0.015)
     assert fit.sigma_hit == pytest.approx(0.06, rel=0.05)
@@ -442,34 +444,103 @@ def test_em_drops_invalid_beams_and_checks_shapes(rng: np.random.Generator) -> N
     z = _sample_mixture(z_star, truth, rng)
     bad = z.copy()
     bad[:300] = np.nan
-    a = learn_beam_params(bad, z_star, truth, DENSITIES, iterations=5)
-    b = learn_beam_params(z[300:], z_star[300:], truth, DENSITIES, iterations=5)
+    a = learn_beam_params(bad, z_star, truth, beam_em_step, iterations=5)
+    b = learn_beam_params(z[300:], z_star[300:], truth, beam_em_step, iterations=5)
     assert a == b
     with pytest.raises(InputError, match="same shape"):
-        learn_beam_params(z, z_star[:-1], truth, DENSITIES)
-    with pytest.raises(InputError, match="densities lacks the function.s. p_max, p_rand"):
-        learn_beam_params(z, z_star, truth, {"p_hit": p_hit, "p_short": p_short})
+        learn_beam_params(z, z_star[:-1], truth, beam_em_step)
+    with pytest.raises(InputError, match="6 numbers"):
+        learn_beam_params(z, z_star, truth, lambda z, zs, q: np.zeros(3))
+    with pytest.raises(InputError, match="invalid parameters"):
+        learn_beam_params(z, z_star, truth, lambda z, zs, q: np.full(6, 0.5))
 
 
-def test_em_runs_on_the_densities_it_is_handed(rng: np.random.Generator) -> None:
-    """Does EM call the densities it is handed (a student's, here wrappers that count their
-    calls) and give the same fit as with the references?"""
+def test_em_iterates_the_step_it_is_handed(rng: np.random.Generator) -> None:
+    """Does learn_beam_params call the step it is handed (a student's, here a wrapper that
+    counts its calls) on the valid readings only, and stop when the step stops moving?"""
     z_star = rng.uniform(0.5, 3.0, 2000)
     z = _sample_mixture(z_star, BeamModelParams(), rng)
-    calls: dict[str, int] = {}
+    z[:10] = np.nan
+    seen: list[int] = []
 
-    def counted(name: str) -> object:
-        def density(*args: object) -> object:
-            calls[name] = calls.get(name, 0) + 1
-            return DENSITIES[name](*args)
+    def counted(zz: np.ndarray, zs: np.ndarray, q: BeamModelParams) -> np.ndarray:
+        seen.append(len(zz))
+        return beam_em_step(zz, zs, q)
 
-        return density
+    fit = learn_beam_params(z, z_star, BeamModelParams(), counted, iterations=4)
+    assert fit == learn_beam_params(z, z_star, BeamModelParams(), beam_em_step, iterations=4)
+    assert seen == [int(valid_beams(z, 0.12, 3.5).sum())] * 4
+    seen.clear()
+    fixed = learn_beam_params(z, z_star, fit, lambda zz, zs, q: [getattr(q, f) for f in EM_FIELDS])
+    assert fixed == fit  # one step that moves nothing ends the loop
+    assert len(seen) == 0
 
-    handed = {name: counted(name) for name in DENSITIES}
-    fit = learn_beam_params(z, z_star, BeamModelParams(), handed, iterations=4)  # type: ignore[arg-type]
-    assert fit == learn_beam_params(z, z_star, BeamModelParams(), DENSITIES, iterations=4)
-    assert set(calls) == set(DENSITIES)
-    assert min(calls.values()) >= 1
+
+def _em_loop(z: np.ndarray, z_star: np.ndarray, q: BeamModelParams) -> list[float]:
+    """Table 6.2 as a plain loop over readings, with the truncated lambda update (an oracle)."""
+    n, s2, num, den = [0.0] * 4, 0.0, 0.0, 0.0
+    for zi, zsi in zip(z.tolist(), z_star.tolist(), strict=True):
+        eta_hit = NormalDist(zsi, q.sigma_hit).cdf(q.z_max) - NormalDist(zsi, q.sigma_hit).cdf(0)
+        hit = math.exp(-0.5 * ((zi - zsi) / q.sigma_hit) ** 2) / (
+            q.sigma_hit * math.sqrt(2 * math.pi) * eta_hit)
+        eta = 1.0 / (1.0 - math.exp(-q.lambda_short * zsi)) if zsi > 0 else 1.0
+        short = q.lambda_short * math.exp(-q.lambda_short * zi) * eta if 0 <= zi <= zsi else 0.0
+        mx = 1.0 / q.max_width if q.z_max - q.max_width <= zi <= q.z_max else 0.0
+        p = [q.w_hit * hit, q.w_short * short, q.w_max * mx, q.w_rand / q.z_max]
+        e = [pc / sum(p) for pc in p]
+        n = [a + b for a, b in zip(n, e, strict=True)]
+        s2 += e[0] * (zi - zsi) ** 2
+        num += e[1] * eta
+        den += e[1] * (zi + (eta - 1.0) * (zsi + 1.0 / q.lambda_short))
+    m = len(z)
+    return [n[0] / m, n[1] / m, n[2] / m, n[3] / m, math.sqrt(s2 / n[0]), num / den]
+
+
+def test_em_step_equals_the_plain_loop(rng: np.random.Generator) -> None:
+    """Is one vectorised EM step the plain loop of Table 6.2 (truncated lambda update)?"""
+    q = BeamModelParams(w_hit=0.6, w_short=0.2, w_max=0.1, w_rand=0.1, sigma_hit=0.1,
+                        lambda_short=0.8)
+    z_star = rng.uniform(0.2, 3.5, 400)
+    z = _sample_mixture(z_star, q, rng)
+    assert_allclose(beam_em_step(z, z_star, q), _em_loop(z, z_star, q), rtol=1e-10)
+
+
+def test_em_step_never_lowers_the_likelihood(rng: np.random.Generator) -> None:
+    """Does every EM step raise the data's log-likelihood (EM's monotonicity), from a poor start?"""
+    truth = BeamModelParams(w_hit=0.6, w_short=0.25, w_max=0.05, w_rand=0.1, sigma_hit=0.05,
+                            lambda_short=0.7, range_min=0.0)
+    z_star = rng.uniform(0.5, 3.0, 5000)
+    z = _sample_mixture(z_star, truth, rng)
+    q = BeamModelParams(w_hit=0.25, w_short=0.25, w_max=0.25, w_rand=0.25, sigma_hit=0.3,
+                        lambda_short=3.0, range_min=0.0)
+    prev = -math.inf
+    for _ in range(40):
+        q = learn_beam_params(z, z_star, q, beam_em_step, iterations=1)
+        cur = float(np.log(beam_mixture(z, z_star, q)).sum())
+        assert cur >= prev - 1e-9 * abs(cur)
+        prev = cur
+
+
+def test_em_step_edges() -> None:
+    """All beams at z_max, all hits, and a component with no responsibility: weights 0 where
+    nothing can come from that component, sigma and lambda kept where they have no data."""
+    q = BeamModelParams()
+    z_star = np.linspace(0.5, 3.0, 20)
+    out = beam_em_step(np.full(20, 3.5), z_star, q)
+    assert out[1] == 0.0  # nothing shorter than z*
+    assert out[5] == q.lambda_short
+    assert out[2] > 0.99
+    assert math.fsum(out[:4]) == pytest.approx(1.0, abs=1e-12)
+    hits = z_star + np.linspace(-0.01, 0.01, 20)
+    out = beam_em_step(hits, z_star, BeamModelParams(w_hit=0.9, w_short=0.0, w_max=0.05,
+                                                      w_rand=0.05))
+    assert out[1] == 0.0  # no responsibility: weight 0, lambda kept
+    assert out[2] == 0.0
+    assert out[5] == 1.0
+    assert out[0] > 0.99
+    assert out[4] == pytest.approx(np.sqrt(np.mean((hits - z_star) ** 2)), rel=1e-3)
+    with pytest.raises(InputError, match="density 0"):
+        beam_em_step(np.array([4.0]), np.array([1.0]), q)
 
 
 def test_doctests() -> None:
