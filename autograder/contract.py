@@ -73,6 +73,17 @@ class Contract:
         """Graded functions of one notebook, in contract order."""
         return tuple(f for f in self.functions if f.notebook == notebook)
 
+    def uses_closure(self, name: str) -> tuple[str, ...]:
+        """Graded functions ``name`` uses, directly or through others, in contract order."""
+        seen: set[str] = set()
+        todo = list(self.function(name).uses)
+        while todo:
+            n = todo.pop()
+            if n not in seen and n != name:
+                seen.add(n)
+                todo.extend(self.function(n).uses)
+        return tuple(f.name for f in self.functions if f.name in seen)
+
     @property
     def graded_names(self) -> frozenset[str]:
         """Names of every graded function."""

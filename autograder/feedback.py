@@ -135,19 +135,6 @@ def safe_line(text: object, limit: int = LINE_LIMIT) -> str:
 # --------------------------------------------------------------------------- dependencies
 
 
-def _closure(name: str, contract: Contract) -> list[str]:
-    """Graded functions ``name`` uses, directly or through others, in contract order."""
-    seen: set[str] = set()
-    todo = list(contract.function(name).uses)
-    while todo:
-        n = todo.pop()
-        if n in seen or n == name:
-            continue
-        seen.add(n)
-        todo.extend(contract.function(n).uses)
-    return [f.name for f in contract.functions if f.name in seen]
-
-
 def dependency_notes(functions: Mapping[str, tuple[float, float]],
                      contract: Contract | None = None) -> dict[str, str]:
     """Which lost points a failing function it uses may explain.
@@ -170,7 +157,7 @@ def dependency_notes(functions: Mapping[str, tuple[float, float]],
     lost = {n for n, (p, m) in functions.items() if p < m}
     notes: dict[str, str] = {}
     for name in contract.graded_names & lost:
-        failing = [n for n in _closure(name, contract) if n in lost]
+        failing = [n for n in contract.uses_closure(name) if n in lost]
         if not failing:
             continue
         named = [f"{n} from {contract.function(n).notebook}" for n in failing]

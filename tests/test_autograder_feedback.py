@@ -186,3 +186,28 @@ def test_contract_uses_point_backwards():
     assert set(CONTRACT.function("mcl_step").uses) == {
         "sample_motion_model_velocity", "se2_compose", "scan_log_likelihood",
         "normalize_log_weights", "resample"}
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+@pytest.mark.slow
+def test_graded_hostile_messages_are_quoted_in_the_feedback_file(tmp_path):
+    """Through a real sandboxed batch, does a spoofing exception stay one quoted line?"""
+    from autograder.zoo import CORRECT_01, Entry, grade_entries
+
+    source = ("def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033, "
+              "wheel_separation=0.160):\n"
+              f"    raise ValueError({SPOOF!r})\n")
+    entry = Entry("spoofer", {"wheel_speeds_to_twist": source})
+    got = grade_entries([entry], tmp_path, notebooks=("01_motion",), base=CORRECT_01)
+    assert got["spoofer"]["wheel_speeds_to_twist"]["points"] == 0
+    text = (tmp_path / "out" / "feedback" / "spoofer.md").read_text(encoding="utf-8")
+    for line in text.splitlines():
+        assert GRADER_LINE.match(line), line
+    assert "<" not in text
+    assert ">" not in text
+    outside = re.sub(r"`[^`]*`", "", text)
+    assert outside.count("Total: **") == 1
+    assert len(re.findall(r"^- \*\*se2_exp\*\*: ", text, re.M)) == 1
+    assert "- **wheel_speeds_to_twist**: 0 / 5 (points lost)" in text

@@ -52,7 +52,9 @@ def test_contract_lists_the_design_functions():
     assert len(per_nb["02_beam_model"]) == 8
     assert len(per_nb["03_mapping"]) == 7
     assert len(per_nb["04_resampling"]) == 6
-    assert per_nb["05_mcl"] == ["initialize_particles_uniform", "estimate_pose", "mcl_step"]
+    assert per_nb["05_mcl"] == ["initialize_particles_uniform", "estimate_pose", "mcl_step",
+                                "mcl_step_weighted", "augmented_mcl_update",
+                                "random_particle_count", "inject_random_particles"]
     kinds = {c.kind for f in CONTRACT.functions for c in f.checks}
     assert kinds == {"exact", "edge", "invariant", "statistical"}
 

@@ -121,12 +121,16 @@ def test_bug_loses_points_on_its_own_function_only(zoo, entry):
     """Does the bug lose points on its own function, feedback naming the symptom, and no more?"""
     got = zoo[entry.name]
     assert set(got) == {f.name for nb in notebooks_of(entry) for f in CONTRACT.of_notebook(nb)}
+    # a function that uses the buggy one calls it (the student's own), so it may lose too:
+    # its feedback then says to fix the used one first
+    users = {f.name for f in CONTRACT.functions
+             if set(entry.loses) & set(CONTRACT.uses_closure(f.name))}
     for name, r in got.items():
         if name in entry.loses:
             assert r["points"] < r["max_points"], (name, r)
             assert any(entry.loses[name] in line for line in r["feedback"]), r["feedback"]
             assert not any("internal error" in line for line in r["feedback"]), r["feedback"]
-        else:
+        elif name not in users:
             assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
 
 

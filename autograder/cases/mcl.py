@@ -569,7 +569,7 @@ def _inject_call(n: int, fraction: float, seed: int) -> Call:
 
 
 def _replaced(out: np.ndarray) -> np.ndarray:
-    return np.any(out != _WALL, axis=1)
+    return np.asarray(np.any(out != _WALL, axis=1))
 
 
 def _inject_count_score(ctx: Context) -> Verdict:

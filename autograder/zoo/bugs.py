@@ -855,7 +855,7 @@ MCL = [
     z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
     w = np.exp(scan_log_likelihood(z, z_star, params.beam))  # likelihoods, not weights
     return predicted[resample(w, rng)]
-''', "raised"),
+''', "[selects_true_pose]"),
 ]
 
 # ------------------------------------------------------------- kinds the held-out zoo found
@@ -954,12 +954,13 @@ def se2_compose(a, b):
 
         def inverse_sensor_model(cell_ranges, z, z_max, params):
             r = np.asarray(cell_ranges, dtype=float)
-            out = np.full(r.shape, params.l0)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.full(r.shape, lg(params.p_prior))
             if z < z_max - params.alpha / 2:  # a hit within alpha/2 of z_max taken for max range
-                out[r < z - params.alpha / 2] = params.l_free
-                out[np.abs(r - z) <= params.alpha / 2] = params.l_occ
+                out[r < z - params.alpha / 2] = lg(params.p_free)
+                out[np.abs(r - z) <= params.alpha / 2] = lg(params.p_occ)
             else:
-                out[r <= z_max] = params.l_free
+                out[r <= z_max] = lg(params.p_free)
             return out
         """, "[max_range]"),
     bug("ism_open_band", "inverse_sensor_model", """
@@ -967,12 +968,13 @@ def se2_compose(a, b):
 
         def inverse_sensor_model(cell_ranges, z, z_max, params):
             r = np.asarray(cell_ranges, dtype=float)
-            out = np.full(r.shape, params.l0)
+            lg = lambda p: np.log(p / (1 - p))
+            out = np.full(r.shape, lg(params.p_prior))
             if z < z_max:
-                out[r <= z - params.alpha / 2] = params.l_free
-                out[np.abs(r - z) < params.alpha / 2] = params.l_occ  # the band's ends left out
+                out[r <= z - params.alpha / 2] = lg(params.p_free)
+                out[np.abs(r - z) < params.alpha / 2] = lg(params.p_occ)  # the band's ends left out
             else:
-                out[r <= z_max] = params.l_free
+                out[r <= z_max] = lg(params.p_free)
             return out
         """, "[thickness]"),
     bug("world_to_cell_ceil_minus_one", "world_to_cell", """
