@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from autograder.contract import load_contract
+from autograder.errors import GraderError
 
 __all__ = ["SETUP", "make_notebook", "solution_cell", "stub_cell", "write_submission"]
 
@@ -55,9 +56,19 @@ def _solution_cells(notebook: str) -> tuple[str, dict[str, str]]:
 
 
 def solution_cell(name: str) -> str:
-    """The instructor's solution cell of graded function ``name``, with its notebook's imports."""
+    """The instructor's solution cell of graded function ``name``, with its notebook's imports.
+
+    Raises
+    ------
+    GraderError
+        If the solution notebook has no solution cell of that name.
+    """
     notebook = load_contract().function(name).notebook
     imports, cells = _solution_cells(notebook)
+    if name not in cells:
+        msg = (f"solutions/{notebook}/{notebook}.ipynb has no solution cell with grade_id "
+               f"{name!r}, which the contract grades")
+        raise GraderError(msg)
     return f"{imports}\n{cells[name]}\n"
 
 
