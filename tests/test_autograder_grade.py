@@ -233,7 +233,7 @@ def test_killed_grader_loses_nothing(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in first} == stamps
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     motion = [r for r in rows if r["notebook"] == "01_motion"]
-    assert len(motion) == 15
+    assert len(motion) == 3 * len(CONTRACT.of_notebook("01_motion"))
     assert all(r["points"] == r["max_points"] for r in motion)
 
 
@@ -355,5 +355,5 @@ def test_command_line_with_two_jobs(tmp_path):
     assert "grades.csv" in done.stdout
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     motion = [r for r in rows if r["notebook"] == "01_motion"]
-    assert len(motion) == 15
+    assert len(motion) == 3 * len(CONTRACT.of_notebook("01_motion"))
     assert all(r["points"] == r["max_points"] for r in motion)
