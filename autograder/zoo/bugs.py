@@ -78,6 +78,42 @@ def se2_exp(xi):
     return np.stack([a * vx - b * vy, b * vx + a * vy, theta], axis=-1)
 '''
 
+_ODO_CONTROLS = '''
+import numpy as np
+
+def _wrap(a):
+    return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+
+def _controls(odom_prev, odom_now):
+    prev, now = np.asarray(odom_prev, dtype=float), np.asarray(odom_now, dtype=float)
+    dx, dy = now[0] - prev[0], now[1] - prev[1]
+    trans = np.hypot(dx, dy)
+    rot1 = _wrap(np.arctan2(dy, dx) - prev[2]) if trans >= 1e-3 else 0.0
+    return rot1, trans, _wrap(now[2] - prev[2] - rot1)
+
+def _normal(a, var):
+    if np.any(np.asarray(var) <= 0):
+        raise ValueError("a zero variance: a point mass has no density")
+    return np.exp(-0.5 * a**2 / var) / np.sqrt(2 * np.pi * var)
+'''
+
+# the book's product of Table 5.5 (variances from the odometry), for the density's bugs
+_ODO_DENSITY_HEAD = '''
+def motion_model_odometry(x_t, x_prev, odom_prev, odom_now, alphas):
+    a1, a2, a3, a4 = alphas
+    rot1, trans, rot2 = _controls(odom_prev, odom_now)
+    t1 = min(abs(rot1), np.pi - abs(rot1)) ** 2
+    t2 = min(abs(rot2), np.pi - abs(rot2)) ** 2
+    xt, xp = np.broadcast_arrays(np.asarray(x_t, dtype=float), np.asarray(x_prev, dtype=float))
+    dx, dy = xt[..., 0] - xp[..., 0], xt[..., 1] - xp[..., 1]
+    trans_h = np.hypot(dx, dy)
+    rot1_h = _wrap(np.arctan2(dy, dx) - xp[..., 2])
+    rot2_h = _wrap(xt[..., 2] - xp[..., 2] - rot1_h)
+    p = (_normal(_wrap(rot1 - rot1_h), a1 * t1 + a2 * trans**2)
+         * _normal(trans - trans_h, a3 * trans**2 + a4 * (t1 + t2))
+         * _normal(_wrap(rot2 - rot2_h), a1 * t2 + a2 * trans**2))
+'''
+
 MOTION = [
     bug("exp_degrees", "se2_exp", '''
         import numpy as np
@@ -256,6 +292,79 @@ def sample_motion_model_velocity(poses, twist, dt, cov, rng):
             omega = wheel_radius * (wr - wl) / wheel_separation
             return np.column_stack([v, np.zeros_like(v), omega])  # (1, 3) for scalars
         ''', "returned shape (1, 3)"),
+    bug("odometry_world_delta", "sample_motion_model_odometry", '''
+import numpy as np
+
+def sample_motion_model_odometry(poses, odom_prev, odom_now, alphas, rng):
+    poses = np.asarray(poses, dtype=float)
+    delta = np.asarray(odom_now, dtype=float) - np.asarray(odom_prev, dtype=float)
+    out = poses + delta  # the increment added in the odometry frame, not in each particle's
+    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return out
+''', "[noise_free]"),
+    bug("odometry_reversing_as_half_turns", "sample_motion_model_odometry", _ODO_CONTROLS + '''
+def sample_motion_model_odometry(poses, odom_prev, odom_now, alphas, rng):
+    poses = np.asarray(poses, dtype=float)
+    a1, a2, a3, a4 = alphas
+    rot1, trans, rot2 = _controls(odom_prev, odom_now)
+    n = len(poses)  # the variances as printed: a reversal counts as two half turns
+    r1 = rot1 - rng.normal(0.0, np.sqrt(a1 * rot1**2 + a2 * trans**2), n)
+    tr = trans - rng.normal(0.0, np.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)), n)
+    r2 = rot2 - rng.normal(0.0, np.sqrt(a1 * rot2**2 + a2 * trans**2), n)
+    th = poses[:, 2] + r1
+    return np.column_stack([poses[:, 0] + tr * np.cos(th), poses[:, 1] + tr * np.sin(th),
+                            _wrap(th + r2)])
+''', "[backwards_noise]"),
+    bug("odometry_shared_noise", "sample_motion_model_odometry", _ODO_CONTROLS + '''
+def sample_motion_model_odometry(poses, odom_prev, odom_now, alphas, rng):
+    poses = np.asarray(poses, dtype=float)
+    a1, a2, a3, a4 = alphas
+    rot1, trans, rot2 = _controls(odom_prev, odom_now)
+    t1 = min(abs(rot1), np.pi - abs(rot1)) ** 2
+    t2 = min(abs(rot2), np.pi - abs(rot2)) ** 2
+    sd = np.sqrt([a1 * t1 + a2 * trans**2, a3 * trans**2 + a4 * (t1 + t2), a1 * t2 + a2 * trans**2])
+    e = rng.normal(0.0, sd)  # one noise sample for every particle
+    th = poses[:, 2] + rot1 - e[0]
+    return np.column_stack([poses[:, 0] + (trans - e[1]) * np.cos(th),
+                            poses[:, 1] + (trans - e[1]) * np.sin(th), _wrap(th + rot2 - e[2])])
+''', "[moments]"),
+    bug("odometry_density_over_controls", "motion_model_odometry", _ODO_CONTROLS
+        + _ODO_DENSITY_HEAD + '''
+    return p  # the book's product: a density over (rot1, trans, rot2), not over poses
+''', "divide by trans^"),
+    bug("odometry_density_hypothesis_variances", "motion_model_odometry", _ODO_CONTROLS + '''
+def motion_model_odometry(x_t, x_prev, odom_prev, odom_now, alphas):
+    a1, a2, a3, a4 = alphas
+    rot1, trans, rot2 = _controls(odom_prev, odom_now)
+    xt, xp = np.broadcast_arrays(np.asarray(x_t, dtype=float), np.asarray(x_prev, dtype=float))
+    dx, dy = xt[..., 0] - xp[..., 0], xt[..., 1] - xp[..., 1]
+    trans_h = np.hypot(dx, dy)
+    rot1_h = _wrap(np.arctan2(dy, dx) - xp[..., 2])
+    rot2_h = _wrap(xt[..., 2] - xp[..., 2] - rot1_h)
+    t1 = np.minimum(np.abs(rot1_h), np.pi - np.abs(rot1_h)) ** 2
+    t2 = np.minimum(np.abs(rot2_h), np.pi - np.abs(rot2_h)) ** 2
+    # Table 5.5 as printed: the variances of the hypothesised motion, not of the odometry
+    p = (_normal(_wrap(rot1 - rot1_h), a1 * t1 + a2 * trans_h**2)
+         * _normal(trans - trans_h, a3 * trans_h**2 + a4 * (t1 + t2))
+         * _normal(_wrap(rot2 - rot2_h), a1 * t2 + a2 * trans_h**2))
+    return p / trans_h
+''', "[random]"),
+    bug("odometry_density_angles_not_wrapped", "motion_model_odometry", _ODO_CONTROLS + '''
+def motion_model_odometry(x_t, x_prev, odom_prev, odom_now, alphas):
+    a1, a2, a3, a4 = alphas
+    rot1, trans, rot2 = _controls(odom_prev, odom_now)
+    t1 = min(abs(rot1), np.pi - abs(rot1)) ** 2
+    t2 = min(abs(rot2), np.pi - abs(rot2)) ** 2
+    xt, xp = np.broadcast_arrays(np.asarray(x_t, dtype=float), np.asarray(x_prev, dtype=float))
+    dx, dy = xt[..., 0] - xp[..., 0], xt[..., 1] - xp[..., 1]
+    trans_h = np.hypot(dx, dy)
+    rot1_h = np.arctan2(dy, dx) - xp[..., 2]  # differences of headings left unwrapped
+    rot2_h = xt[..., 2] - xp[..., 2] - rot1_h
+    p = (_normal(rot1 - rot1_h, a1 * t1 + a2 * trans**2)
+         * _normal(trans - trans_h, a3 * trans**2 + a4 * (t1 + t2))
+         * _normal(rot2 - rot2_h, a1 * t2 + a2 * trans**2))
+    return p / trans_h
+''', "[many_turns]"),
 ]
 
 # --------------------------------------------------------------------------- 02_beam_model
@@ -418,6 +527,51 @@ def p_hit(z, z_star, sigma_hit, z_max):
             g = np.exp(-0.5 * (d / sg) ** 2) / (sg * np.sqrt(2 * np.pi))
             return np.sum(np.log(params.w_hit * g + params.w_rand / params.z_max), axis=1)
         ''', "[max_range_skipped] max-range, NaN and zero beams are skipped"),
+    bug("beam_em_untruncated_lambda", "beam_em_step", '''
+        def beam_em_step(z, z_star, params):
+            z, z_star = np.asarray(z, dtype=float), np.asarray(z_star, dtype=float)
+            q = params
+            p = np.stack([q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max),
+                          q.w_short * p_short(z, z_star, q.lambda_short),
+                          q.w_max * p_max(z, q.z_max, q.max_width),
+                          q.w_rand * p_rand(z, q.z_max)])
+            e = p / p.sum(axis=0)
+            n = e.sum(axis=1)
+            sigma = np.sqrt(np.sum(e[0] * (z - z_star) ** 2) / n[0])
+            lam = n[1] / np.sum(e[1] * z)  # the book's: an untruncated exponential
+            return np.concatenate([n / len(z), [sigma, lam]])
+        ''', "lambda_short = "),
+    bug("beam_em_weights_left_out", "beam_em_step", '''
+        def beam_em_step(z, z_star, params):
+            z, z_star = np.asarray(z, dtype=float), np.asarray(z_star, dtype=float)
+            q = params
+            p = np.stack([p_hit(z, z_star, q.sigma_hit, q.z_max),  # the weights left out
+                          p_short(z, z_star, q.lambda_short),
+                          p_max(z, q.z_max, q.max_width), p_rand(z, q.z_max)])
+            e = p / p.sum(axis=0)
+            n = e.sum(axis=1)
+            sigma = np.sqrt(np.sum(e[0] * (z - z_star) ** 2) / n[0])
+            with np.errstate(divide="ignore"):
+                eta = np.where(z_star > 0, 1.0 / -np.expm1(-q.lambda_short * z_star), 1.0)
+            den = np.sum(e[1] * (z + (eta - 1) * (z_star + 1 / q.lambda_short)))
+            return np.concatenate([n / len(z), [sigma, np.sum(e[1] * eta) / den]])
+        ''', "[values]"),
+    bug("beam_em_variance_for_sigma", "beam_em_step", '''
+        def beam_em_step(z, z_star, params):
+            z, z_star = np.asarray(z, dtype=float), np.asarray(z_star, dtype=float)
+            q = params
+            p = np.stack([q.w_hit * p_hit(z, z_star, q.sigma_hit, q.z_max),
+                          q.w_short * p_short(z, z_star, q.lambda_short),
+                          q.w_max * p_max(z, q.z_max, q.max_width),
+                          q.w_rand * p_rand(z, q.z_max)])
+            e = p / p.sum(axis=0)
+            n = e.sum(axis=1)
+            var = np.sum(e[0] * (z - z_star) ** 2) / n[0]  # the variance, not sigma
+            with np.errstate(divide="ignore"):
+                eta = np.where(z_star > 0, 1.0 / -np.expm1(-q.lambda_short * z_star), 1.0)
+            den = np.sum(e[1] * (z + (eta - 1) * (z_star + 1 / q.lambda_short)))
+            return np.concatenate([n / len(z), [var, np.sum(e[1] * eta) / den]])
+        ''', "[all_hits]"),
 ]
 
 # --------------------------------------------------------------------------- 03_mapping
