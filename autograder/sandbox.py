@@ -252,6 +252,7 @@ def runtime() -> Runtime:
         finally:
             if work.exists() and not (home / "ready").is_file():
                 shutil.rmtree(work, ignore_errors=True)
+    os.utime(home)  # in use: not stale (see _remove_stale)
     return _at(home, rt_args)
 
 
@@ -260,7 +261,7 @@ def _at(home: Path, rt_args: tuple[str, str, tuple[str, ...]]) -> Runtime:
                    str(home / "mpl"))
 
 
-def _remove_stale(base: Path, keep: Path, hours: float = 6.0) -> None:
+def _remove_stale(base: Path, keep: Path, hours: float = 48.0) -> None:
     """Remove earlier builds not touched for ``hours`` (a running grader keeps its files)."""
     import time
 
