@@ -183,7 +183,11 @@ def run_trials(
         msg = f"injection must be one of {', '.join(INJECTIONS)}, got {injection!r}"
         raise InputError(msg)
     src = source or FunctionSource()
-    recording = _read(dataset, None, src)
+    if functions is None:
+        recording = _read(dataset, None, src)
+    else:  # the caller's functions, the reader's se2_compose among them
+        compose = functions.se2_compose if reader_needs_compose(dataset) else None
+        recording = load_recording(dataset, None, se2_compose=compose)
     grid = load_grid(map_name or _map_of(datasets.dataset_info(dataset)))
     config = _filter_config(recording, n_particles, measurement, "auto", True,
                             injection=injection, n_global=n_global, n_beams=n_beams,
@@ -210,5 +214,6 @@ def run_trials(
         "particles": config.n_particles,
         "injection": injection,
         "measurement": measurement,
-        "functions": dict(src.origins),
+        "functions": (dict(src.origins) if functions is None
+                      else {"all": "the MCLFunctions passed in"}),
     }
