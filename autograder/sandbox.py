@@ -196,7 +196,9 @@ def _build_stripped(dest: Path) -> None:
     try:
         build_stripped_labkit(dest, repo=REPO)
     except BundleError as err:
-        msg = f"the stripped labkit for the sandbox cannot be built: {err}"
+        lines = [x.strip() for x in str(err).splitlines() if x.strip()]
+        more = f" (+{len(lines) - 2} more)" if len(lines) > 2 else ""
+        msg = f"the stripped labkit for the sandbox cannot be built: {' '.join(lines[:2])}{more}"
         raise SandboxUnavailable(msg) from err
 
 
