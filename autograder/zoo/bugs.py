@@ -1010,6 +1010,110 @@ MCL = [
     w = np.exp(scan_log_likelihood(z, z_star, params.beam))  # likelihoods, not weights
     return predicted[resample(w, rng)]
 ''', "[selects_true_pose]"),
+    # a real filter (notebook 5, sections 6 and 7)
+    bug("msw_always_resample", "mcl_step_weighted", """
+        import numpy as np
+
+        def mcl_step_weighted(particles, log_w, twist, dt, z, angles, raycaster, params, rng,
+                              ess_threshold=0.5):
+            n = len(particles)
+            moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+            z_star = raycaster.cast(se2_compose(moved, params.sensor_offset), angles)
+            new = np.asarray(log_w) + scan_log_likelihood(z, z_star, params.beam)
+            w = normalize_log_weights(new)
+            return np.column_stack([moved[resample(w, rng)], np.full(n, -np.log(n))])  # always
+        """, "[carries_weights]"),
+    bug("msw_weights_not_carried", "mcl_step_weighted", """
+        import numpy as np
+
+        def mcl_step_weighted(particles, log_w, twist, dt, z, angles, raycaster, params, rng,
+                              ess_threshold=0.5):
+            n = len(particles)
+            moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+            z_star = raycaster.cast(se2_compose(moved, params.sensor_offset), angles)
+            new = scan_log_likelihood(z, z_star, params.beam)  # the previous log_w forgotten
+            w = normalize_log_weights(new)
+            if effective_sample_size(w) < ess_threshold * n:
+                return np.column_stack([moved[resample(w, rng)], np.full(n, -np.log(n))])
+            return np.column_stack([moved, new - log_sum_exp(new)])
+        """, "[carries_weights]"),
+    bug("msw_exp_underflow", "mcl_step_weighted", """
+        import numpy as np
+
+        def mcl_step_weighted(particles, log_w, twist, dt, z, angles, raycaster, params, rng,
+                              ess_threshold=0.5):
+            n = len(particles)
+            moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+            z_star = raycaster.cast(se2_compose(moved, params.sensor_offset), angles)
+            with np.errstate(all="ignore"):
+                w = np.exp(np.asarray(log_w) + scan_log_likelihood(z, z_star, params.beam))
+                w = w / w.sum()  # 0 / 0 once every likelihood underflows
+            if 1.0 / np.sum(w**2) < ess_threshold * n:
+                return np.column_stack([moved[resample(w, rng)], np.full(n, -np.log(n))])
+            with np.errstate(all="ignore"):
+                return np.column_stack([moved, np.log(w)])
+        """, "[underflow]"),
+    bug("aug_probability_space", "augmented_mcl_update", """
+        import numpy as np
+
+        def augmented_mcl_update(log_w_slow, log_w_fast, log_w_avg, alpha_slow, alpha_fast):
+            w_slow, w_fast, w_avg = np.exp([log_w_slow, log_w_fast, log_w_avg])  # underflow
+            w_slow += alpha_slow * (w_avg - w_slow)
+            w_fast += alpha_fast * (w_avg - w_fast)
+            with np.errstate(divide="ignore"):
+                return np.log([w_slow, w_fast])
+        """, "[underflow]"),
+    bug("aug_swapped_alphas", "augmented_mcl_update", """
+        import numpy as np
+
+        def augmented_mcl_update(log_w_slow, log_w_fast, log_w_avg, alpha_slow, alpha_fast):
+            out = []
+            for log_w, a in ((log_w_slow, alpha_fast), (log_w_fast, alpha_slow)):  # swapped
+                keep = np.log1p(-a) if a < 1 else -np.inf
+                take = np.log(a) if a > 0 else -np.inf
+                out.append(np.logaddexp(keep + log_w, take + log_w_avg))
+            return np.array(out)
+        """, "[values]"),
+    bug("count_ratio_of_exps", "random_particle_count", """
+        import numpy as np
+
+        def random_particle_count(n, log_w_slow, log_w_fast):
+            if log_w_slow == -np.inf:
+                return 0
+            with np.errstate(all="ignore"):
+                ratio = np.exp(log_w_fast) / np.exp(log_w_slow)  # 0 / 0 below -745
+            return int(np.rint(n * max(0.0, 1.0 - ratio)))
+        """, "[underflow_and_start]"),
+    bug("count_inverted_ratio", "random_particle_count", """
+        import numpy as np
+
+        def random_particle_count(n, log_w_slow, log_w_fast):
+            if log_w_fast == -np.inf:
+                return n
+            ratio = np.exp(log_w_slow - log_w_fast)  # w_slow / w_fast
+            return int(np.rint(n * max(0.0, 1.0 - ratio)))
+        """, "[values]"),
+    bug("inject_first_k", "inject_random_particles", """
+        import numpy as np
+
+        def inject_random_particles(particles, fraction, grid, rng):
+            p = np.array(particles, dtype=float)
+            k = round(fraction * len(p))
+            if k > 0:
+                p[:k] = initialize_particles_uniform(grid, k, rng)  # always the first k
+            return p
+        """, "[uniform_pick]"),
+    bug("inject_with_replacement", "inject_random_particles", """
+        import numpy as np
+
+        def inject_random_particles(particles, fraction, grid, rng):
+            p = np.array(particles, dtype=float)
+            k = round(fraction * len(p))
+            if k > 0:
+                slots = rng.integers(0, len(p), k)  # repeats: fewer than k replaced
+                p[slots] = initialize_particles_uniform(grid, k, rng)
+            return p
+        """, "[count_and_free_space]"),
 ]
 
 # ------------------------------------------------------------- kinds the held-out zoo found
