@@ -174,6 +174,22 @@ PUBLIC: dict[str, list[PublicCase]] = {
         PublicCase("values", "log-odds 3, 0, -3", "p > 0.65 occupied (100), p < 0.196 free (0), "
                    "else -1", Call((np.array([[3.0, 0.0, -3.0]]),)), EQUAL),
     ],
+    "ray_march": [
+        PublicCase("room", "3 poses x 8 beams in a walled room, step 0.05 m",
+                   "sample at n * step along theta + angle, stop at the first occupied cell",
+                   Call((_room(), np.array([[1.52, 1.03, 0.1], [0.6, 0.4, 2.0],
+                                            [2.3, 1.55, -1.0]]), _ANG, 3.5, 0.05))),
+    ],
+    "dda_raycast": [
+        PublicCase("room", "3 poses x 8 beams in a walled room",
+                   "step to the nearer of the next column and row boundary (t_max += t_delta)",
+                   Call((_room(), np.array([[1.52, 1.03, 0.1], [0.6, 0.4, 2.0],
+                                            [2.3, 1.55, -1.0]]), _ANG, 3.5))),
+        PublicCase("wall_ahead", "a wall 1.25 m ahead and nothing behind (max_range)",
+                   "return the distance where the ray enters the occupied cell",
+                   Call((grid(np.where(np.arange(20)[None, :] == 15, 100, 0).repeat(20, 0),
+                              0.1), np.array([[0.25, 1.0, 0.0]]), np.array([0.0, np.pi]), 3.0))),
+    ],
     "log_sum_exp": [
         PublicCase("values", "three log-weights", "subtract the maximum before exp",
                    Call((np.array([0.0, 1.0, 2.0]),))),

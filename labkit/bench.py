@@ -1,7 +1,7 @@
 """``labkit bench``: speed of the reference kernels, each beside a naive baseline.
 
 All figures are measured in one run, single process, on a 384 x 384 map at
-0.05 m with max range 3.5 m (:func:`labkit.raycast.make_benchmark_map`), so
+0.05 m with max range 3.5 m (:func:`make_benchmark_map`), so
 the ratios to the baselines are what to compare between machines; absolute
 numbers move with the load. Each timing is the best of 10 repeats (2 with
 ``quick``), the figure least disturbed by other work, after a
@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from labkit.grid import OccupancyGrid
 from labkit.mapping import benchmark_map_update
 from labkit.mcl import MCLParams, mcl_step
-from labkit.raycast import Raycaster, benchmark_raycast, make_benchmark_map, random_free_poses
+from labkit.raycast import Raycaster, random_free_poses, ray_march, raycast_exact
 from labkit.resampling import systematic_resample
 from labkit.sensor import (
     BeamModelParams,
@@ -33,7 +34,14 @@ from labkit.sensor import (
     likelihood_field_log_likelihood,
 )
 
-__all__ = ["benchmark_likelihood_field", "format_report", "run_benchmarks"]
+__all__ = [
+    "benchmark_likelihood_field",
+    "benchmark_raycast",
+    "best_time",
+    "format_report",
+    "make_benchmark_map",
+    "run_benchmarks",
+]
 
 TARGETS = {
     "raycast_mrays_per_s": (">=", 20.0),
@@ -45,13 +53,99 @@ TARGETS = {
 }
 
 
-def _best_ms(fn: Callable[[], Any], repeats: int) -> float:
+def make_benchmark_map(
+    seed: int = 0, shape: tuple[int, int] = (384, 384), resolution: float = 0.05,
+    n_boxes: int = 60,
+) -> OccupancyGrid:
+    """Build a synthetic map: a 2-cell border wall and random boxes, deterministic from ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+    shape : (H, W) cells
+    resolution : float [m / cell]
+    n_boxes : int
+        Number of axis-aligned boxes, 2 to 24 cells a side.
+
+    Returns
+    -------
+    OccupancyGrid
+        Fully known (0 or 100), origin ``(0, 0, 0)``.
+    """
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    occ = np.zeros(shape, dtype=bool)
+    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
+    for _ in range(n_boxes):
+        bh, bw = rng.integers(2, 25, size=2)
+        r, c = rng.integers(0, h - bh), rng.integers(0, w - bw)
+        occ[r : r + bh, c : c + bw] = True
+    return OccupancyGrid.from_occupied(occ, resolution)
+
+
+def best_time(fn: Callable[[], object], repeats: int) -> float:
+    """Best wall time [s] of ``repeats`` calls of ``fn()`` (``time.perf_counter``)."""
     best = math.inf
-    for _ in range(repeats):
+    for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
         fn()
         best = min(best, time.perf_counter() - t0)
-    return 1e3 * best
+    return best
+
+
+def _best_ms(fn: Callable[[], Any], repeats: int) -> float:
+    return 1e3 * best_time(fn, repeats)
+
+
+def benchmark_raycast(
+    seed: int = 0, n_poses: int = 1000, n_beams: int = 360, max_range: float = 3.5,
+    repeats: int = 5, n_check_poses: int = 40,
+) -> dict[str, float]:
+    """Time :class:`~labkit.raycast.Raycaster` and the numpy march on :func:`make_benchmark_map`.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the map and the poses.
+    n_poses, n_beams : int
+        Rays per timed call: ``n_poses * n_beams``, beams evenly spread over 2 pi.
+    max_range : float [m]
+    repeats : int
+        Best of this many timed calls, after a first call on a fresh caster
+        (timed on its own: it also fills the cone table).
+    n_check_poses : int
+        The first poses whose rays are also cast with
+        :func:`~labkit.raycast.raycast_exact`, to measure agreement (the oracle is slow).
+
+    Returns
+    -------
+    dict
+        ``raycast_mrays_per_s``, ``baseline_raycast_mrays_per_s`` (the march,
+        :func:`~labkit.raycast.ray_march` with a step of half a cell) [million
+        rays / s], ``raycast_within_one_cell`` (fraction of the checked rays
+        within one resolution of the exact range), ``raycast_max_abs_error_m``,
+        ``raycast_first_call_ms`` (the first call, which fills the table).
+    """
+    grid = make_benchmark_map(seed)
+    poses = random_free_poses(grid, n_poses, np.random.default_rng(seed + 1))
+    angles = np.arange(n_beams) * (2.0 * np.pi / n_beams)
+    Raycaster(grid, max_range).cast(poses[:1], angles)  # numba compiles or loads its cache
+    caster = Raycaster(grid, max_range)
+    t_first = best_time(lambda: caster.cast(poses, angles), 1)  # fills the cone table
+    fast = caster.cast(poses, angles)
+    t_fast = best_time(lambda: caster.cast(poses, angles), repeats)
+    half = grid.resolution / 2.0
+    t_base = best_time(lambda: ray_march(grid, poses, angles, max_range, half), 2)
+    check = poses[:n_check_poses]
+    err = np.abs(fast[: check.shape[0]] - raycast_exact(grid, check, angles, max_range))
+    rays = n_poses * n_beams
+    return {
+        "raycast_mrays_per_s": rays / t_fast / 1e6,
+        "baseline_raycast_mrays_per_s": rays / t_base / 1e6,
+        "raycast_within_one_cell": float(np.mean(err <= grid.resolution)),
+        "raycast_max_abs_error_m": float(err.max()),
+        "raycast_first_call_ms": 1e3 * t_first,
+    }
 
 
 def _naive_systematic(w: np.ndarray, u0: float) -> np.ndarray:

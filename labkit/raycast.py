@@ -24,14 +24,19 @@ Conventions at the edges (shared by every caster here)
   crossing the x step is taken first: a ray that touches an occupied cell
   at its corner hits it.
 
-Three casters
--------------
+Four casters
+------------
 :func:`raycast_exact`
-    Exact grid traversal (Amanatides & Woo, 1987) as a plain Python loop:
-    the oracle, slow (about a microsecond per cell crossed).
-:func:`raycast_marching_baseline`
+    Exact grid traversal (Amanatides & Woo, 1987) as a plain Python loop,
+    with the ray clipped to the map first (sensors off the map too): the
+    oracle, slow (about a microsecond per cell crossed).
+:func:`ray_march` (graded, notebook 3)
     Fixed-step ray marching vectorised over all rays with numpy: what one
-    writes first; accurate to one step.
+    writes first; it stops less than a step late.
+:func:`dda_raycast` (graded, notebook 3)
+    The cell-by-cell traversal as a student writes it (incremental
+    ``t_max += t_delta``), for sensors inside the map; equal to the oracle
+    up to rounding.
 :class:`Raycaster`
     Jumps through free space by a per-cell, per-direction bound on the free
     length (a cone table in the spirit of CDDT, filled lazily), finished by
@@ -50,8 +55,6 @@ distance-transform ray marching of range_libc).
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -65,13 +68,12 @@ from labkit.grid import OccupancyGrid
 
 __all__ = [
     "Raycaster",
-    "benchmark_raycast",
     "clearance_field",
     "cone_bins",
-    "make_benchmark_map",
+    "dda_raycast",
     "random_free_poses",
+    "ray_march",
     "raycast_exact",
-    "raycast_marching_baseline",
 ]
 
 _SNAP = 1e-12  # direction components below this are exactly 0
@@ -224,65 +226,207 @@ def raycast_exact(
     return out
 
 
-# --------------------------------------------------------------------------- baseline
+# --------------------------------------------------------------------------- graded: the march
 
 
-def raycast_marching_baseline(
-    grid: OccupancyGrid,
-    sensor_poses: Any,
-    angles: Any,
-    max_range: float,
-    step: float | None = None,
+def _grid_or_raise(grid: Any, where: str) -> OccupancyGrid:
+    """``grid`` if it is an OccupancyGrid, else an InputError naming ``where``."""
+    if not isinstance(grid, OccupancyGrid):
+        msg = f"{where}: grid must be an OccupancyGrid, got {type(grid).__name__}"
+        raise InputError(msg)
+    return grid
+
+
+def ray_march(
+    grid: OccupancyGrid, sensor_poses: Any, angles: Any, max_range: float, step: float
 ) -> FloatArray:
-    """Compute expected ranges by fixed-step ray marching over all rays at once (numpy baseline).
+    """Compute expected ranges ``z*`` (N, K) [m] by fixed-step ray marching.
 
-    Every ray is sampled at ``0, step, 2 step, ...``; its range is the first
-    sample lying in an occupied cell, so it exceeds the exact range by less
-    than ``step`` (and a ray may slip through a corner thinner than a step).
+    Every ray is sampled at the distances ``0, step, 2 step, ..., n step``
+    (``n = floor(max_range / step)``); its range is the first sample that
+    lies in an occupied cell, ``max_range`` when none does or the ray leaves
+    the map first. A sample belongs to the cell
+    ``(floor(v), floor(u))`` of its map coordinates ``(u, v) = R(-yaw) (p -
+    origin) / resolution`` (as :func:`labkit.mapping.world_to_cell`). The
+    march stops late: its range exceeds the exact one (:func:`raycast_exact`)
+    by less than ``step``, unless the ray grazes an occupied corner
+    between two samples and slips through it.
 
     Parameters
     ----------
-    grid, sensor_poses, angles, max_range
-        As in :func:`raycast_exact`.
-    step : float [m], optional
-        Marching step, > 0; default half the grid resolution.
+    grid : OccupancyGrid
+        Occupied cells (``grid.occupied``) stop rays; unknown cells do not.
+    sensor_poses : (N, 3) array_like [m, m, rad]
+        Sensor (laser) poses in the world frame, inside the map.
+    angles : (K,) array_like [rad]
+        Beam angles in the sensor frame; beam ``k`` of pose ``i`` runs along
+        ``theta_i + angles[k]``.
+    max_range : float [m]
+        Cap on every range, > 0.
+    step : float [m]
+        Marching step, > 0.
 
     Returns
     -------
     (N, K) ndarray of float64 [m]
+        A multiple of ``step`` (0 for a sensor inside an occupied cell), or
+        ``max_range``.
 
     Raises
     ------
     InputError
-        As :func:`raycast_exact`, and for ``step <= 0``.
+        Wrong shapes, non-finite poses or angles, ``max_range <= 0`` or
+        ``step <= 0``.
+
+    Notes
+    -----
+    The loop it vectorises (all rays march in lockstep; a ray that hits
+    leaves the batch)::
+
+        for each pose i, beam k:
+            for n in 0 .. floor(max_range / step):
+                x, y = pose_i + n step (cos, sin)(theta_i + angle_k)
+                cell = world_to_cell((x, y))
+                if cell is outside the map: break          # z* = max_range
+                if occupied[cell]: z*[i, k] = n step; break
 
     References
     ----------
-    Probabilistic Robotics section 6.3.
+    Probabilistic Robotics section 6.3 (the expected range ``z*`` of Table 6.1).
+
+    Examples
+    --------
+    >>> occ = np.zeros((20, 20), bool); occ[:, 15] = True  # wall at x = 1.5 m
+    >>> grid = OccupancyGrid.from_occupied(occ, 0.1)
+    >>> ray_march(grid, [[0.25, 1.0, 0.0]], [0.0, np.pi], 3.0, 0.25).tolist()
+    [[1.25, 3.0]]
     """
-    poses, beams, max_range = _check_inputs(grid, sensor_poses, angles, max_range)
-    h = grid.resolution / 2.0 if step is None else positive(step, "step")
+    grid = _grid_or_raise(grid, "ray_march")
+    poses = as_batch(sensor_poses, "sensor_poses", 3)
+    beams = as_vector(angles, "angles")
+    max_range = positive(max_range, "max_range")
+    h = positive(step, "step")
     rows, cols = grid.shape
-    # one transparent cell of padding, so that clipped samples never hit
-    occ = np.pad(grid.occupied, 1).ravel()
-    u, v, cp, sp = _grid_frame(grid, poses)
-    dx = (cp[:, None] * np.cos(beams) - sp[:, None] * np.sin(beams)).ravel()
-    dy = (sp[:, None] * np.cos(beams) + cp[:, None] * np.sin(beams)).ravel()
-    u0, v0 = np.repeat(u, beams.shape[0]), np.repeat(v, beams.shape[0])
+    res = grid.resolution
+    x0, y0, yaw = (float(a) for a in grid.origin)
+    c, s = math.cos(yaw), math.sin(yaw)
+    # ray origins and directions in map coordinates [cells], one row per (pose, beam)
+    px, py = poses[:, 0] - x0, poses[:, 1] - y0
+    u0 = np.repeat((c * px + s * py) / res, beams.shape[0])
+    v0 = np.repeat((-s * px + c * py) / res, beams.shape[0])
+    phi = ((poses[:, 2] - yaw)[:, None] + beams[None, :]).ravel()
+    du, dv = np.cos(phi), np.sin(phi)
     out = np.full(u0.shape, max_range)
     live = np.arange(u0.shape[0])
-    h_cells = h / grid.resolution
+    occ = grid.occupied
     for n in range(int(math.floor(max_range / h)) + 1):
-        # every live ray: is the sample n h along it in an occupied cell?
-        t = n * h_cells
-        c = np.clip(np.floor(u0[live] + t * dx[live]), -1, cols) + 1
-        r = np.clip(np.floor(v0[live] + t * dy[live]), -1, rows) + 1
-        hit = occ[(r * (cols + 2) + c).astype(np.intp)]
+        t = n * h / res  # [cells]
+        col = np.floor(u0[live] + t * du[live])
+        row = np.floor(v0[live] + t * dv[live])
+        inside = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+        live, col, row = live[inside], col[inside], row[inside]  # off the map: max_range
+        hit = occ[row.astype(np.intp), col.astype(np.intp)]
         out[live[hit]] = n * h
         live = live[~hit]
         if live.size == 0:
             break
     return out.reshape(poses.shape[0], beams.shape[0])
+
+
+# --------------------------------------------------------------------------- graded: DDA
+
+
+def dda_raycast(
+    grid: OccupancyGrid, sensor_poses: Any, angles: Any, max_range: float
+) -> FloatArray:
+    """Compute expected ranges ``z*`` (N, K) [m] by grid traversal (DDA, Amanatides & Woo).
+
+    A ray visits every cell it passes through, in order, by stepping to
+    whichever of the next column boundary or the next row boundary is
+    nearer: along the ray (in cells) the boundaries of one axis are
+    ``t_delta = 1 / |d|`` apart, and the first is at ``t_max = (b - u) / d``
+    with ``b`` the next boundary in the direction of ``d``. Its range is the
+    distance at which it *enters* the first occupied cell (0 when the sensor
+    is in one), ``max_range`` when there is none within ``max_range`` or the
+    ray leaves the map. On an exact corner crossing the column step is taken
+    first. A direction component below ``1e-12`` in magnitude counts as 0,
+    so that ``cos(pi / 2)`` does not tip a ray along a cell boundary into the
+    next column.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        Occupied cells (``grid.occupied``) stop rays; unknown cells do not.
+    sensor_poses : (N, 3) array_like [m, m, rad]
+        Sensor (laser) poses in the world frame, inside the map.
+    angles : (K,) array_like [rad]
+        Beam angles in the sensor frame.
+    max_range : float [m]
+        Cap on every range, > 0.
+
+    Returns
+    -------
+    (N, K) ndarray of float64 [m]
+        Equal to :func:`raycast_exact` up to rounding.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, non-finite poses or angles, ``max_range <= 0``.
+
+    References
+    ----------
+    Amanatides, J. and Woo, A., "A fast voxel traversal algorithm for ray
+    tracing", Eurographics 1987; Probabilistic Robotics section 6.3.
+
+    Examples
+    --------
+    >>> occ = np.zeros((20, 20), bool); occ[:, 15] = True  # wall at x = 1.5 m
+    >>> grid = OccupancyGrid.from_occupied(occ, 0.1)
+    >>> dda_raycast(grid, [[0.25, 1.0, 0.0]], [0.0, np.pi], 3.0).round(12).tolist()
+    [[1.25, 3.0]]
+    """
+    grid = _grid_or_raise(grid, "dda_raycast")
+    poses = as_batch(sensor_poses, "sensor_poses", 3)
+    beams = as_vector(angles, "angles")
+    max_range = positive(max_range, "max_range")
+    occ = grid.occupied
+    rows, cols = occ.shape
+    res = grid.resolution
+    x0, y0, yaw = (float(a) for a in grid.origin)
+    c, s = math.cos(yaw), math.sin(yaw)
+    t_end = max_range / res  # [cells]
+    out = np.full((poses.shape[0], beams.shape[0]), max_range)
+    for i in range(poses.shape[0]):
+        px, py = float(poses[i, 0]) - x0, float(poses[i, 1]) - y0
+        u, v = (c * px + s * py) / res, (-s * px + c * py) / res
+        col0, row0 = math.floor(u), math.floor(v)
+        if not (0 <= col0 < cols and 0 <= row0 < rows):
+            continue  # outside the map: max_range
+        for k in range(beams.shape[0]):
+            phi = float(poses[i, 2]) - yaw + float(beams[k])
+            du, dv = math.cos(phi), math.sin(phi)
+            du = 0.0 if abs(du) < _SNAP else du
+            dv = 0.0 if abs(dv) < _SNAP else dv
+            col, row = col0, row0
+            step_c, step_r = (1 if du > 0 else -1), (1 if dv > 0 else -1)
+            # distance along the ray [cells] to the next column / row boundary, and between two
+            next_c = ((col + (du > 0)) - u) / du if du != 0.0 else math.inf
+            next_r = ((row + (dv > 0)) - v) / dv if dv != 0.0 else math.inf
+            delta_c = abs(1.0 / du) if du != 0.0 else math.inf
+            delta_r = abs(1.0 / dv) if dv != 0.0 else math.inf
+            t = 0.0
+            while t < t_end:
+                if occ[row, col]:
+                    out[i, k] = t * res
+                    break
+                if next_c <= next_r:  # the column boundary first (also on a corner)
+                    t, col, next_c = next_c, col + step_c, next_c + delta_c
+                else:
+                    t, row, next_r = next_r, row + step_r, next_r + delta_r
+                if not (0 <= col < cols and 0 <= row < rows):
+                    break  # left the map: max_range
+    return out
 
 
 # --------------------------------------------------------------------------- fast caster
@@ -582,7 +726,7 @@ class Raycaster:
     the first casts fill the table. Single-threaded; the first call after
     installation compiles (then cached on disk).
 
-    Measured on the 384 x 384 benchmark map (:func:`benchmark_raycast`, 1000
+    Measured on the 384 x 384 benchmark map (:func:`labkit.bench.benchmark_raycast`, 1000
     poses x 360 beams, 3.5 m, ``labkit bench``): 21-22 M rays/s once the
     table is filled (the first call, which fills it, takes 70-100 ms), about
     30 times the numpy baseline, every ray equal to the oracle; on ROBOTIS'
@@ -645,37 +789,7 @@ class Raycaster:
         return out
 
 
-# --------------------------------------------------------------------------- benchmark
-
-
-def make_benchmark_map(
-    seed: int = 0, shape: tuple[int, int] = (384, 384), resolution: float = 0.05,
-    n_boxes: int = 60,
-) -> OccupancyGrid:
-    """Build a synthetic map: a 2-cell border wall and random boxes, deterministic from ``seed``.
-
-    Parameters
-    ----------
-    seed : int
-    shape : (H, W) cells
-    resolution : float [m / cell]
-    n_boxes : int
-        Number of axis-aligned boxes, 2 to 24 cells a side.
-
-    Returns
-    -------
-    OccupancyGrid
-        Fully known (0 or 100), origin ``(0, 0, 0)``.
-    """
-    rng = np.random.default_rng(seed)
-    h, w = shape
-    occ = np.zeros(shape, dtype=bool)
-    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
-    for _ in range(n_boxes):
-        bh, bw = rng.integers(2, 25, size=2)
-        r, c = rng.integers(0, h - bh), rng.integers(0, w - bw)
-        occ[r : r + bh, c : c + bw] = True
-    return OccupancyGrid.from_occupied(occ, resolution)
+# --------------------------------------------------------------------------- helpers
 
 
 def random_free_poses(grid: OccupancyGrid, n: int, rng: np.random.Generator) -> FloatArray:
@@ -697,62 +811,3 @@ def random_free_poses(grid: OccupancyGrid, n: int, rng: np.random.Generator) -> 
     cells = np.stack([rows[pick] + rng.random(n), cols[pick] + rng.random(n)], axis=-1)
     xy = grid.to_world(cells - 0.5)  # to_world adds half a cell (centres)
     return np.column_stack([xy, rng.uniform(-np.pi, np.pi, size=n)])
-
-
-def best_time(fn: Callable[[], object], repeats: int) -> float:
-    """Best wall time [s] of ``repeats`` calls of ``fn()`` (``time.perf_counter``)."""
-    best = math.inf
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def benchmark_raycast(
-    seed: int = 0, n_poses: int = 1000, n_beams: int = 360, max_range: float = 3.5,
-    repeats: int = 5, n_check_poses: int = 40,
-) -> dict[str, float]:
-    """Time :class:`Raycaster` and the numpy baseline on :func:`make_benchmark_map`.
-
-    Parameters
-    ----------
-    seed : int
-        Seeds the map and the poses.
-    n_poses, n_beams : int
-        Rays per timed call: ``n_poses * n_beams``, beams evenly spread over 2 pi.
-    max_range : float [m]
-    repeats : int
-        Best of this many timed calls, after a first call on a fresh caster
-        (timed on its own: it also fills the cone table).
-    n_check_poses : int
-        The first poses whose rays are also cast with :func:`raycast_exact`,
-        to measure agreement (the oracle is slow).
-
-    Returns
-    -------
-    dict
-        ``raycast_mrays_per_s``, ``baseline_raycast_mrays_per_s`` [million rays / s],
-        ``raycast_within_one_cell`` (fraction of the checked rays within one
-        resolution of the exact range), ``raycast_max_abs_error_m``,
-        ``raycast_first_call_ms`` (the first call, which fills the table).
-    """
-    grid = make_benchmark_map(seed)
-    poses = random_free_poses(grid, n_poses, np.random.default_rng(seed + 1))
-    angles = np.arange(n_beams) * (2.0 * np.pi / n_beams)
-    Raycaster(grid, max_range).cast(poses[:1], angles)  # numba compiles or loads its cache
-    caster = Raycaster(grid, max_range)
-    t_first = best_time(lambda: caster.cast(poses, angles), 1)  # fills the cone table
-    fast = caster.cast(poses, angles)
-    t_fast = best_time(lambda: caster.cast(poses, angles), repeats)
-    t_base = best_time(lambda: raycast_marching_baseline(grid, poses, angles, max_range), 2)
-    check = poses[:n_check_poses]
-    err = np.abs(fast[: check.shape[0]] - raycast_exact(grid, check, angles, max_range))
-    rays = n_poses * n_beams
-    return {
-        "raycast_mrays_per_s": rays / t_fast / 1e6,
-        "baseline_raycast_mrays_per_s": rays / t_base / 1e6,
-        "raycast_within_one_cell": float(np.mean(err <= grid.resolution)),
-        "raycast_max_abs_error_m": float(err.max()),
-        "raycast_first_call_ms": 1e3 * t_first,
-    }

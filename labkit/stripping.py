@@ -76,6 +76,9 @@ SHARED: dict[str, str] = {
     "labkit.motion:_twist3": "validates a (3,) twist",
     "labkit.motion:_finite_scalar": "validates a finite scalar",
     "labkit.mcl:_check_weights": "validates a weight vector",
+    "labkit.raycast:_check_inputs": "validates the casters' arguments (grid, poses, angles, range)",
+    "labkit.raycast:_grid_frame": (
+        "the sensors' continuous map coordinates, the fast caster's input (not floored to cells)"),
     "labkit.raycast:Raycaster.cast": "expected ranges z*, an input mcl_step is handed (raycaster)",
     "labkit.resampling:_weights": "validates a weight vector (non-negative, sums to one)",
     "labkit.resampling:_log_weights": "validates a log-weight vector",
@@ -108,6 +111,8 @@ DUPLICATES: dict[str, tuple[str, str]] = {
         "wheel_speeds_to_twist", "differential-drive forward kinematics (per-wheel radii)"),
     "labkit.bench:_naive_systematic": (
         "systematic_resample", "PR Table 4.4 as a plain loop (the benchmark's baseline)"),
+    "labkit.raycast:raycast_exact": (
+        "dda_raycast", "the exact cell traversal (the grader's oracle), ray for ray"),
     "labkit.raycast:random_free_poses": (
         "initialize_particles_uniform", "draws uniform free poses, draw for draw"),
     "labkit.mapping:_integrate_kernel": (

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import doctest
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,21 +18,24 @@ import pytest
 from numpy.testing import assert_allclose
 
 import labkit.raycast as rc
+from labkit.bench import benchmark_raycast, make_benchmark_map
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
 from labkit.raycast import (
     Raycaster,
     clearance_field,
-    make_benchmark_map,
+    dda_raycast,
     random_free_poses,
+    ray_march,
     raycast_exact,
-    raycast_marching_baseline,
 )
 
-CASTERS = {
+CASTERS: dict[str, Callable[..., np.ndarray]] = {
     "exact": raycast_exact,
     "fast": lambda g, p, a, m: Raycaster(g, m).cast(p, a),
 }
+#: the casters that take sensors inside the map only (the graded DDA)
+INSIDE_CASTERS: dict[str, Callable[..., np.ndarray]] = {**CASTERS, "dda": dda_raycast}
 
 
 def _wall_grid(origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> OccupancyGrid:
@@ -61,7 +65,7 @@ def _random_grid(rng: np.random.Generator, shape: tuple[int, int], density: floa
 # --------------------------------------------------------------------------- analytic cases
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 @pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (-3.2, 1.7, 0.0), (2.0, -1.0, 0.7),
                                     (0.0, 0.0, -2.5)])
 def test_range_to_a_wall_matches_the_closed_form(name: str, origin: tuple[float, float, float]
@@ -70,7 +74,7 @@ def test_range_to_a_wall_matches_the_closed_form(name: str, origin: tuple[float,
     grid = _wall_grid(origin)
     local = np.array([[1.23, 2.0, 0.0], [4.5, 1.1, 0.3], [0.05, 3.9, -0.2]])
     angles = np.array([0.0, 0.4, -0.9, 1.2])
-    z = CASTERS[name](grid, _to_world(grid, local), angles, 20.0)
+    z = INSIDE_CASTERS[name](grid, _to_world(grid, local), angles, 20.0)
     dist = 5.0 - local[:, 0]
     phi = local[:, 2][:, None] + angles[None, :]
     expected = dist[:, None] / np.cos(phi)
@@ -80,27 +84,27 @@ def test_range_to_a_wall_matches_the_closed_form(name: str, origin: tuple[float,
     assert_allclose(z, expected, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 def test_max_range_caps_and_rays_leaving_the_map(name: str) -> None:
     """Is a wall beyond max_range, or a ray leaving the map, reported as exactly max_range?"""
     grid = _wall_grid((1.0, 2.0, 0.3))
     local = np.array([[1.0, 2.0, 0.0]])  # the wall is 4 m ahead
-    z = CASTERS[name](grid, _to_world(grid, local), [0.0, np.pi, np.pi / 2, -np.pi / 2], 3.5)
+    z = INSIDE_CASTERS[name](grid, _to_world(grid, local), [0.0, np.pi, np.pi / 2, -np.pi / 2], 3.5)
     assert z.tolist() == [[3.5, 3.5, 3.5, 3.5]]
-    z = CASTERS[name](grid, _to_world(grid, local), [0.0], 4.0 + 1e-6)
+    z = INSIDE_CASTERS[name](grid, _to_world(grid, local), [0.0], 4.0 + 1e-6)
     assert_allclose(z, [[4.0]], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 def test_sensor_inside_an_occupied_cell_gives_zero(name: str) -> None:
     """Does every beam of a sensor standing in an occupied cell return 0?"""
     grid = _wall_grid((-1.0, 0.5, 1.0))
     local = np.array([[5.05, 2.0, 0.1], [5.0, 1.0, 2.0]])  # inside, and on the wall's left edge
-    z = CASTERS[name](grid, _to_world(grid, local), np.linspace(-np.pi, np.pi, 13), 3.5)
+    z = INSIDE_CASTERS[name](grid, _to_world(grid, local), np.linspace(-np.pi, np.pi, 13), 3.5)
     assert_allclose(z, 0.0, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 def test_unknown_cells_are_transparent(name: str) -> None:
     """Do rays pass through unknown (-1) cells and stop only at occupied ones?"""
     data = np.zeros((40, 60), dtype=np.int8)
@@ -108,7 +112,7 @@ def test_unknown_cells_are_transparent(name: str) -> None:
     data[:, 50] = 100
     data[:, 10] = 50  # 50 % is below the occupied threshold of 65 %: not an obstacle
     grid = OccupancyGrid(data, 0.1)
-    z = CASTERS[name](grid, [[0.5, 2.0, 0.0]], [0.0], 10.0)
+    z = INSIDE_CASTERS[name](grid, [[0.5, 2.0, 0.0]], [0.0], 10.0)
     assert_allclose(z, [[4.5]], rtol=0, atol=1e-9)
 
 
@@ -121,7 +125,7 @@ def test_sensor_outside_the_map(name: str) -> None:
     assert_allclose(z, [[7.0, 10.0], [10.0, 10.0], [10.0, 2.9]], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 def test_axis_aligned_rays_from_cell_boundaries(name: str) -> None:
     """Are rays at 0, pi/2, pi, -pi/2 from cell edges exact, not pushed across by cos(pi/2)?"""
     occ = np.zeros((10, 10), dtype=bool)
@@ -129,20 +133,23 @@ def test_axis_aligned_rays_from_cell_boundaries(name: str) -> None:
     grid = OccupancyGrid.from_occupied(occ, 0.125)
     # on the left edge of column 4 a ray belongs to it and hits; on the right edge it misses
     poses = [[0.5, 0.25, 0.0], [0.625, 0.25, 0.0], [0.5625, 0.25, 0.0], [0.5, 1.5, 0.0]]
-    assert_allclose(CASTERS[name](grid, poses, [np.pi / 2, -np.pi / 2], 5.0),
-                    [[0.625, 5.0], [5.0, 5.0], [0.625, 5.0], [5.0, 0.5]], rtol=0, atol=1e-9)
+    expected = [[0.625, 5.0], [5.0, 5.0], [0.625, 5.0], [5.0, 0.5]]
+    if name == "dda":  # the graded DDA takes sensors inside the map only (y = 1.5 m is above it)
+        poses, expected = poses[:3], expected[:3]
+    assert_allclose(INSIDE_CASTERS[name](grid, poses, [np.pi / 2, -np.pi / 2], 5.0),
+                    expected, rtol=0, atol=1e-9)
     # along rows: the bottom edge of row 7 belongs to it, its top edge to row 8
     poses = [[0.125, 0.875, 0.0], [0.125, 1.0, 0.0], [1.125, 0.875, 0.0]]
-    assert_allclose(CASTERS[name](grid, poses, [0.0, np.pi], 5.0),
+    assert_allclose(INSIDE_CASTERS[name](grid, poses, [0.0, np.pi], 5.0),
                     [[0.375, 5.0], [5.0, 5.0], [5.0, 0.5]], rtol=0, atol=1e-9)
     # the map is half-open: a ray along its right edge x = 1.25 runs outside it
     occ[:, 9] = True
     grid = OccupancyGrid.from_occupied(occ, 0.125)
-    z = CASTERS[name](grid, [[1.25, 0.0625, 0.0], [1.2, 0.0625, 0.0]], [np.pi / 2], 5.0)
+    z = INSIDE_CASTERS[name](grid, [[1.25, 0.0625, 0.0], [1.2, 0.0625, 0.0]], [np.pi / 2], 5.0)
     assert_allclose(z, [[5.0], [0.0]], rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", sorted(CASTERS))
+@pytest.mark.parametrize("name", sorted(INSIDE_CASTERS))
 def test_rays_through_corners(name: str) -> None:
     """Can a ray slip between two occupied cells that touch at a corner? (It must not.)"""
     occ = np.zeros((10, 10), dtype=bool)
@@ -150,14 +157,15 @@ def test_rays_through_corners(name: str) -> None:
     occ[6, 6] = True  # x, y in [0.75, 0.875): touches [5, 5] at the corner (0.75, 0.75)
     grid = OccupancyGrid.from_occupied(occ, 0.125)
     poses = [[0.5625, 0.9375, -np.pi / 4], [0.9375, 0.5625, 3 * np.pi / 4]]
-    z = CASTERS[name](grid, poses, [0.0], 5.0)
+    z = INSIDE_CASTERS[name](grid, poses, [0.0], 5.0)
     assert_allclose(z, [[0.1875 * math.sqrt(2)], [0.1875 * math.sqrt(2)]], rtol=0, atol=1e-9)
     # grazing the corner (0.625, 0.625) of a single cell from outside, both ways round:
     # the touch counts as a hit (the crossing the rounded direction reaches first is x)
     occ = np.zeros((10, 10), dtype=bool)
     occ[5, 5] = True
     grid = OccupancyGrid.from_occupied(occ, 0.125)
-    z = CASTERS[name](grid, [[0.5, 0.75, -np.pi / 4], [0.75, 0.5, 3 * np.pi / 4]], [0.0], 5.0)
+    poses = [[0.5, 0.75, -np.pi / 4], [0.75, 0.5, 3 * np.pi / 4]]
+    z = INSIDE_CASTERS[name](grid, poses, [0.0], 5.0)
     assert_allclose(z, [[0.125 * math.sqrt(2)]] * 2, rtol=0, atol=1e-9)
 
 
@@ -215,18 +223,18 @@ def test_exact_agrees_with_fine_marching(rng: np.random.Generator) -> None:
     angles = rng.uniform(-np.pi, np.pi, size=30)
     step = grid.resolution * 1e-3
     exact = raycast_exact(grid, poses, angles, 1.0)
-    marched = raycast_marching_baseline(grid, poses, angles, 1.0, step=step)
+    marched = ray_march(grid, poses, angles, 1.0, step)
     ok = (marched >= exact - 1e-9) & (marched <= exact + step + 1e-9)
     assert ok.mean() >= 0.995, np.argwhere(~ok)  # a ray may graze a corner between two samples
 
 
-def test_baseline_is_within_one_step(rng: np.random.Generator) -> None:
-    """Is the default baseline (step = resolution / 2) almost always within a step of the oracle?"""
+def test_march_is_within_one_step(rng: np.random.Generator) -> None:
+    """Is the march (step = resolution / 2) almost always within a step of the oracle?"""
     grid = make_benchmark_map(3, shape=(96, 96), n_boxes=12)
     poses = random_free_poses(grid, 20, rng)
     angles = np.linspace(-np.pi, np.pi, 90, endpoint=False)
     exact = raycast_exact(grid, poses, angles, 3.5)
-    base = raycast_marching_baseline(grid, poses, angles, 3.5)
+    base = ray_march(grid, poses, angles, 3.5, grid.resolution / 2)
     close = np.abs(base - exact) <= grid.resolution / 2 + 1e-9
     assert close.mean() >= 0.99
     assert np.all(base >= exact - 1e-9)  # marching can only stop late
@@ -327,7 +335,10 @@ def test_clearance_of_an_empty_map_is_finite() -> None:
 def test_fixed_return_types() -> None:
     """Is the result always a float64 (N, K) array, even for one pose and one beam?"""
     grid = _wall_grid()
-    for fn in (*CASTERS.values(), raycast_marching_baseline):
+    def march(*a: object) -> np.ndarray:
+        return ray_march(*a, 0.05)  # type: ignore[arg-type, call-arg]
+
+    for fn in (*INSIDE_CASTERS.values(), march):
         z = fn(grid, [[1.0, 1.0, 0.0]], [0.0], 3.0)
         assert z.shape == (1, 1)
         assert z.dtype == np.float64
@@ -349,12 +360,14 @@ BAD_ARGS = [
 
 
 @pytest.mark.parametrize(("kwargs", "word"), BAD_ARGS)
-@pytest.mark.parametrize("fn", [raycast_exact, raycast_marching_baseline, "raycaster"])
+@pytest.mark.parametrize("fn", [raycast_exact, dda_raycast, "march", "raycaster"])
 def test_bad_input_raises_input_error(kwargs: dict[str, object], word: str, fn: object) -> None:
     """Is an InputError naming the argument raised for wrong shapes, NaN, max_range <= 0?"""
     args: dict[str, object] = {"grid": _wall_grid(), "sensor_poses": [[1.0, 1.0, 0.0]],
                                "angles": [0.0], "max_range": 3.0, **kwargs}
     def call() -> object:
+        if fn == "march":
+            return ray_march(**args, step=0.05)  # type: ignore[arg-type]
         if fn == "raycaster":
             return Raycaster(args["grid"], args["max_range"]).cast(  # type: ignore[arg-type]
                 args["sensor_poses"], args["angles"])
@@ -364,10 +377,10 @@ def test_bad_input_raises_input_error(kwargs: dict[str, object], word: str, fn: 
         call()
 
 
-def test_baseline_rejects_a_bad_step() -> None:
+def test_march_rejects_a_bad_step() -> None:
     """Is a non-positive marching step refused?"""
     with pytest.raises(InputError, match="step"):
-        raycast_marching_baseline(_wall_grid(), [[1.0, 1.0, 0.0]], [0.0], 3.0, step=0.0)
+        ray_march(_wall_grid(), [[1.0, 1.0, 0.0]], [0.0], 3.0, 0.0)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -396,7 +409,7 @@ def test_random_free_poses_needs_free_cells(rng: np.random.Generator) -> None:
 
 def test_benchmark_helper_reports_its_keys() -> None:
     """Does benchmark_raycast return positive speeds and a perfect agreement on a small run?"""
-    out = rc.benchmark_raycast(n_poses=30, n_beams=36, repeats=1, n_check_poses=3)
+    out = benchmark_raycast(n_poses=30, n_beams=36, repeats=1, n_check_poses=3)
     assert set(out) >= {"raycast_mrays_per_s", "raycast_within_one_cell",
                         "baseline_raycast_mrays_per_s"}
     assert out["raycast_mrays_per_s"] > 0
@@ -445,3 +458,51 @@ def test_cone_bins_fit_the_memory_budget() -> None:
     big = rc.cone_bins((1500, 1500))
     assert 4 <= big < 128
     assert 1500 * 1500 * big <= 64 << 20
+
+
+# --------------------------------------------------------------------------- the graded casters
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_dda_equals_the_oracle_on_random_maps(seed: int) -> None:
+    """Does the graded DDA (incremental t_max += t_delta) give the oracle's ranges to 1e-9,
+    on random maps with rotated origins, sensors in free cells, every direction?"""
+    rng = np.random.default_rng(seed)
+    origin = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-np.pi, np.pi))
+    grid = _random_grid(rng, (50, 40), [0.03, 0.15][seed], origin)
+    poses = random_free_poses(grid, 20, rng)
+    angles = np.concatenate([np.arange(8) * (np.pi / 4), rng.uniform(-np.pi, np.pi, 30)])
+    for max_range in (0.4, 1.0, 5.0):
+        exact = raycast_exact(grid, poses, angles, max_range)
+        assert_allclose(dda_raycast(grid, poses, angles, max_range), exact, rtol=0, atol=1e-9)
+
+
+def _march_loop(grid: OccupancyGrid, pose: np.ndarray, angle: float, max_range: float,
+                step: float) -> float:
+    """The plain loop of ray_march's docstring, one ray, in world coordinates."""
+    phi = pose[2] + angle
+    for n in range(int(math.floor(max_range / step)) + 1):
+        p = pose[:2] + n * step * np.array([math.cos(phi), math.sin(phi)])
+        cell = grid.to_cell(p[None])[0]
+        if not grid.contains(cell[None])[0]:
+            return max_range
+        if grid.occupied[cell[0], cell[1]]:
+            return n * step
+    return max_range
+
+
+def test_march_equals_its_plain_loop_and_stops_late(rng: np.random.Generator) -> None:
+    """Is the vectorised march the plain per-ray loop, a multiple of the step, never short of
+    the exact range and almost always within a step of it?"""
+    grid = _random_grid(rng, (40, 40), 0.06, (0.3, -0.4, 0.4))
+    poses = random_free_poses(grid, 8, rng)
+    angles = rng.uniform(-np.pi, np.pi, 25)
+    step = 0.0125  # a quarter cell: slipping through a corner is rare
+    marched = ray_march(grid, poses, angles, 1.5, step)
+    loop = np.array([[_march_loop(grid, p, a, 1.5, step) for a in angles] for p in poses])
+    assert_allclose(marched, loop, rtol=0, atol=1e-12)
+    exact = raycast_exact(grid, poses, angles, 1.5)
+    hit = marched < 1.5
+    assert_allclose(marched[hit] / step, np.round(marched[hit] / step), rtol=0, atol=1e-9)
+    assert np.all(marched >= exact - 1e-9)
+    assert np.mean(marched <= exact + step + 1e-9) >= 0.97

@@ -6,7 +6,7 @@ import numpy as np
 
 from autograder.cases import Call, Context, case, gen
 from labkit.checks._compare import Verdict
-from labkit.checks.spec import ism
+from labkit.checks.spec import grid, ism
 
 # --------------------------------------------------------------------------- logit, inverse_logit
 
@@ -290,3 +290,179 @@ def _tri_thresholds() -> list[Call]:
 def _tri_custom() -> list[Call]:
     lo = np.linspace(-3, 3, 25).reshape(5, 5)
     return [Call((lo, 0.8, 0.3)), Call((lo,), {"occupied_thresh": 0.55, "free_thresh": 0.45})]
+
+
+# --------------------------------------------------------------------------- ray casting
+
+
+def _box_map(seed: int, shape: tuple[int, int] = (40, 50), n_boxes: int = 8) -> np.ndarray:
+    """Occupancy data (0 / 100, int8): a one-cell border wall, random boxes, a few unknown cells."""
+    g = gen(seed)
+    h, w = shape
+    occ = np.zeros(shape, dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for _ in range(n_boxes):
+        bh, bw = (int(v) for v in g.integers(2, 8, 2))
+        r, c = int(g.integers(1, h - bh)), int(g.integers(1, w - bw))
+        occ[r : r + bh, c : c + bw] = True
+    data = np.where(occ, 100, 0).astype(np.int8)
+    data[(g.random(shape) < 0.05) & ~occ] = -1  # unknown cells are transparent
+    return data
+
+
+def _free_poses(data: np.ndarray, res: float, origin: tuple[float, float, float], n: int,
+                seed: int) -> np.ndarray:
+    """``n`` world poses uniform in the free (0) cells of ``data``, headings in [-pi, pi)."""
+    g = gen(seed)
+    rows, cols = np.nonzero(data == 0)
+    pick = g.integers(0, rows.size, n)
+    u = (cols[pick] + g.uniform(0.05, 0.95, n)) * res
+    v = (rows[pick] + g.uniform(0.05, 0.95, n)) * res
+    x0, y0, yaw = origin
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.column_stack([x0 + c * u - s * v, y0 + s * u + c * v, g.uniform(-np.pi, np.pi, n)])
+
+
+def _exact(calls: list[Call]) -> list[np.ndarray]:
+    """The oracle's ranges for each call (labkit.raycast.raycast_exact, trusted code)."""
+    from labkit.checks.spec import decode, encode
+    from labkit.raycast import raycast_exact
+
+    out = []
+    for call in calls:
+        spec, arrays = encode(call.spec())
+        args = decode(spec, arrays)["args"]
+        out.append(raycast_exact(*args[:4]))
+    return out
+
+
+_BEAMS = np.linspace(-np.pi, np.pi, 24, endpoint=False) + 0.0123
+
+
+@case("ray_march", "values")
+def _march_values() -> list[Call]:
+    data = _box_map(751)
+    return [Call((grid(data, 0.1, (-1.3, 0.7, 0.0)), _free_poses(data, 0.1, (-1.3, 0.7, 0.0), 10,
+                                                                  752), _BEAMS, 2.0, 0.04)),
+            Call((grid(data, 0.1), _free_poses(data, 0.1, (0.0, 0.0, 0.0), 6, 753),
+                  gen(754).uniform(-np.pi, np.pi, 30), 3.5, 0.1))]
+
+
+@case("ray_march", "edges")
+def _march_edges() -> list[Call]:
+    data = np.zeros((16, 16), dtype=np.int8)
+    data[:, 12] = 100  # a wall at x in [1.5, 1.625) m
+    data[3, 3] = 100
+    g = grid(data, 0.125)
+    # in an occupied cell (0), facing the wall, facing away (leaves the map), and a cap
+    # that is not a multiple of the step (the last sample is at 6 steps = 1.5 m)
+    poses = np.array([[0.44, 0.41, 0.3], [0.3, 1.0, 0.0], [0.3, 1.0, np.pi - 0.2]])
+    return [Call((g, poses, np.array([0.0, 0.5, -0.4]), 1.6, 0.25)),
+            Call((g, poses, np.array([0.0, 0.1]), 1.0, 0.09))]
+
+
+@case("ray_march", "rotated_origin")
+def _march_rotated() -> list[Call]:
+    data = _box_map(755, (30, 30), 5)
+    origin = (0.4, -0.9, 0.6)
+    return [Call((grid(data, 0.1, origin), _free_poses(data, 0.1, origin, 6, 756), _BEAMS, 2.0,
+                  0.05))]
+
+
+def _march_vs_oracle(ctx: Context) -> Verdict:
+    for k, (call, got, exact) in enumerate(zip(ctx.calls, ctx.outputs, ctx.expected,
+                                                strict=True)):
+        if got.shape != exact.shape:
+            return Verdict(False, f"call {k + 1}: returned shape {got.shape}, expected "
+                                  f"{exact.shape} (poses x beams)")
+        step, res = float(call.args[4]), float(call.args[0]["$grid"]["resolution"])
+        if np.any(got < exact - 1e-9):
+            return Verdict(False, f"call {k + 1}: a range is shorter than the exact one: the "
+                                  "march stopped before the ray reached an occupied cell")
+        late = float(np.mean(got > exact + step + res + 1e-9))
+        if late > 0.05:
+            return Verdict(False, f"call {k + 1}: {late:.0%} of the ranges exceed the exact one "
+                                  "by more than a step and a cell (at most 5 % may slip through "
+                                  "a corner)")
+    return Verdict(True)
+
+
+@case("ray_march", "vs_oracle", expect=_exact, score=_march_vs_oracle)
+def _march_oracle() -> list[Call]:
+    data = _box_map(757, (50, 50), 12)
+    return [Call((grid(data, 0.05), _free_poses(data, 0.05, (0.0, 0.0, 0.0), 12, 758), _BEAMS,
+                  2.5, 0.02)),
+            Call((grid(data, 0.05), _free_poses(data, 0.05, (0.0, 0.0, 0.0), 8, 759), _BEAMS,
+                  2.5, 0.035))]
+
+
+@case("dda_raycast", "values")
+def _dda_values() -> list[Call]:
+    data = _box_map(761)
+    origin = (-1.3, 0.7, 0.0)
+    return [Call((grid(data, 0.1, origin), _free_poses(data, 0.1, origin, 10, 762), _BEAMS, 2.0)),
+            Call((grid(data, 0.1), _free_poses(data, 0.1, (0.0, 0.0, 0.0), 6, 763),
+                  gen(764).uniform(-np.pi, np.pi, 30), 4.5))]
+
+
+@case("dda_raycast", "grid_lines")
+def _dda_grid_lines() -> list[Call]:
+    # 0.125 m cells and binary-fraction poses: every coordinate is exact
+    data = np.zeros((12, 12), dtype=np.int8)
+    data[7, 4] = data[2, 9] = data[9, 1] = 100
+    g = grid(data, 0.125)
+    # on the left / right edge of column 4 (a point on an edge is in the cell that starts
+    # there), on the bottom / top edge of row 7, and on a cell corner
+    poses = np.array([[0.5, 0.25, 0.0], [0.625, 0.25, 0.0], [0.125, 0.875, 0.0],
+                      [0.125, 1.0, 0.0], [1.125, 0.25, 0.0], [0.25, 0.25, 0.0]])
+    return [Call((g, poses, np.array([np.pi / 2, -np.pi / 2, 0.0, np.pi]), 1.5))]
+
+
+@case("dda_raycast", "corners")
+def _dda_corners() -> list[Call]:
+    data = np.zeros((12, 12), dtype=np.int8)
+    data[5, 5] = data[6, 6] = 100  # touch at the corner (0.75, 0.75)
+    data[2, 8] = data[3, 9] = 100  # touch at the corner (1.125, 0.375)
+    g = grid(data, 0.125)
+    # diagonal rays through the shared corners: whichever side a rounded ray passes, it enters
+    # an occupied cell at the corner, so the range is the distance to the corner
+    poses = np.array([[0.5625, 0.9375, -np.pi / 4], [0.9375, 0.5625, 3 * np.pi / 4],
+                      [0.25, 0.25, np.pi / 4], [1.0625, 0.4375, -np.pi / 4],
+                      [1.3125, 0.1875, 3 * np.pi / 4]])
+    return [Call((g, poses, np.array([0.0, np.pi / 2 + 0.3]), 2.0))]
+
+
+@case("dda_raycast", "bounds")
+def _dda_bounds() -> list[Call]:
+    data = np.zeros((8, 20), dtype=np.int8)
+    data[:, 10] = 100  # a wall at x in [1.25, 1.375) m; no walls around the map
+    data[2, 2] = 100
+    g = grid(data, 0.125)
+    # from an occupied cell (0); rays leaving the map (max_range); the wall entered exactly
+    # at max_range (1.25 - 0.125 = 1.125 m), and just within it
+    poses = np.array([[0.3, 0.3, 0.2], [0.125, 0.5, 0.0], [0.5, 0.5, np.pi / 2]])
+    angles = np.array([0.0, np.pi, 0.7])
+    return [Call((g, poses, angles, 1.125)), Call((g, poses, angles, 1.25)),
+            Call((g, poses, angles, 1.0))]
+
+
+def _dda_vs_oracle(ctx: Context) -> Verdict:
+    for k, (call, got, exact) in enumerate(zip(ctx.calls, ctx.outputs, ctx.expected,
+                                                strict=True)):
+        if got.shape != exact.shape:
+            return Verdict(False, f"call {k + 1}: returned shape {got.shape}, expected "
+                                  f"{exact.shape} (poses x beams)")
+        res = float(call.args[0]["$grid"]["resolution"])
+        err = np.abs(got - exact)
+        if np.any(err > res + 1e-9):
+            return Verdict(False, f"call {k + 1}: {np.mean(err > res + 1e-9):.0%} of the ranges "
+                                  f"are more than a cell ({res} m) from the exact traversal's")
+    return Verdict(True)
+
+
+@case("dda_raycast", "vs_oracle", expect=_exact, score=_dda_vs_oracle)
+def _dda_oracle() -> list[Call]:
+    data = _box_map(765, (36, 44), 10)
+    origin = (2.0, -1.0, -0.8)
+    return [Call((grid(data, 0.05, origin), _free_poses(data, 0.05, origin, 10, 766), _BEAMS,
+                  1.5))]
