@@ -327,6 +327,7 @@ def _walk_through(lab: Lab, page: Any, timings: dict[str, float]) -> None:
             assert "within 0.2 m for good" in log, log
         first_check = next(i for i, c in enumerate(cells) if c["grade_id"].startswith("check_"))
         _cell(page, first_check - 1).scroll_into_view_if_needed()
+        _cell(page, first_check - 1).screenshot(path=str(SHOTS / f"{name}-2-typed-function.png"))
         _cell(page, first_check).screenshot(path=str(SHOTS / f"{name}-2-check-passes.png"))
         # 3. the explorers are widgets, and a slider redraws the figure
         explorers = _explorer_cells(name)
