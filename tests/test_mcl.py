@@ -253,3 +253,109 @@ def test_filter_config_rejects_bad_settings():
         FilterConfig(measurement="sonar")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="alpha"):
         FilterConfig(alpha_slow=0.5, alpha_fast=0.1)
+
+
+# ------------------------------------------------------------------ a real filter (section 6-8)
+
+
+def test_augmented_update_matches_the_book_in_probability_space_and_survives_underflow():
+    """Is log w' = log((1 - a) w + a w_avg) (checked in plain probabilities), also at -5000?"""
+    from labkit.mcl import augmented_mcl_update
+
+    ws, wf, wa = 0.3, 0.2, 0.5
+    got = augmented_mcl_update(np.log(ws), np.log(wf), np.log(wa), 0.1, 0.6)
+    assert_allclose(np.exp(got), [ws + 0.1 * (wa - ws), wf + 0.6 * (wa - wf)], rtol=1e-12)
+    # the same mix 5000 nats down: the result shifts by exactly -5000
+    low = augmented_mcl_update(np.log(ws) - 5000, np.log(wf) - 5000, np.log(wa) - 5000, 0.1, 0.6)
+    assert_allclose(low, got - 5000, rtol=0, atol=1e-9)
+    # the book's start (w = 0): w' = alpha w_avg
+    assert_allclose(augmented_mcl_update(-np.inf, -np.inf, -900.0, 0.001, 0.1),
+                    [np.log(0.001) - 900, np.log(0.1) - 900])
+    with pytest.raises(InputError):
+        augmented_mcl_update(0.0, 0.0, 0.0, 1.5, 0.1)
+
+
+def test_random_particle_count_is_the_books_expected_count():
+    from labkit.mcl import random_particle_count
+
+    assert random_particle_count(100, np.log(0.4), np.log(0.1)) == 75  # 1 - 0.1/0.4
+    assert random_particle_count(100, -7000.0, -7000.0 + np.log(0.1)) == 90
+    assert random_particle_count(100, -3.0, -2.0) == 0
+    assert random_particle_count(100, -np.inf, -2.0) == 0
+    assert random_particle_count(100, -2.0, -np.inf) == 100
+
+
+def test_mcl_step_weighted_carries_weights_and_resamples_below_the_threshold():
+    """Threshold 0: the weights are the old ones times the likelihood; threshold 1: uniform."""
+    from labkit.mcl import MCLParams, mcl_step_weighted
+    from labkit.sensor import scan_log_likelihood
+
+    grid = _room()
+    rc = Raycaster(grid, 3.5)
+    params = MCLParams(motion_cov=1e-14 * np.eye(3), beam=BeamModelParams(sigma_hit=0.2))
+    rng = np.random.default_rng(3)
+    p = np.column_stack([rng.uniform(0.5, 1.5, 50), rng.uniform(0.5, 1.0, 50),
+                         rng.uniform(-1, 1, 50)])
+    lw = rng.uniform(-2, 0, 50)
+    angles = np.linspace(-np.pi, np.pi, 8, endpoint=False)
+    z = raycast_exact(grid, np.array([[1.0, 0.75, 0.2]]), angles, 3.5)[0]
+    out = mcl_step_weighted(p, lw, [0, 0, 0], 0.1, z, angles, rc, params, rng, 0.0)
+    ll = scan_log_likelihood(z, raycast_exact(grid, out[:, :3], angles, 3.5), params.beam)
+    want = np.exp(lw + ll - (lw + ll).max())
+    assert_allclose(np.exp(out[:, 3]), want / want.sum(), atol=1e-12)
+    assert_allclose(out[:, :2], p[:, :2], atol=1e-5)
+    out = mcl_step_weighted(p, lw, [0, 0, 0], 0.1, z, angles, rc, params, rng, 1.0)
+    assert_allclose(out[:, 3], -np.log(50))
+
+
+def test_inject_random_particles_replaces_exactly_k_into_free_space():
+    from labkit.mcl import inject_random_particles
+
+    grid = _room()
+    p = np.full((200, 3), -5.0)  # off the map: a replaced particle is easy to tell
+    out = inject_random_particles(p, 0.1, grid, np.random.default_rng(0))
+    moved = np.any(out != -5.0, axis=1)
+    assert moved.sum() == 20
+    rows, cols = grid.to_cell(out[moved, :2]).T
+    assert np.all(grid.free[rows, cols])
+    assert np.array_equal(inject_random_particles(p, 0.0, grid, np.random.default_rng(0)), p)
+
+
+@pytest.mark.parametrize("injection", ["fixed", "augmented"])
+def test_the_filter_injects_through_the_functions_it_is_given(injection):
+    """Does ParticleFilter call inject_random_particles (and augmented's update) from its record?"""
+    from dataclasses import replace as dc_replace
+
+    from labkit.mcl import (
+        FilterConfig,
+        MCLFunctions,
+        ParticleFilter,
+        augmented_mcl_update,
+        inject_random_particles,
+    )
+
+    calls: list[str] = []
+
+    def spy_inject(*a, **k):
+        calls.append("inject")
+        return inject_random_particles(*a, **k)
+
+    def spy_update(*a, **k):
+        calls.append("update")
+        return augmented_mcl_update(*a, **k)
+
+    fns = dc_replace(MCLFunctions(), inject_random_particles=spy_inject,
+                     augmented_mcl_update=spy_update)
+    grid = _room()
+    cfg = FilterConfig(n_particles=200, n_global=400, n_beams=8, injection=injection,
+                       resample_ess=1.0, injection_threshold=1.0, update_min_d=0.0,
+                       update_min_a=0.0, alpha_slow=0.0, alpha_fast=1.0)
+    pf = ParticleFilter(grid, cfg, np.random.default_rng(0), functions=fns)
+    pf.initialize_global()
+    angles = np.linspace(-np.pi, np.pi, 16, endpoint=False)
+    good = raycast_exact(grid, np.array([[1.0, 0.75, 0.0]]), angles, 3.5)[0]
+    for k in range(6):
+        z = good if k < 1 else np.roll(good, 5) + 0.4  # the scans stop fitting: a kidnapping
+        pf.update(z, angles)
+    assert "inject" in calls
+    assert injection == "fixed" or "update" in calls
