@@ -86,6 +86,31 @@ PUBLIC: dict[str, list[PublicCase]] = {
                                              np.diag([0.01, 0.01, 0.02]), rng(1))),
                    {"kind": "close", "atol": 1e-12, "rtol": 0, "angles": [2]}),
     ],
+    "sample_motion_model_odometry": [
+        PublicCase("no_noise", "alphas = 0, the odometry drives 1 m ahead and turns 90 degrees",
+                   "rot1 = atan2(dy, dx) - theta, trans = |(dx, dy)|, rot2 = dtheta - rot1, "
+                   "applied in each particle's own frame",
+                   Call((_P, np.zeros(3), np.array([1.0, 0.0, np.pi / 2]), np.zeros(4), rng(0))),
+                   POSE),
+        PublicCase("standing_still", "odom_now == odom_prev: nothing moves, noise or not",
+                   "with no translation rot1 = 0 (atan2(0, 0) is no direction), so every "
+                   "variance is 0", Call((_P, np.array([0.5, 0.5, 1.0]), np.array([0.5, 0.5, 1.0]),
+                                          np.array([0.1, 0.02, 0.1, 0.05]), rng(1))),
+                   {"kind": "close", "atol": 1e-12, "rtol": 0, "angles": [2]}),
+    ],
+    "motion_model_odometry": [
+        PublicCase("at_the_odometry", "x_t where the odometry says, 1 m ahead",
+                   "p(rot1 - rot1^) p(trans - trans^) p(rot2 - rot2^) / trans^, variances "
+                   "from the odometry's (rot1, trans, rot2)",
+                   Call((np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3),
+                         np.array([1.0, 0.0, 0.0]), np.array([0.1, 0.02, 0.1, 0.05])))),
+        PublicCase("batch", "three hypotheses after a 0.5 m drive turning 0.3 rad",
+                   "angle differences wrapped to [-pi, pi)",
+                   Call((np.array([[0.5, 0.05, 0.3], [0.45, 0.1, 0.25], [0.55, -0.05, 0.4]]),
+                         np.zeros(3), np.array([2.0, 1.0, 1.0]),
+                         np.array([2.0 + 0.5 * np.cos(1.1), 1.0 + 0.5 * np.sin(1.1), 1.3]),
+                         np.array([0.1, 0.02, 0.1, 0.05])))),
+    ],
     "wheel_speeds_to_twist": [
         PublicCase("forward", "both wheels at 10 rad/s", "v = r (w_r + w_l) / 2",
                    Call((10.0, 10.0))),

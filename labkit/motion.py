@@ -777,7 +777,6 @@ def sample_motion_model_odometry(
     odom_now: Any,
     alphas: Any,
     rng: np.random.Generator,
-    compose: Compose,
 ) -> FloatArray:
     """Sample the odometry motion model (PR Table 5.6).
 
@@ -786,23 +785,27 @@ def sample_motion_model_odometry(
     poses : (N, 3) array_like [m, m, rad]
         Particles.
     odom_prev, odom_now : (3,) array_like [m, m, rad]
-        Consecutive odometry readings (in the odometry frame).
+        Consecutive odometry readings (in the odometry frame, whose origin
+        and heading need not be the map's: only the increment between them
+        counts).
     alphas : (4,) array_like
         Non-negative noise parameters: variance of ``rot1`` is
         ``alpha1 rot1^2 + alpha2 trans^2``, of ``trans``
         ``alpha3 trans^2 + alpha4 (rot1^2 + rot2^2)``, of ``rot2``
-        ``alpha1 rot2^2 + alpha2 trans^2``.
+        ``alpha1 rot2^2 + alpha2 trans^2``, where a turn ``rot`` counts as
+        ``min(|rot|, pi - |rot|)`` (driving backwards is not two half turns).
     rng : numpy.random.Generator
-    compose : callable
-        SE(2) composition (:func:`labkit.geometry.se2_compose`, or a student's):
-        each particle moves by its sampled increment in its own frame.
+        Source of the noise; independent ``(rot1^, trans^, rot2^)`` per particle.
 
     Returns
     -------
     (N, 3) ndarray [m, m, rad]
         ``x' = x + trans^ cos(th + rot1^)``, ``y' = y + trans^ sin(th + rot1^)``,
-        ``th' = th + rot1^ + rot2^``, noise independent per particle. With
-        zero alphas each particle moves by exactly the odometry increment.
+        ``th' = th + rot1^ + rot2^`` (wrapped to ``[-pi, pi)``), with
+        ``rot1^ = rot1 - eps1``, ``trans^ = trans - eps2``, ``rot2^ = rot2 - eps3``
+        and ``[rot1, trans, rot2]`` from :func:`odometry_to_control`. With
+        zero alphas each particle moves by exactly the odometry increment,
+        turned into its own heading; zero motion leaves it where it was.
 
     Raises
     ------
@@ -812,20 +815,30 @@ def sample_motion_model_odometry(
 
     References
     ----------
-    Probabilistic Robotics, Table 5.6.
+    Probabilistic Robotics, Table 5.6 (``sample(b^2)`` of Table 5.4
+    replaced by a normal draw of variance ``b^2`` from ``rng``).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> out = sample_motion_model_odometry([[0.0, 0.0, np.pi / 2]], [0, 0, 0], [1, 1, 0],
+    ...                                    np.zeros(4), rng)
+    >>> np.round(out, 6).tolist()
+    [[-1.0, 1.0, 1.570796]]
     """
     p = as_batch(poses, "poses", 3)
     u = odometry_to_control(_twist3(odom_prev, "odom_prev"), _twist3(odom_now, "odom_now"))
     a = _alphas(alphas, 4)
     rng = _check_rng(rng)
     std = np.sqrt(_odometry_variances(u, a))
-    # for i in range(N): rot1_hat = rot1 - sample(var1); trans_hat = ...; rot2_hat = ...
+    # for i in range(N):
+    #     rot1_hat = rot1 - sample(var1); trans_hat = trans - sample(var2); rot2_hat = ...
+    #     x'[i] = x[i] + trans_hat cos(th[i] + rot1_hat), ..., th'[i] = th[i] + rot1_hat + rot2_hat
     hat = u - rng.standard_normal((p.shape[0], 3)) * std
-    # x' = x + trans^ cos(th + rot1^), y' = y + trans^ sin(th + rot1^), th' = th + rot1^ + rot2^:
-    # turn by rot1^, then move trans^ straight ahead and turn by rot2^
-    turned = np.column_stack([p[:, 0], p[:, 1], p[:, 2] + hat[:, 0]])
-    ahead = np.column_stack([hat[:, 1], np.zeros(len(hat)), hat[:, 2]])
-    return np.asarray(compose(turned, ahead), dtype=np.float64)
+    heading = p[:, 2] + hat[:, 0]
+    return np.column_stack([p[:, 0] + hat[:, 1] * np.cos(heading),
+                            p[:, 1] + hat[:, 1] * np.sin(heading),
+                            wrap_angle(heading + hat[:, 2])])  # fmt: skip
 
 
 def motion_model_odometry(
@@ -862,8 +875,9 @@ def motion_model_odometry(
     Raises
     ------
     InputError
-        On wrong shapes, non-finite values, a zero variance or an unknown
-        ``space``.
+        On wrong shapes, non-finite values, a zero variance (zero motion,
+        or a pure rotation, whose ``rot1`` has variance 0: a point mass has
+        no density) or an unknown ``space``.
 
     Notes
     -----
@@ -871,13 +885,21 @@ def motion_model_odometry(
     measured odometry increment, so that this is exactly the density of
     :func:`sample_motion_model_odometry`. The printed Table 5.5 evaluates
     them at the hypothesised increment ``rot1^, trans^, rot2^`` instead.
-    Hypotheses with ``trans^ < 0`` (driving backwards through ``rot1 + pi``)
-    are not produced by the sampler's parametrisation with ``trans^ >= 0``
-    unless the noise on ``trans`` is large; their mass is ignored here.
+    Angle differences are wrapped, so headings of many turns give the same
+    density as their wrapped values. Hypotheses with ``trans^ < 0`` (driving
+    backwards through ``rot1 + pi``) are not produced by the sampler's
+    parametrisation with ``trans^ >= 0`` unless the noise on ``trans`` is
+    large; their mass is ignored here.
 
     References
     ----------
     Probabilistic Robotics, Tables 5.5 and 5.2.
+
+    Examples
+    --------
+    >>> alphas = [0.1, 0.02, 0.1, 0.05]
+    >>> round(float(motion_model_odometry([1, 0, 0], [0, 0, 0], [0, 0, 0], [1, 0, 0], alphas)), 4)
+    10.0392
     """
     xt, xp = as_poses(x_t, "x_t"), as_poses(x_prev, "x_prev")
     u = odometry_to_control(_twist3(odom_prev, "odom_prev"), _twist3(odom_now, "odom_now"))

@@ -38,7 +38,7 @@ _trapezoid = functools.partial(mo.integrate_trapezoid, compose=se2_compose)
 _exact = functools.partial(mo.integrate_exact, exp=se2_exp, compose=se2_compose)
 _velocity_pr = functools.partial(mo.sample_motion_model_velocity_pr, exp=se2_exp,
                                  compose=se2_compose)  # fmt: skip
-_odometry = functools.partial(mo.sample_motion_model_odometry, compose=se2_compose)
+_odometry = mo.sample_motion_model_odometry
 
 
 def _ode_pose(x0: np.ndarray, twists: np.ndarray, dts: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ import numpy as np
 from autograder.cases import Call, Context, case, gen
 from autograder.cases._util import (
     ALPHA,
+    chi2_interval,
     compose,
     gaussian_noise_verdict,
     inverse,
@@ -326,3 +327,306 @@ def _wheels_spin() -> list[Call]:
 @case("wheel_speeds_to_twist", "scalar")
 def _wheels_scalar() -> list[Call]:
     return [Call((1.5, 4.0))]
+
+
+# --------------------------------------------------------------------------- odometry model
+# The oracle: Table 5.5 lines 2-4 and Table 5.6 written out in plain numpy (rot1 = 0 without
+# translation, turns counted against the line of travel as min(|rot|, pi - |rot|)).
+
+_ALPHAS_O = np.array([0.05, 0.01, 0.02, 0.01])  # distinct, so a swapped alpha shows
+_ZERO4 = np.zeros(4)
+
+
+def _odom_after(prev: np.ndarray, rot1: float, trans: float, rot2: float) -> np.ndarray:
+    """The odometry reading after ``(rot1, trans, rot2)`` from ``prev``."""
+    th = prev[2] + rot1
+    return np.array([prev[0] + trans * np.cos(th), prev[1] + trans * np.sin(th), th + rot2])
+
+
+def _odom_controls(prev: np.ndarray, now: np.ndarray) -> np.ndarray:
+    d = now[:2] - prev[:2]
+    trans = float(np.hypot(d[0], d[1]))
+    rot1 = float(wrap(np.arctan2(d[1], d[0]) - prev[2])) if trans >= 1e-3 else 0.0
+    return np.array([rot1, trans, float(wrap(now[2] - prev[2] - rot1))])
+
+
+def _odom_variances(u: np.ndarray, a: np.ndarray) -> np.ndarray:
+    r1, r2 = (min(abs(r), np.pi - abs(r)) ** 2 for r in (u[0], u[2]))
+    t = u[1] ** 2
+    return np.array([a[0] * r1 + a[1] * t, a[2] * t + a[3] * (r1 + r2), a[0] * r2 + a[1] * t])
+
+
+def _odom_sample(x0: np.ndarray, prev: np.ndarray, now: np.ndarray, a: np.ndarray,
+                 g: np.random.Generator) -> np.ndarray:  # fmt: skip
+    u = _odom_controls(prev, now)
+    hat = u - g.normal(0.0, 1.0, (len(x0), 3)) * np.sqrt(_odom_variances(u, a))
+    th = x0[:, 2] + hat[:, 0]
+    return np.column_stack([x0[:, 0] + hat[:, 1] * np.cos(th), x0[:, 1] + hat[:, 1] * np.sin(th),
+                            wrap(th + hat[:, 2])])  # fmt: skip
+
+
+def _recovered_noise(x0: np.ndarray, out: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``u - (rot1^, trans^, rot2^)`` per sample, with ``trans^`` signed along ``rot1^ ~ rot1``."""
+    d = out[:, :2] - x0[:, :2]
+    rot1 = wrap(np.arctan2(d[:, 1], d[:, 0]) - x0[:, 2])
+    trans = np.hypot(d[:, 0], d[:, 1])
+    flip = np.abs(wrap(rot1 - u[0])) > np.pi / 2  # a sample with trans^ < 0
+    rot1, trans = np.where(flip, wrap(rot1 + np.pi), rot1), np.where(flip, -trans, trans)
+    rot2 = wrap(out[:, 2] - x0[:, 2] - rot1)
+    return np.column_stack([wrap(u[0] - rot1), u[1] - trans, wrap(u[2] - rot2)])
+
+
+def _odom_noise_score(ctx: Context) -> Verdict:
+    """The noise recovered from every call's samples is N(0, diag(Table 5.6 variances))."""
+    alpha = ALPHA / len(ctx.calls)
+    for call, out in zip(ctx.calls, ctx.outputs, strict=True):
+        x0, prev, now, a = call.args[:4]
+        if out.shape != x0.shape:
+            return Verdict(False, f"returned shape {out.shape}, expected {x0.shape}")
+        u = _odom_controls(prev, now)
+        noise = _recovered_noise(x0, out, u)
+        if not np.all(np.isfinite(noise)):
+            return Verdict(False, "samples contain NaN or inf")
+        verdict = gaussian_noise_verdict(noise, np.diag(_odom_variances(u, a)), alpha)
+        if not verdict.ok:
+            detail = verdict.detail.replace("twist noise", "(rot1, trans, rot2) noise")
+            detail = detail.replace("does not match cov", "does not match the Table 5.6 variances")
+            return Verdict(False, detail)
+    return Verdict(True)
+
+
+_ODOM_PREV = np.array([1.0, 2.0, 2.0])  # the odometry frame is turned 2 rad from the map's
+_ODOM_NOW = _odom_after(_ODOM_PREV, 0.4, 0.6, -0.3)
+_BACK_PREV = np.array([0.5, -0.2, -1.0])
+_BACK_NOW = _odom_after(_BACK_PREV, np.pi, 0.4, -np.pi + 0.2)  # 0.4 m in reverse, turning 0.2 rad
+
+
+@case("sample_motion_model_odometry", "noise_free")
+def _smmo_noise_free() -> list[Call]:
+    side = _odom_after(np.array([-2.0, 0.5, -0.7]), np.pi / 2, 0.3, -np.pi / 2)  # sideways
+    return [Call((_poses(601, 10), _ODOM_PREV, _ODOM_NOW, _ZERO4, rng(11))),
+            Call((_poses(602, 10), np.array([-2.0, 0.5, -0.7]), side, _ZERO4, rng(12)))]
+
+
+@case("sample_motion_model_odometry", "zero_motion")
+def _smmo_zero() -> list[Call]:
+    p = _poses(603, 10)
+    return [Call((p, _ODOM_PREV, _ODOM_PREV.copy(), _ALPHAS_O, rng(13))),
+            Call((p, _ODOM_PREV, _odom_after(_ODOM_PREV, 0.0, 0.05, 0.0), _ZERO4, rng(14)))]
+
+
+_TURN_O = 1.2
+
+
+def _pure_rotation_score(ctx: Context) -> Verdict:
+    """Particles turn in place: displacement only along their heading, Table 5.6 variances."""
+    x0, _, _, a = ctx.calls[0].args[:4]
+    out = ctx.outputs[0]
+    if out.shape != x0.shape:
+        return Verdict(False, f"returned shape {out.shape}, expected {x0.shape}")
+    if not np.all(np.isfinite(out)):
+        return Verdict(False, "samples contain NaN or inf")
+    d = out[:, :2] - x0[:, :2]
+    c, s = np.cos(x0[:, 2]), np.sin(x0[:, 2])
+    side = float(np.max(np.abs(-s * d[:, 0] + c * d[:, 1])))
+    if not side <= 1e-9:
+        return Verdict(False, f"particles moved sideways by up to {side:.3g} m: without "
+                              "translation rot1 must be 0 (atan2(0, 0) is no direction)")
+    n = len(x0)
+    var = _odom_variances(np.array([0.0, 0.0, _TURN_O]), a)
+    lo, hi = chi2_interval(n, ALPHA / 2)
+    for name, values, v in (("heading", wrap(out[:, 2] - x0[:, 2] - _TURN_O), var[2]),
+                            ("forward", c * d[:, 0] + s * d[:, 1], var[1])):  # fmt: skip
+        ratio = float(np.sum(values**2)) / v
+        if not lo <= ratio <= hi:
+            return Verdict(False, f"the {name} noise of a pure rotation of {_TURN_O} rad has "
+                                  f"{ratio / n:.3g} times the Table 5.6 variance (allowed "
+                                  f"{lo / n:.3f}..{hi / n:.3f})")
+    return Verdict(True)
+
+
+@case("sample_motion_model_odometry", "pure_rotation", store=False, score=_pure_rotation_score)
+def _smmo_pure_rotation() -> list[Call]:
+    now = _ODOM_PREV + np.array([0.0, 0.0, _TURN_O])
+    return [Call((_poses(604, 2000), _ODOM_PREV, now, _ALPHAS_O, rng(15)))]
+
+
+@case("sample_motion_model_odometry", "backwards")
+def _smmo_backwards() -> list[Call]:
+    return [Call((_poses(605, 10), _BACK_PREV, _BACK_NOW, _ZERO4, rng(16)))]
+
+
+def _odom_many_turns_score(ctx: Context) -> Verdict:
+    """Call 1 (no noise) right modulo 2 pi and wrapped; call 2 (noise) close to call 1's."""
+    bad = _wrapped_verdict(Context(ctx.outputs[:1], ctx.expected[:1], ctx.calls[:1],
+                                   ctx.tolerance))  # fmt: skip
+    if not bad.ok:
+        return bad
+    exp, out = ctx.expected[0], ctx.outputs[1]
+    if out.shape != exp.shape:
+        return Verdict(False, f"returned shape {out.shape}, expected {exp.shape}")
+    theta = out[:, 2]
+    if not np.all((theta >= -np.pi - 1e-12) & (theta <= np.pi + 1e-12)):
+        return Verdict(False, "headings of the noisy samples are not wrapped to [-pi, pi)")
+    far = float(np.max(np.hypot(*(out[:, :2] - exp[:, :2]).T)))
+    turn = float(np.max(np.abs(wrap(out[:, 2] - exp[:, 2]))))
+    if not (far < 1.0 and turn < 1.0):
+        return Verdict(False, f"with a little noise, samples land up to {far:.3g} m and "
+                              f"{turn:.3g} rad from the noise-free pose (wrap rot1 and rot2 "
+                              "to [-pi, pi) before computing their variances)")
+    return Verdict(True)
+
+
+@case("sample_motion_model_odometry", "many_turns", score=_odom_many_turns_score)
+def _smmo_many_turns() -> list[Call]:
+    p = _poses(606, 200)
+    p[:, 2] += 2 * np.pi * gen(607).integers(-10, 11, 200)  # headings of many turns
+    prev = np.array([0.3, 0.1, 2.5 + 14 * np.pi])  # an odometry heading that was never wrapped
+    now = _odom_after(prev, 0.4, 0.6, -0.3)
+    now[2] -= 20 * np.pi
+    return [Call((p, prev, now, _ZERO4, rng(17))), Call((p, prev, now, _ALPHAS_O, rng(18)))]
+
+
+@case("sample_motion_model_odometry", "moments", store=False, score=_odom_noise_score)
+def _smmo_moments() -> list[Call]:
+    return [Call((_poses(608, _N_STAT), _ODOM_PREV, _ODOM_NOW, _ALPHAS_O, rng(4343)))]
+
+
+@case("sample_motion_model_odometry", "backwards_noise", store=False, score=_odom_noise_score)
+def _smmo_backwards_noise() -> list[Call]:
+    return [Call((_poses(609, _N_STAT), _BACK_PREV, _BACK_NOW, _ALPHAS_O, rng(4344)))]
+
+
+@case("sample_motion_model_odometry", "seeded", store=False,
+      score=functools.partial(uses_its_rng, what="samples"))
+def _smmo_seeded() -> list[Call]:
+    return rng_calls((_poses(610, 50), _ODOM_PREV, _ODOM_NOW, _ALPHAS_O), seed=19)
+
+
+# --------------------------------------------------------------------------- motion_model_odometry
+
+_X_PREV = np.array([-0.5, 0.4, -1.0])
+
+
+def _hypotheses(x_prev: np.ndarray, prev: np.ndarray, now: np.ndarray, n: int, seed: int,
+                scale: float = 1.5) -> np.ndarray:  # fmt: skip
+    """``n`` poses around where the odometry takes ``x_prev``, spread ``scale`` x the noise."""
+    x0 = np.broadcast_to(x_prev, (n, 3))
+    return _odom_sample(np.array(x0), prev, now, scale**2 * _ALPHAS_O, gen(seed))
+
+
+@case("motion_model_odometry", "random")
+def _mmo_random() -> list[Call]:
+    x_prev = _poses(701, 100)
+    pairs = np.concatenate([_hypotheses(x_prev[i], _ODOM_PREV, _ODOM_NOW, 1, 702 + i)
+                            for i in range(100)])  # fmt: skip
+    return [Call((_hypotheses(_X_PREV, _ODOM_PREV, _ODOM_NOW, 200, 703), _X_PREV, _ODOM_PREV,
+                  _ODOM_NOW, _ALPHAS_O)),
+            Call((pairs, x_prev, _ODOM_PREV, _ODOM_NOW, _ALPHAS_O))]  # fmt: skip
+
+
+@case("motion_model_odometry", "backwards")
+def _mmo_backwards() -> list[Call]:
+    return [Call((_hypotheses(_X_PREV, _BACK_PREV, _BACK_NOW, 200, 704), _X_PREV, _BACK_PREV,
+                  _BACK_NOW, _ALPHAS_O))]  # fmt: skip
+
+
+@case("motion_model_odometry", "many_turns")
+def _mmo_many_turns() -> list[Call]:
+    x_t = _hypotheses(_X_PREV, _ODOM_PREV, _ODOM_NOW, 100, 705)
+    x_t[:, 2] += 2 * np.pi * gen(706).integers(-10, 11, 100)
+    x_prev = np.tile(_X_PREV + np.array([0.0, 0.0, 12 * np.pi]), (100, 1))
+    prev, now = _ODOM_PREV + [0.0, 0.0, 8 * np.pi], _ODOM_NOW - [0.0, 0.0, 30 * np.pi]
+    return [Call((x_t, x_prev, prev, now, _ALPHAS_O))]
+
+
+@case("motion_model_odometry", "single_pose")
+def _mmo_single() -> list[Call]:
+    x_t = _hypotheses(_X_PREV, _ODOM_PREV, _ODOM_NOW, 10, 707)
+    return [Call((x_t[0], _X_PREV, _ODOM_PREV, _ODOM_NOW, _ALPHAS_O)),
+            Call((x_t.reshape(2, 5, 3), _X_PREV, _ODOM_PREV, _ODOM_NOW, _ALPHAS_O))]
+
+
+@case("motion_model_odometry", "point_mass", store=False, expect_error="ValueError")
+def _mmo_point_mass() -> list[Call]:
+    x_t = _hypotheses(_X_PREV, _ODOM_PREV, _ODOM_NOW, 10, 708)
+    turned = _ODOM_PREV + np.array([0.0, 0.0, 0.8])
+    return [Call((x_t, _X_PREV, _ODOM_PREV, _ODOM_PREV.copy(), _ALPHAS_O)),
+            Call((x_t, _X_PREV, _ODOM_PREV, turned, _ALPHAS_O))]
+
+
+# the integration grid: 40 x 40 x 24 poses around the end of a 0.5 m drive (beyond 6 sd)
+_INT_ALPHAS = np.array([0.02, 0.005, 0.02, 0.005])
+_INT_NOW = _odom_after(_ODOM_PREV, 0.3, 0.5, -0.2)
+_INT_HALF = (0.45, 0.45, 0.6)  # half-widths of the box [m, m, rad]
+
+
+def _integration_grid() -> tuple[np.ndarray, float]:
+    end = _odom_sample(_X_PREV[None], _ODOM_PREV, _INT_NOW, _ZERO4, gen(0))[0]
+    axes = [np.linspace(c - h, c + h, n) for c, h, n in zip(end, _INT_HALF, (40, 40, 24),
+                                                            strict=True)]  # fmt: skip
+    cell = float(np.prod([ax[1] - ax[0] for ax in axes]))
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3), cell
+
+
+def _grid_density(ctx: Context) -> tuple[np.ndarray | None, Verdict]:
+    grid = ctx.calls[0].args[0]
+    out = ctx.outputs[0]
+    if out.shape != grid.shape[:1]:
+        return None, Verdict(False, f"returned shape {out.shape} for hypotheses of shape "
+                                    f"{grid.shape}")
+    if not np.all(np.isfinite(out) & (out >= 0)):
+        return None, Verdict(False, "densities must be finite and non-negative")
+    return out, Verdict(True)
+
+
+def _normalised_score(ctx: Context) -> Verdict:
+    dens, verdict = _grid_density(ctx)
+    if dens is None:
+        return verdict
+    total = float(np.sum(dens)) * _integration_grid()[1]
+    if abs(total - 1.0) <= 1e-3:
+        return Verdict(True)
+    hint = (" (Table 5.5's product is a density over (rot1, trans, rot2): divide by trans^ to "
+            "get one over poses)" if 0.3 < total < 0.7 else "")  # fmt: skip
+    return Verdict(False, f"the density integrates to {total:.4g} over (x, y, theta), not 1{hint}")
+
+
+@case("motion_model_odometry", "normalised", store=False, score=_normalised_score)
+def _mmo_normalised() -> list[Call]:
+    return [Call((_integration_grid()[0], _X_PREV, _ODOM_PREV, _INT_NOW, _INT_ALPHAS))]
+
+
+_N_MOMENTS = 20000
+
+
+def _moments_of_samples_score(ctx: Context) -> Verdict:
+    """The density's mean and covariance (grid sums) match 20000 samples of Table 5.6."""
+    dens, verdict = _grid_density(ctx)
+    if dens is None:
+        return verdict
+    grid, cell = _integration_grid()
+    mass = float(np.sum(dens)) * cell
+    if not mass > 0:
+        return Verdict(False, "the density is zero everywhere near the odometry's end pose")
+    w = dens * cell / mass
+    mean = w @ grid
+    cov = (grid - mean).T @ ((grid - mean) * w[:, None])
+    samples = _odom_sample(np.tile(_X_PREV, (_N_MOMENTS, 1)), _ODOM_PREV, _INT_NOW, _INT_ALPHAS,
+                           gen(709))  # fmt: skip
+    s_mean, s_cov = samples.mean(axis=0), np.cov(samples.T)
+    sd = np.sqrt(np.diag(s_cov))
+    off = np.abs(mean - s_mean) / sd
+    if not np.all(off <= 0.05):  # 7 standard errors of the sample mean
+        return Verdict(False, f"the density's mean (x, y, theta) {np.round(mean, 4)} is off the "
+                              f"samples' mean {np.round(s_mean, 4)}")
+    rel = np.abs(cov - s_cov) / np.sqrt(np.outer(np.diag(s_cov), np.diag(s_cov)))
+    if not np.all(rel <= 0.06):  # 6 standard errors of a sample covariance
+        return Verdict(False, f"the density's covariance differs from the samples' by up to "
+                              f"{100 * float(np.max(rel)):.3g} % of their spread")
+    return Verdict(True)
+
+
+@case("motion_model_odometry", "moments", store=False, score=_moments_of_samples_score)
+def _mmo_moments() -> list[Call]:
+    return [Call((_integration_grid()[0], _X_PREV, _ODOM_PREV, _INT_NOW, _INT_ALPHAS))]

@@ -451,10 +451,207 @@ FILTER_OTHER = {
         '''),
 }
 
+ODOMETRY_LOOPS = {
+    "sample_motion_model_odometry": _src('''
+        import math
+        import numpy as np
+
+        def _wrap(a):
+            r = math.remainder(a, 2 * math.pi)  # in [-pi, pi]
+            return -math.pi if r >= math.pi else r
+
+        def sample_motion_model_odometry(poses, odom_prev, odom_now, alphas, rng):
+            x0, y0, t0 = (float(v) for v in odom_prev)
+            x1, y1, t1 = (float(v) for v in odom_now)
+            a1, a2, a3, a4 = (float(a) for a in alphas)
+            trans = math.hypot(x1 - x0, y1 - y0)
+            rot1 = _wrap(math.atan2(y1 - y0, x1 - x0) - t0) if trans >= 1e-3 else 0.0
+            rot2 = _wrap(t1 - t0 - rot1)
+            turn1 = min(abs(rot1), math.pi - abs(rot1))  # a reversal is not two half turns
+            turn2 = min(abs(rot2), math.pi - abs(rot2))
+            n = len(poses)
+            # all rot1 noise first, then trans, then rot2 (another order of draws)
+            e1 = rng.normal(0.0, math.sqrt(a1 * turn1**2 + a2 * trans**2), n)
+            e2 = rng.normal(0.0, math.sqrt(a3 * trans**2 + a4 * (turn1**2 + turn2**2)), n)
+            e3 = rng.normal(0.0, math.sqrt(a1 * turn2**2 + a2 * trans**2), n)
+            out = np.empty((n, 3))
+            for i, (x, y, th) in enumerate(np.asarray(poses, dtype=float)):
+                r1, tr, r2 = rot1 + e1[i], trans + e2[i], rot2 + e3[i]
+                out[i] = (x + tr * math.cos(th + r1), y + tr * math.sin(th + r1),
+                          _wrap(th + r1 + r2))
+            return out
+        '''),
+    "motion_model_odometry": _src('''
+        import math
+        import numpy as np
+
+        def _increment(a, b):
+            dx, dy = b[0] - a[0], b[1] - a[1]
+            trans = math.hypot(dx, dy)
+            rot1 = math.atan2(dy, dx) - a[2] if trans >= 1e-3 else 0.0
+            rot1 = math.atan2(math.sin(rot1), math.cos(rot1))
+            rot2 = b[2] - a[2] - rot1
+            return rot1, trans, math.atan2(math.sin(rot2), math.cos(rot2))
+
+        def _prob(a, var):
+            if var <= 0:
+                raise ValueError("zero variance")
+            return math.exp(-a * a / (2 * var)) / math.sqrt(2 * math.pi * var)
+
+        def motion_model_odometry(x_t, x_prev, odom_prev, odom_now, alphas):
+            a1, a2, a3, a4 = (float(a) for a in alphas)
+            prev, now = np.asarray(odom_prev, float), np.asarray(odom_now, float)
+            rot1, trans, rot2 = _increment(prev, now)
+            turn1 = min(abs(rot1), math.pi - abs(rot1)) ** 2
+            turn2 = min(abs(rot2), math.pi - abs(rot2)) ** 2
+            var = (a1 * turn1 + a2 * trans**2, a3 * trans**2 + a4 * (turn1 + turn2),
+                   a1 * turn2 + a2 * trans**2)
+            xt, xp = np.broadcast_arrays(np.asarray(x_t, float), np.asarray(x_prev, float))
+            out = np.empty(xt.shape[:-1])
+            for idx in np.ndindex(out.shape):
+                r1, tr, r2 = _increment(xp[idx], xt[idx])
+                d1 = math.atan2(math.sin(rot1 - r1), math.cos(rot1 - r1))
+                d3 = math.atan2(math.sin(rot2 - r2), math.cos(rot2 - r2))
+                p = _prob(d1, var[0]) * _prob(trans - tr, var[1]) * _prob(d3, var[2])
+                out[idx] = p / tr if tr > 0 else math.inf
+            return out
+        '''),
+}
+
+
+FILTER_OTHER = {
+    "mcl_step_weighted": _src('''
+        import numpy as np
+
+        def mcl_step_weighted(particles, log_w, twist, dt, z, angles, raycaster, params, rng,
+                              ess_threshold=0.5):
+            n = len(particles)
+            moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, rng)
+            laser = se2_compose(moved, params.sensor_offset)
+            lw = np.asarray(log_w, float) + scan_log_likelihood(z, raycaster.cast(laser, angles),
+                                                                params.beam)
+            lw = lw - np.logaddexp.reduce(lw)  # normalised in logs
+            ess = np.exp(-np.logaddexp.reduce(2 * lw))  # 1 / sum w^2, never leaving logs
+            if ess < ess_threshold * n:
+                idx = rng.choice(n, size=n, p=np.exp(lw) / np.exp(lw).sum())  # multinomial
+                return np.column_stack([moved[idx], np.full(n, -np.log(n))])
+            return np.column_stack([moved, lw])
+        '''),
+    "augmented_mcl_update": _src('''
+        import math
+
+        import numpy as np
+
+        def _log_mix(log_a, log_b, alpha):
+            terms = []
+            if alpha < 1 and log_a > -math.inf:
+                terms.append(math.log1p(-alpha) + log_a)
+            if alpha > 0 and log_b > -math.inf:
+                terms.append(math.log(alpha) + log_b)
+            if not terms:
+                return -math.inf
+            m = max(terms)
+            return m + math.log(sum(math.exp(t - m) for t in terms))
+
+        def augmented_mcl_update(log_w_slow, log_w_fast, log_w_avg, alpha_slow, alpha_fast):
+            return np.array([_log_mix(log_w_slow, log_w_avg, alpha_slow),
+                             _log_mix(log_w_fast, log_w_avg, alpha_fast)])
+        '''),
+    "random_particle_count": _src('''
+        import math
+
+        def random_particle_count(n, log_w_slow, log_w_fast):
+            if log_w_slow == -math.inf or log_w_fast >= log_w_slow:
+                return 0
+            p = -math.expm1(log_w_fast - log_w_slow)  # 1 - w_fast / w_slow
+            return int(math.floor(n * p + 0.5))
+        '''),
+    "inject_random_particles": _src('''
+        import numpy as np
+
+        def inject_random_particles(particles, fraction, grid, rng):
+            out = np.asarray(particles, dtype=float).copy()
+            k = int(round(fraction * len(out)))
+            if k:
+                out[rng.permutation(len(out))[:k]] = initialize_particles_uniform(grid, k, rng)
+            return out
+        '''),
+}
+
+# --------------------------------------------------------------------------- ray casting
+
+RAYCAST_OTHER = {
+    "ray_march": _src('''
+        import numpy as np
+
+
+        def ray_march(grid, sensor_poses, angles, max_range, step):
+            """Every sample of every ray at once: (N, K, S) arrays, the first hit by argmax."""
+            poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
+            angles = np.asarray(angles, dtype=float)
+            dist = np.arange(int(np.floor(max_range / step)) + 1) * step  # (S,)
+            phi = poses[:, 2, None] + angles[None, :]  # (N, K)
+            x = poses[:, 0, None, None] + dist * np.cos(phi)[..., None]
+            y = poses[:, 1, None, None] + dist * np.sin(phi)[..., None]
+            x0, y0, yaw = grid.origin
+            px, py = x - x0, y - y0
+            col = np.floor((np.cos(yaw) * px + np.sin(yaw) * py) / grid.resolution).astype(int)
+            row = np.floor((-np.sin(yaw) * px + np.cos(yaw) * py) / grid.resolution).astype(int)
+            rows, cols = grid.shape
+            inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+            hit = np.zeros(x.shape, dtype=bool)
+            hit[inside] = grid.occupied[row[inside], col[inside]]
+            hit &= np.cumsum(~inside, axis=-1) == 0  # nothing counts once the ray has left the map
+            first = np.argmax(hit, axis=-1)
+            return np.where(hit.any(axis=-1), dist[first], float(max_range))
+        '''),
+    "dda_raycast": _src('''
+        import math
+
+        import numpy as np
+
+
+        def dda_raycast(grid, sensor_poses, angles, max_range):
+            """Each step recomputes both boundary distances from the sensor (no running sums)."""
+            poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
+            res = grid.resolution
+            x0, y0, yaw = (float(a) for a in grid.origin)
+            occ = grid.occupied.tolist()
+            rows, cols = grid.shape
+            t_end = max_range / res
+            out = []
+            for x, y, theta in poses:
+                u = (math.cos(yaw) * (x - x0) + math.sin(yaw) * (y - y0)) / res
+                v = (-math.sin(yaw) * (x - x0) + math.cos(yaw) * (y - y0)) / res
+                ranges = []
+                for a in np.asarray(angles, dtype=float):
+                    ch, sh = math.cos(theta - yaw), math.sin(theta - yaw)
+                    du = ch * math.cos(a) - sh * math.sin(a)  # the angle-addition formula
+                    dv = sh * math.cos(a) + ch * math.sin(a)
+                    du, dv = (0.0 if abs(du) < 1e-12 else du), (0.0 if abs(dv) < 1e-12 else dv)
+                    col, row, t, z = math.floor(u), math.floor(v), 0.0, max_range
+                    while 0 <= row < rows and 0 <= col < cols and t < t_end:
+                        if occ[row][col]:
+                            z = t * res
+                            break
+                        tc = ((col + 1 if du > 0 else col) - u) / du if du else math.inf
+                        tr = ((row + 1 if dv > 0 else row) - v) / dv if dv else math.inf
+                        if tc <= tr:
+                            t, col = tc, col + (1 if du > 0 else -1)
+                        else:
+                            t, row = tr, row + (1 if dv > 0 else -1)
+                    ranges.append(z)
+                out.append(ranges)
+            return np.array(out, dtype=float).reshape(len(poses), -1)
+        '''),
+}
+
+
 ALTERNATIVES: list[Entry] = [
     Entry("alt_motion_loops", MOTION_LOOPS, full=tuple(MOTION_LOOPS)),
     Entry("alt_sampler_cholesky", SAMPLER_CHOLESKY, full=tuple(SAMPLER_CHOLESKY)),
     Entry("alt_sampler_eigen_columns", SAMPLER_EIGEN, full=tuple(SAMPLER_EIGEN)),
+    Entry("alt_odometry_loops_column_draws", ODOMETRY_LOOPS, full=tuple(ODOMETRY_LOOPS)),
     Entry("alt_beam_scipy_loops", BEAM_SCIPY, full=tuple(BEAM_SCIPY)),
     Entry("alt_mapping_other_formulas", MAPPING_OTHER, full=tuple(MAPPING_OTHER)),
     Entry("alt_resampling_loops", RESAMPLING_LOOPS, full=tuple(RESAMPLING_LOOPS)),
