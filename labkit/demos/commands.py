@@ -37,9 +37,8 @@ DEFAULT_MAP = "arena_map"
 def localization_needs(config: FilterConfig) -> list[str]:
     """The graded functions a relocalization run with ``config`` calls."""
     names = ["initialize_particles_uniform"]
-    # the odometry model composes poses with the se2_compose it is handed
     names += (["sample_motion_model_velocity"] if config.motion == "velocity"
-              else ["se2_compose"])  # fmt: skip
+              else ["sample_motion_model_odometry"])  # fmt: skip
     names += (["likelihood_field_log_likelihood"] if config.measurement == "field"
               else ["se2_compose", "scan_log_likelihood"])  # fmt: skip
     names += ["normalize_log_weights", "effective_sample_size", "resample", "estimate_pose",

@@ -49,6 +49,7 @@ Function = Callable[..., object]
 REFERENCE_MODULES: dict[str, str] = {
     "se2_compose": "labkit.geometry",
     "sample_motion_model_velocity": "labkit.motion",
+    "sample_motion_model_odometry": "labkit.motion",
     "beam_endpoints": "labkit.sensor",
     "scan_log_likelihood": "labkit.sensor",
     "likelihood_field_log_likelihood": "labkit.sensor",
