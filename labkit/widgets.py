@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # imported where used: a setup cell that imports this module 
     import ipywidgets as widgets
 
 __all__ = [
+    "MCL_SETTINGS",
     "beam_mixture_explorer",
     "explorer",
     "likelihood_explorer",
@@ -317,37 +318,107 @@ def mcl_explorer(
     true_poses: Any = None,
     estimates: Any = None,
     times: Any = None,
+    rerun: Callable[..., tuple[Sequence[Any], Any]] | None = None,
+    settings: Mapping[str, SliderSpec] | None = None,
 ) -> widgets.VBox:
     """Step through a recorded MCL run scan by scan (a slider and a play button).
 
-    ``frames`` is the list of ``(N, 3)`` particle sets, one per scan.
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    frames : sequence of (N, 3) array_like [m, m, rad]
+        The particle sets, one per scan.
+    true_poses, estimates : (len(frames), 3) array_like [m, m, rad], optional
+        One pose per frame; a NaN row means none at that frame.
+    times : (len(frames),) array_like [s], optional
+    rerun : callable, optional
+        ``rerun(**settings) -> (frames, estimates)``: runs the filter again
+        (e.g. the notebook's own loop on the student's functions). With it,
+        the explorer shows a slider per setting above the step slider;
+        releasing one runs the filter with the new settings and shows the new
+        run from its first scan. ``true_poses`` and ``times`` stay those of
+        the recording.
+    settings : mapping of name to slider spec, optional
+        The settings ``rerun`` takes and their sliders; default
+        :data:`MCL_SETTINGS` (particles, beams, sigma_hit, seed).
     """
     import ipywidgets as widgets
+    from IPython.display import clear_output, display
 
     if len(frames) == 0:
         msg = "frames must contain at least one particle set"
         raise InputError(msg)
-    truth = None if true_poses is None else _poses_or_nan(true_poses, "true_poses", len(frames))
-    est = None if estimates is None else _poses_or_nan(estimates, "estimates", len(frames))
+    n = len(frames)
+    truth = None if true_poses is None else _poses_or_nan(true_poses, "true_poses", n)
     stamps = None if times is None else np.asarray(times, dtype=np.float64)
+    run: dict[str, Any] = {
+        "frames": list(frames),
+        "est": None if estimates is None else _poses_or_nan(estimates, "estimates", n),
+        "label": "",
+    }
 
     def figure(step: int) -> Any:
-        label = f"scan {step + 1} of {len(frames)}"
+        label = f"scan {step + 1} of {len(run['frames'])}"
         if stamps is not None:
             label += f", t = {stamps[step] - stamps[0]:.1f} s"
         return plotting.fig_particles(
             grid,
-            frames[step],
+            run["frames"][step],
             true_pose=None if truth is None else truth[step],
-            estimate=None if est is None else est[step],
-            title=label,
+            estimate=None if run["est"] is None else run["est"][step],
+            title=label + run["label"],
         )
 
-    box = explorer(figure, {"step": (0, len(frames) - 1, 1, 0, "int")})
-    step_slider = box.children[0].children[0]
-    play = widgets.Play(min=0, max=len(frames) - 1, step=1, interval=400, value=0)
+    if rerun is None:
+        box = explorer(figure, {"step": (0, n - 1, 1, 0, "int")})
+        step_slider = box.children[0].children[0]
+        play = widgets.Play(min=0, max=n - 1, step=1, interval=400, value=0)
+        widgets.jslink((play, "value"), (step_slider, "value"))
+        return widgets.VBox([widgets.HBox([play, step_slider]), *box.children[1:]])
+
+    specs = dict(MCL_SETTINGS if settings is None else settings)
+    controls = {name: slider(name, spec) for name, spec in specs.items()}
+    step_slider = slider("step", (0, n - 1, 1, 0, "int"))
+    play = widgets.Play(min=0, max=n - 1, step=1, interval=400, value=0)
     widgets.jslink((play, "value"), (step_slider, "value"))
-    return widgets.VBox([widgets.HBox([play, step_slider]), *box.children[1:]])
+    out = widgets.Output()
+
+    def draw(*_: Any) -> None:
+        with out:
+            clear_output(wait=True)  # type: ignore[no-untyped-call]
+            display(figure(int(step_slider.value)))  # type: ignore[no-untyped-call]
+
+    def again(*_: Any) -> None:
+        values = {name: c.value for name, c in controls.items()}
+        new_frames, new_est = rerun(**values)
+        if len(new_frames) != n:
+            msg = f"rerun gave {len(new_frames)} frames, expected {n} (one per scan)"
+            raise InputError(msg)
+        run["frames"] = list(new_frames)
+        run["est"] = None if new_est is None else _poses_or_nan(new_est, "estimates", n)
+        run["label"] = " (" + ", ".join(f"{k} = {_num(v)}" for k, v in values.items()) + ")"
+        if step_slider.value == 0:
+            draw()
+        else:
+            step_slider.value = 0  # redraws through its observer
+
+    for c in controls.values():
+        c.observe(again, names="value")
+    step_slider.observe(draw, names="value")
+    draw()
+    boxes = list(controls.values())
+    return widgets.VBox([widgets.HBox(boxes), widgets.HBox([play, step_slider]), out,
+                         widgets.HTML(_CAPTION)])  # fmt: skip
+
+
+#: The settings :func:`mcl_explorer` offers with ``rerun``: particles once the
+#: cloud is found, beams per scan, sigma_hit [m] and the seed.
+MCL_SETTINGS: dict[str, SliderSpec] = {
+    "particles": (250, 5000, 250, 2000, "int"),
+    "beams": (8, 90, 1, 45, "int"),
+    "sigma_hit": (0.05, 0.5, 0.05, 0.3),
+    "seed": (0, 20, 1, 5, "int"),
+}
 
 
 def _poses_or_nan(x: Any, name: str, n: int) -> FloatArray:
