@@ -60,7 +60,12 @@ from labkit.plotting.maps import (
     plot_trajectories,
 )
 from labkit.plotting.mcl_figures import fig_particle_snapshots, fig_particles, fig_pose_errors
-from labkit.plotting.motion_figures import fig_integration_errors, fig_samples, fig_trajectories
+from labkit.plotting.motion_figures import (
+    fig_integration_errors,
+    fig_model_spread,
+    fig_samples,
+    fig_trajectories,
+)
 from labkit.plotting.resampling_figures import (
     fig_deprivation,
     fig_resample_counts,
@@ -85,6 +90,7 @@ __all__ = [
     "fig_likelihood_grid",
     "fig_log_odds",
     "fig_map_comparison",
+    "fig_model_spread",
     "fig_particle_snapshots",
     "fig_particles",
     "fig_pose_errors",

@@ -68,3 +68,58 @@ def fig_integration_errors(
     if title is not None:
         ax.set_title(title)
     return fig
+
+
+def fig_model_spread(
+    clouds: Mapping[str, Any],
+    truth: Any,
+    times: Any,
+    spreads: Mapping[str, Any],
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Two motion models on one recorded stretch: their clouds and how fast they spread.
+
+    Parameters
+    ----------
+    clouds : mapping of str to (N, 3) array_like [m, m, rad]
+        Each model's particles at the end of the stretch.
+    truth : (T, 3) array_like [m, m, rad]
+        The true path over the stretch (the clouds started at its first pose).
+    times : (T,) array_like [s]
+        Time of each step since the start.
+    spreads : mapping of str to (T,) array_like [m]
+        Each model's position spread ``sqrt(trace(cov(x, y)))`` at each step.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Left: the clouds, the true path and the true end pose; right: the
+        spreads against time.
+    """
+    t = as_vector(times, "times")
+    path = as_batch(truth, "truth", 3)
+    fig, (ax, ax_s) = new_figure(1, 2, figsize=(10.0, 4.4))
+    palette = ["tab:blue", "tab:orange", "tab:purple", "tab:brown"]
+    for i, (name, pts) in enumerate(clouds.items()):
+        p = as_batch(pts, f"clouds[{name!r}]", 3)
+        ax.scatter(p[:, 0], p[:, 1], s=4, alpha=0.3, color=palette[i % 4], label=name,
+                   linewidths=0)  # fmt: skip
+    ax.plot(path[:, 0], path[:, 1], "-", color=COLORS["truth"], lw=1.8, label="truth")
+    plot_pose(ax, path[0], color="k", label="start", length=0.1)
+    plot_pose(ax, path[-1], color=COLORS["truth"], label="true end", length=0.1)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    legend(ax, loc="best", fontsize=8)
+    for i, (name, s) in enumerate(spreads.items()):
+        ax_s.plot(t, as_vector(s, f"spreads[{name!r}]"), "o-", ms=3, color=palette[i % 4],
+                  label=name)  # fmt: skip
+    ax_s.set_xlabel("time since the start [s]")
+    ax_s.set_ylabel("position spread [m]")
+    ax_s.set_ylim(bottom=0.0)
+    ax_s.legend(loc="best", fontsize=8)
+    if title is not None:
+        fig.suptitle(title)
+    return fig
