@@ -55,6 +55,7 @@ distance-transform ray marching of range_libc).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -74,6 +75,7 @@ __all__ = [
     "random_free_poses",
     "ray_march",
     "raycast_exact",
+    "visited_cells",
 ]
 
 _SNAP = 1e-12  # direction components below this are exactly 0
@@ -811,3 +813,78 @@ def random_free_poses(grid: OccupancyGrid, n: int, rng: np.random.Generator) -> 
     cells = np.stack([rows[pick] + rng.random(n), cols[pick] + rng.random(n)], axis=-1)
     xy = grid.to_world(cells - 0.5)  # to_world adds half a cell (centres)
     return np.column_stack([xy, rng.uniform(-np.pi, np.pi, size=n)])
+
+
+class _LookupLog(np.ndarray):
+    """An occupancy mask that records every ``mask[row, col]`` lookup made on it."""
+
+    lookups: list[tuple[NDArray[np.intp], NDArray[np.intp]]]
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, tuple) and len(key) == 2:
+            r, c = np.asarray(key[0]), np.asarray(key[1])
+            if r.dtype.kind in "iu" and c.dtype.kind in "iu" and r.shape == c.shape:
+                self.lookups.append((r.astype(np.intp).ravel(), c.astype(np.intp).ravel()))
+        out = super().__getitem__(key)
+        return np.asarray(out) if isinstance(out, np.ndarray) else out
+
+
+class _RecordingGrid(OccupancyGrid):
+    """An :class:`OccupancyGrid` whose ``occupied`` mask logs the cells a caster looks at."""
+
+    @property
+    def occupied(self) -> NDArray[np.bool_]:
+        log: _LookupLog = self.__dict__["_log"]
+        return log
+
+
+def visited_cells(
+    cast: Callable[..., Any], grid: OccupancyGrid, pose: Any, angle: float, max_range: float,
+    *args: Any,
+) -> tuple[NDArray[np.intp], float]:
+    """The cells a caster looks at, in order, for one ray, and the range it returns.
+
+    Runs ``cast(grid', [pose], [angle], max_range, *args)`` on a copy of
+    ``grid`` whose ``occupied`` mask records every ``occupied[row, col]``
+    lookup (integer indices, one cell or arrays of them), so any caster that
+    reads the map that way, labkit's or a student's, shows its walk.
+
+    Parameters
+    ----------
+    cast : callable
+        ``cast(grid, sensor_poses, angles, max_range, *args) -> (1, 1)`` ranges [m].
+    grid : OccupancyGrid
+    pose : (3,) array_like [m, m, rad]
+        Sensor pose in the world frame.
+    angle : float [rad]
+        Beam angle in the sensor frame.
+    max_range : float [m]
+    *args
+        Passed on to ``cast`` (a march's step).
+
+    Returns
+    -------
+    cells : (M, 2) ndarray of intp
+        ``[row, col]`` of every lookup inside the map, in order, repeats
+        included (a march samples a cell several times); empty when the
+        caster reads the map some other way (a copy, ``tolist()``).
+    z : float [m]
+        The caster's range.
+    """
+    if not isinstance(grid, OccupancyGrid):
+        msg = f"visited_cells: grid must be an OccupancyGrid, got {type(grid).__name__}"
+        raise InputError(msg)
+    recording = _RecordingGrid(grid.data, grid.resolution, grid.origin)
+    log = np.asarray(grid.occupied).view(_LookupLog)
+    log.lookups = []
+    recording.__dict__["_log"] = log
+    pose_row = as_vector(pose, "pose").reshape(1, 3)
+    z = float(np.asarray(cast(recording, pose_row, np.array([float(angle)]), max_range,
+                              *args)).reshape(-1)[0])
+    if not log.lookups:
+        return np.zeros((0, 2), dtype=np.intp), z
+    rows = np.concatenate([r for r, _ in log.lookups])
+    cols = np.concatenate([c for _, c in log.lookups])
+    h, w = grid.shape
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    return np.column_stack([rows[inside], cols[inside]]), z

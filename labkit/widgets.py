@@ -39,6 +39,7 @@ __all__ = [
     "mapping_explorer",
     "mcl_explorer",
     "motion_explorer",
+    "raycast_explorer",
     "resampler_explorer",
     "slider",
 ]
@@ -274,6 +275,43 @@ def mapping_explorer(
             "p_free": (0.01, 0.49, 0.01, 0.4),
             "alpha": (0.01, 0.3, 0.01, 0.05),
             "use_range": (0.5, 3.5, 0.1, 2.0),
+        },
+        columns=2,
+    )
+
+
+def raycast_explorer(
+    casters: Mapping[str, Callable[..., Any]], grid: OccupancyGrid, *, max_range: float,
+    start: Sequence[float] | None = None,
+) -> widgets.VBox:
+    """Explore the cells each caster looks at for one ray, as the pose and the march's step change.
+
+    ``casters`` maps a name to ``cast(grid, sensor_poses, angles, max_range,
+    step) -> (N, K)`` ranges [m] (a caster without a step ignores it); each
+    caster is run on one ray through :func:`labkit.raycast.visited_cells`.
+    ``start`` is the first ``(x, y, theta)`` [m, m, rad] (default the map's centre).
+    """
+    from labkit.raycast import visited_cells
+
+    x_lo, x_hi, y_lo, y_hi = grid.extent
+    res = grid.resolution
+    x0, y0, th0 = start if start is not None else ((x_lo + x_hi) / 2, (y_lo + y_hi) / 2, 0.3)
+
+    def figure(x: float, y: float, theta_deg: float, step: float) -> Any:
+        pose = np.array([x, y, np.deg2rad(theta_deg)])
+        walks = {name: visited_cells(cast, grid, pose, 0.0, max_range, step)
+                 for name, cast in casters.items()}  # fmt: skip
+        label = (f"ray from ({_num(x)}, {_num(y)}) m at {_num(theta_deg)} deg, "
+                 f"march step {_num(step)} m ({_num(step / res)} cells)")
+        return plotting.fig_ray_walks(grid, pose, 0.0, walks, title=label)
+
+    return explorer(
+        figure,
+        {
+            "x": (round(x_lo, 2), round(x_hi, 2), round(res / 2, 4), round(float(x0), 2)),
+            "y": (round(y_lo, 2), round(y_hi, 2), round(res / 2, 4), round(float(y0), 2)),
+            "theta_deg": (-180.0, 180.0, 1.0, round(float(np.rad2deg(th0)), 0)),
+            "step": (round(res / 10, 4), round(4 * res, 4), round(res / 10, 4), round(res, 4)),
         },
         columns=2,
     )

@@ -143,3 +143,64 @@ def _trinary(data: NDArray[np.int8]) -> NDArray[np.int8]:
     out[(data >= 0) & (data <= 19)] = 0
     out[data >= 65] = 100
     return out
+
+
+def fig_ray_walks(
+    grid: OccupancyGrid,
+    pose: Any,
+    angle: float,
+    walks: Mapping[str, tuple[Any, float]],
+    *,
+    title: str | None = None,
+) -> Figure:
+    """The cells each caster looked at for one ray, one panel per caster, zoomed on the ray.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    pose : (3,) array_like [m, m, rad]
+        Sensor pose in the world frame.
+    angle : float [rad]
+        Beam angle in the sensor frame.
+    walks : mapping
+        ``{name: (cells, z)}``: the ``(M, 2)`` ``[row, col]`` cells looked at,
+        in order, repeats included (:func:`labkit.raycast.visited_cells`),
+        and the range [m] the caster returned. A cell looked at ``n`` times
+        is drawn ``n`` times darker.
+    title : str, optional
+    """
+    p = as_vector(pose, "pose")
+    if p.shape != (3,):
+        msg = f"pose must have shape (3,), got {p.shape}"
+        raise InputError(msg)
+    if not walks:
+        msg = "walks is empty: give at least one (cells, z) pair"
+        raise InputError(msg)
+    from matplotlib.patches import Rectangle
+
+    fig, axes = new_figure(1, len(walks), figsize=(min(10.5, 4.6 * len(walks)), 4.4))
+    res = grid.resolution
+    phi = float(p[2]) + float(angle)
+    for ax, (name, (cells, z)) in zip(axes, walks.items(), strict=True):
+        rc = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        plot_map(ax, grid)
+        uniq, counts = (np.unique(rc, axis=0, return_counts=True) if len(rc)
+                        else (rc, np.zeros(0, dtype=np.int64)))  # fmt: skip
+        centres = grid.to_world(uniq) if len(uniq) else np.zeros((0, 2))
+        for (cx, cy), n in zip(centres, counts, strict=True):
+            ax.add_patch(Rectangle((cx - res / 2, cy - res / 2), res, res, color="tab:blue",
+                                   alpha=min(0.9, 0.3 * float(n)), lw=0))
+        end = p[:2] + float(z) * np.array([np.cos(phi), np.sin(phi)])
+        ax.plot([p[0], end[0]], [p[1], end[1]], "-", color=COLORS["estimate"], lw=1.2,
+                label=f"z = {format_number(float(z))} m")
+        ax.plot(*p[:2], "o", color=COLORS["truth"], markersize=5, label="sensor")
+        ax.plot(*end, "x", color=COLORS["estimate"], markersize=7)
+        lo = np.minimum(p[:2], end) - 3 * res
+        hi = np.maximum(p[:2], end) + 3 * res
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_title(f"{name}: {len(rc)} lookups, {len(uniq)} cells")
+        ax.legend(loc="upper right", fontsize=8)
+    if title is not None:
+        fig.suptitle(title)
+    return fig
