@@ -29,7 +29,6 @@ Beam classes (how the mapper reads ``ranges``)
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -52,7 +51,6 @@ from labkit.grid import OccupancyGrid
 __all__ = [
     "InverseSensorModel",
     "OccupancyMapper",
-    "benchmark_map_update",
     "bresenham",
     "cell_to_world",
     "inverse_logit",
@@ -853,53 +851,3 @@ def _integrate_kernel(
         l_ism = l_occ if marks[r, c] == _OCC else l_free
         log_odds[r, c] = min(max(log_odds[r, c] + l_ism - l0, l_min), l_max)
         marks[r, c] = _NONE
-
-
-# --------------------------------------------------------------------------- benchmark
-
-
-def _room_scan(pose: FloatArray, angles: FloatArray, half: tuple[float, float]) -> FloatArray:
-    """Ranges [m] from ``pose`` to the walls of the room ``|x| <= hx, |y| <= hy`` (analytic)."""
-    ca, sa = np.cos(pose[2] + angles), np.sin(pose[2] + angles)
-    with np.errstate(divide="ignore"):
-        tx = np.where(ca > 0, (half[0] - pose[0]) / ca, (-half[0] - pose[0]) / ca)
-        ty = np.where(sa > 0, (half[1] - pose[1]) / sa, (-half[1] - pose[1]) / sa)
-    return np.asarray(np.minimum(np.abs(tx), np.abs(ty)), dtype=np.float64)
-
-
-def benchmark_map_update(n_scans: int = 50, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
-    """Time :meth:`OccupancyMapper.integrate` on a TurtleBot3-sized problem.
-
-    A 384 x 384 map at 0.05 m, 360-beam scans with a 3.5 m maximum range, taken
-    at random poses inside a 5 m x 4 m room (every beam hits a wall). numba is
-    warmed up first; the time is the best of ``repeats`` runs over ``n_scans``.
-
-    Returns
-    -------
-    dict
-        ``map_update_ms`` (float, milliseconds per scan) and
-        ``map_update_matches_naive`` (bool: the map equals, bit for bit, the one
-        built by :meth:`OccupancyMapper.integrate_naive`).
-    """
-    rng = np.random.default_rng(seed)
-    angles = np.arange(360, dtype=np.float64) * (2.0 * np.pi / 360)
-    poses = np.column_stack(
-        [rng.uniform(-2.0, 2.0, n_scans), rng.uniform(-1.5, 1.5, n_scans),
-         rng.uniform(-np.pi, np.pi, n_scans)]
-    )  # fmt: skip
-    scans = [_room_scan(p, angles, (2.5, 2.0)) for p in poses]
-    args = ((384, 384), 0.05, (-9.6, -9.6, 0.0), 3.5)
-    warm = OccupancyMapper(*args)
-    warm.integrate(poses[0], scans[0], angles)
-    best = np.inf
-    for _ in range(repeats):
-        mapper = OccupancyMapper(*args)
-        t0 = time.perf_counter()
-        for p, z in zip(poses, scans, strict=True):
-            mapper.integrate(p, z, angles)
-        best = min(best, (time.perf_counter() - t0) / n_scans)
-    naive = OccupancyMapper(*args)
-    for p, z in zip(poses, scans, strict=True):
-        naive.integrate_naive(p, z, angles)
-    same = bool(np.array_equal(mapper.log_odds, naive.log_odds))
-    return {"map_update_ms": 1e3 * best, "map_update_matches_naive": same}

@@ -11,12 +11,12 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy import special
 
 import labkit.mapping
+from labkit.bench import benchmark_map_update
 from labkit.errors import InputError, ScanFormatError
 from labkit.grid import OccupancyGrid
 from labkit.mapping import (
     InverseSensorModel,
     OccupancyMapper,
-    benchmark_map_update,
     bresenham,
     cell_to_world,
     inverse_logit,
