@@ -79,6 +79,8 @@ SHARED: dict[str, str] = {
     "labkit.raycast:_check_inputs": "validates the casters' arguments (grid, poses, angles, range)",
     "labkit.raycast:_grid_frame": (
         "the sensors' continuous map coordinates, the fast caster's input (not floored to cells)"),
+    "labkit.raycast:_RecordingGrid.occupied": (
+        "a property: the map's occupied mask, logging lookups (visited_cells)"),
     "labkit.raycast:Raycaster.cast": "expected ranges z*, an input mcl_step is handed (raycaster)",
     "labkit.resampling:_weights": "validates a weight vector (non-negative, sums to one)",
     "labkit.resampling:_log_weights": "validates a log-weight vector",
