@@ -757,6 +757,194 @@ MAPPING = [
             out[lo < free_thresh] = 0
             return out
         ''', "[thresholds] log-odds 1e-6 either side of logit(0.65) and logit(0.196)"),
+    bug("march_last_free_sample", "ray_march", '''
+        import math
+
+        import numpy as np
+
+
+        def ray_march(grid, sensor_poses, angles, max_range, step):
+            poses = np.asarray(sensor_poses, dtype=float)
+            angles = np.asarray(angles, dtype=float)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            x0, y0, yaw = grid.origin
+            c, s = math.cos(yaw), math.sin(yaw)
+            out = np.full((len(poses), len(angles)), float(max_range))
+            for i, (x, y, theta) in enumerate(poses):
+                for k, a in enumerate(angles):
+                    dx, dy = math.cos(theta + a), math.sin(theta + a)
+                    for n in range(int(math.floor(max_range / step)) + 1):
+                        px, py = x + n * step * dx - x0, y + n * step * dy - y0
+                        col = math.floor((c * px + s * py) / grid.resolution)
+                        row = math.floor((-s * px + c * py) / grid.resolution)
+                        if not (0 <= row < rows and 0 <= col < cols):
+                            break
+                        if occ[row, col]:
+                            out[i, k] = max(n - 1, 0) * step  # the last free sample
+                            break
+            return out
+        ''', "[values]"),  # reports the last free sample, a step short
+    bug("march_origin_yaw_ignored", "ray_march", '''
+        import math
+
+        import numpy as np
+
+
+        def ray_march(grid, sensor_poses, angles, max_range, step):
+            poses = np.asarray(sensor_poses, dtype=float)
+            angles = np.asarray(angles, dtype=float)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            x0, y0, yaw = grid.origin
+            c, s = 1.0, 0.0  # the origin's yaw forgotten
+            out = np.full((len(poses), len(angles)), float(max_range))
+            for i, (x, y, theta) in enumerate(poses):
+                for k, a in enumerate(angles):
+                    dx, dy = math.cos(theta + a), math.sin(theta + a)
+                    for n in range(int(math.floor(max_range / step)) + 1):
+                        px, py = x + n * step * dx - x0, y + n * step * dy - y0
+                        col = math.floor((c * px + s * py) / grid.resolution)
+                        row = math.floor((-s * px + c * py) / grid.resolution)
+                        if not (0 <= row < rows and 0 <= col < cols):
+                            break
+                        if occ[row, col]:
+                            out[i, k] = n * step
+                            break
+            return out
+        ''', "[rotated_origin]"),  # map coordinates without the origin's rotation
+    bug("dda_exit_distance", "dda_raycast", '''
+        import math
+
+        import numpy as np
+
+
+        def dda_raycast(grid, sensor_poses, angles, max_range):
+            poses = np.asarray(sensor_poses, dtype=float)
+            angles = np.asarray(angles, dtype=float)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            res = grid.resolution
+            x0, y0, yaw = grid.origin
+            c, s = math.cos(yaw), math.sin(yaw)
+            out = np.full((len(poses), len(angles)), float(max_range))
+            for i, (x, y, theta) in enumerate(poses):
+                u = (c * (x - x0) + s * (y - y0)) / res
+                v = (-s * (x - x0) + c * (y - y0)) / res
+                for k, a in enumerate(angles):
+                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
+                    du = 0.0 if abs(du) < 1e-12 else du
+                    dv = 0.0 if abs(dv) < 1e-12 else dv
+                    col, row = math.floor(u), math.floor(v)
+                    step_c = 1 if du > 0 else -1
+                    step_r = 1 if dv > 0 else -1
+                    t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
+                    t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
+                    t_delta_c = abs(1 / du) if du else math.inf
+                    t_delta_r = abs(1 / dv) if dv else math.inf
+                    t = 0.0
+                    while t * res < max_range:
+                        if occ[row, col]:  # the distance where the ray leaves the hit cell
+                            out[i, k] = min(t_max_c, t_max_r) * res
+                            break
+                        if t_max_c <= t_max_r:
+                            t, col = t_max_c, col + step_c
+                            t_max_c += t_delta_c
+                        else:
+                            t, row = t_max_r, row + step_r
+                            t_max_r += t_delta_r
+                        if not (0 <= row < rows and 0 <= col < cols):
+                            break
+            return out
+        ''', "[values]"),  # the distance where the ray leaves the hit cell
+    bug("dda_start_cell_skipped", "dda_raycast", '''
+        import math
+
+        import numpy as np
+
+
+        def dda_raycast(grid, sensor_poses, angles, max_range):
+            poses = np.asarray(sensor_poses, dtype=float)
+            angles = np.asarray(angles, dtype=float)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            res = grid.resolution
+            x0, y0, yaw = grid.origin
+            c, s = math.cos(yaw), math.sin(yaw)
+            out = np.full((len(poses), len(angles)), float(max_range))
+            for i, (x, y, theta) in enumerate(poses):
+                u = (c * (x - x0) + s * (y - y0)) / res
+                v = (-s * (x - x0) + c * (y - y0)) / res
+                for k, a in enumerate(angles):
+                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
+                    du = 0.0 if abs(du) < 1e-12 else du
+                    dv = 0.0 if abs(dv) < 1e-12 else dv
+                    col, row = math.floor(u), math.floor(v)
+                    step_c = 1 if du > 0 else -1
+                    step_r = 1 if dv > 0 else -1
+                    t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
+                    t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
+                    t_delta_c = abs(1 / du) if du else math.inf
+                    t_delta_r = abs(1 / dv) if dv else math.inf
+                    t = 0.0
+                    while t * res < max_range:
+                        if t > 0 and occ[row, col]:  # the sensor's own cell is never looked at
+                            out[i, k] = t * res
+                            break
+                        if t_max_c <= t_max_r:
+                            t, col = t_max_c, col + step_c
+                            t_max_c += t_delta_c
+                        else:
+                            t, row = t_max_r, row + step_r
+                            t_max_r += t_delta_r
+                        if not (0 <= row < rows and 0 <= col < cols):
+                            break
+            return out
+        ''', "[bounds]"),  # never looks at the sensor's own cell
+    bug("dda_from_cell_corner", "dda_raycast", '''
+        import math
+
+        import numpy as np
+
+
+        def dda_raycast(grid, sensor_poses, angles, max_range):
+            poses = np.asarray(sensor_poses, dtype=float)
+            angles = np.asarray(angles, dtype=float)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            res = grid.resolution
+            x0, y0, yaw = grid.origin
+            c, s = math.cos(yaw), math.sin(yaw)
+            out = np.full((len(poses), len(angles)), float(max_range))
+            for i, (x, y, theta) in enumerate(poses):
+                u = (c * (x - x0) + s * (y - y0)) / res
+                v = (-s * (x - x0) + c * (y - y0)) / res
+                for k, a in enumerate(angles):
+                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
+                    du = 0.0 if abs(du) < 1e-12 else du
+                    dv = 0.0 if abs(dv) < 1e-12 else dv
+                    col, row = math.floor(u), math.floor(v)
+                    step_c = 1 if du > 0 else -1
+                    step_r = 1 if dv > 0 else -1
+                    t_max_c = (du > 0) / abs(du) if du else math.inf  # as if from the cell's corner
+                    t_max_r = (dv > 0) / abs(dv) if dv else math.inf
+                    t_delta_c = abs(1 / du) if du else math.inf
+                    t_delta_r = abs(1 / dv) if dv else math.inf
+                    t = 0.0
+                    while t * res < max_range:
+                        if occ[row, col]:
+                            out[i, k] = t * res
+                            break
+                        if t_max_c <= t_max_r:
+                            t, col = t_max_c, col + step_c
+                            t_max_c += t_delta_c
+                        else:
+                            t, row = t_max_r, row + step_r
+                            t_max_r += t_delta_r
+                        if not (0 <= row < rows and 0 <= col < cols):
+                            break
+            return out
+        ''', "[values]"),  # first boundaries measured from the cell's corner
 ]
 
 # --------------------------------------------------------------------------- 04_resampling
