@@ -253,8 +253,9 @@ def test_solutions_score_full_marks_for_200_seeds(monkeypatch, capsys):
     monkeypatch.setattr(autograder.fixtures, "load_fixtures", cached)
     funcs = {f.name: _solution_functions(f.notebook)[f.name] for f in CONTRACT.functions}
     stochastic = [n for n in funcs if _stochastic(n)]
-    assert set(stochastic) == {"sample_motion_model_velocity", "resample",
-                               "initialize_particles_uniform", "mcl_step"}
+    assert set(stochastic) == {"sample_motion_model_velocity", "sample_motion_model_odometry",
+                               "resample", "initialize_particles_uniform", "mcl_step",
+                               "mcl_step_weighted", "inject_random_particles"}
     for name, func in funcs.items():  # seed-free functions: one run says it all
         result = score_in_process(name, func)
         assert result.points == result.max_points, (name, [c.message for c in result.checks])
