@@ -506,3 +506,56 @@ def test_march_equals_its_plain_loop_and_stops_late(rng: np.random.Generator) ->
     assert_allclose(marched[hit] / step, np.round(marched[hit] / step), rtol=0, atol=1e-9)
     assert np.all(marched >= exact - 1e-9)
     assert np.mean(marched <= exact + step + 1e-9) >= 0.97
+
+
+# --------------------------------------------------------------------------- the explorer's walks
+
+
+def test_visited_cells_records_each_walk(rng: np.random.Generator) -> None:
+    """Does visited_cells return the DDA's crossed cells once each, in order (8-connected steps
+    of one axis, from the sensor's cell to the hit cell), the march's samples with repeats, and
+    the caster's range?"""
+    from labkit.raycast import visited_cells
+
+    grid = _wall_grid((0.3, -0.2, 0.4))
+    pose = _to_world(grid, np.array([[1.23, 2.07, 0.0]]))[0]
+    cells, z = visited_cells(dda_raycast, grid, pose, 0.35, 20.0)
+    assert z == pytest.approx(raycast_exact(grid, pose[None], [0.35], 20.0)[0, 0], abs=1e-12)
+    steps = np.abs(np.diff(cells, axis=0))
+    assert np.all(steps.sum(axis=1) == 1)  # one row or one column per step
+    assert tuple(cells[0]) == (20, 12)
+    assert cells[-1][1] == 50
+    assert len(np.unique(cells, axis=0)) == len(cells)
+    marched, zm = visited_cells(ray_march, grid, pose, 0.35, 20.0, 0.025)
+    assert zm >= z - 1e-9
+    assert len(marched) > len(cells)  # a quarter-cell step looks at cells several times
+    assert {tuple(c) for c in marched} <= {tuple(c) for c in cells} | {tuple(marched[-1])}
+    # a caster that never indexes the mask shows no walk, and still gives its range
+    empty, zf = visited_cells(CASTERS["fast"], grid, pose, 0.35, 20.0)
+    assert empty.shape == (0, 2)
+    assert zf == pytest.approx(z, abs=1e-9)
+
+
+def test_ray_walk_figure_and_explorer(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Do the walk figure and the explorer draw one panel per caster, and refuse bad input?"""
+    import IPython.display
+
+    from labkit import plotting, widgets
+    from labkit.raycast import visited_cells
+
+    shown: list[object] = []
+    monkeypatch.setattr(IPython.display, "display", shown.append)
+    grid = _wall_grid()
+    walks = {"DDA": visited_cells(dda_raycast, grid, [1.0, 1.0, 0.2], 0.0, 5.0)}
+    fig = plotting.fig_ray_walks(grid, [1.0, 1.0, 0.2], 0.0, walks)
+    assert len(fig.axes) == 1
+    with pytest.raises(InputError, match="walks"):
+        plotting.fig_ray_walks(grid, [1.0, 1.0, 0.2], 0.0, {})
+
+    def dda(g: OccupancyGrid, p: object, a: object, m: float, step: float) -> np.ndarray:
+        return dda_raycast(g, p, a, m)
+
+    box = widgets.raycast_explorer({"march": ray_march, "DDA": dda}, grid, max_range=3.0)
+    assert box is not None
+    assert len(shown) == 1
+    assert len(shown[0].axes) == 2
