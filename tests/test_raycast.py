@@ -558,4 +558,4 @@ def test_ray_walk_figure_and_explorer(monkeypatch: pytest.MonkeyPatch) -> None:
     box = widgets.raycast_explorer({"march": ray_march, "DDA": dda}, grid, max_range=3.0)
     assert box is not None
     assert len(shown) == 1
-    assert len(shown[0].axes) == 2
+    assert len(shown[0].axes) == 2  # type: ignore[attr-defined]
