@@ -418,8 +418,16 @@ def _wstep_call(particles: np.ndarray, log_w: np.ndarray, z: np.ndarray, seed: i
 
 
 def _weighted_score(ctx: Context) -> Verdict:
-    """Particles as the reference's (1e-5), weights ``exp(log_w)`` as its (1e-9), normalised."""
-    for k, (out, exp) in enumerate(zip(ctx.outputs, ctx.expected, strict=True)):
+    """Particles as the reference's (1e-5); weights normalised and, per group of identical
+    input particles, summing to the reference's (2 % + 1e-4).
+
+    The motion noise is tiny (1e-7 m) but not zero, and z* on a grid is not smooth in the
+    pose (a ray grazing a cell corner jumps by a cell): a particle's own weight moves with
+    the seed by up to 10 %, a group's by up to 0.3 % (60 seeds); the bugs this check is
+    for change a group's weight by factors.
+    """
+    for k, (out, exp, call) in enumerate(zip(ctx.outputs, ctx.expected, ctx.calls,
+                                             strict=True)):
         where = f"call {k + 1}: " if len(ctx.outputs) > 1 else ""
         if out.shape != exp.shape:
             return Verdict(False, f"{where}expected shape {exp.shape} (particles and their "
@@ -434,10 +442,15 @@ def _weighted_score(ctx: Context) -> Verdict:
         if abs(w.sum() - 1.0) > 1e-9:
             return Verdict(False, f"{where}exp(log-weights) sum to {w.sum():.6g}, not one "
                                   f"(normalise: subtract their log-sum-exp)")
-        if not np.allclose(w, w_exp, rtol=1e-6, atol=1e-9):
+        _, group = np.unique(np.asarray(call.args[0]), axis=0, return_inverse=True)
+        group = group.ravel()
+        got_g = np.bincount(group, weights=w)
+        exp_g = np.bincount(group, weights=w_exp)
+        if np.any(np.abs(got_g - exp_g) > 0.02 * exp_g + 1e-4):
             return Verdict(False, f"{where}weights differ from the expected ones by up to "
-                                  f"{np.max(np.abs(w - w_exp)):.3g} (add the scan's "
-                                  f"log-likelihood to the previous log-weights)")
+                                  f"{np.max(np.abs(got_g - exp_g)):.3g} per group of identical "
+                                  f"particles (add the scan's log-likelihood to the previous "
+                                  f"log-weights)")
     return Verdict(True)
 
 
@@ -447,12 +460,11 @@ def _uneven_log_w(seed: int, n: int) -> np.ndarray:
 
 @case("mcl_step_weighted", "carries_weights", score=_weighted_score)
 def _w_carries() -> list[Call]:
-    near = _cloud(1301, 200, tuple(_TRUE), 0.05)
-    one = _one_beam_scan()
-    return [_wstep_call(near, _uneven_log_w(1302, 200), _true_scan(_TRUE, np.zeros(3)), 21, 0.0,
-                        sigma_hit=0.2),
-            _wstep_call(_cluster_particles([50, 50, 50, 50]), _uneven_log_w(1303, 200), one, 22,
-                        0.5, sigma_hit=1.0)]
+    p = _cluster_particles([50, 50, 50, 50])
+    # uneven previous weights: per cluster 1 : 4 : 2 : 8, and uneven inside each cluster
+    prior = np.repeat(np.log([1.0, 4.0, 2.0, 8.0]), 50) + _uneven_log_w(1302, 200)
+    return [_wstep_call(p, prior, _one_beam_scan(), 21, 0.0, sigma_hit=0.1),
+            _wstep_call(p, prior[::-1].copy(), _one_beam_scan(), 22, 0.0, sigma_hit=0.1)]
 
 
 @case("mcl_step_weighted", "underflow", score=_weighted_score)

@@ -49,6 +49,7 @@ from labkit.plotting.mapping_figures import (
     fig_inverse_sensor_model,
     fig_log_odds,
     fig_map_comparison,
+    fig_maps_vs_truth,
 )
 from labkit.plotting.maps import (
     plot_log_odds,
@@ -90,6 +91,7 @@ __all__ = [
     "fig_likelihood_grid",
     "fig_log_odds",
     "fig_map_comparison",
+    "fig_maps_vs_truth",
     "fig_model_spread",
     "fig_particle_snapshots",
     "fig_particles",

@@ -204,3 +204,51 @@ def fig_ray_walks(
     if title is not None:
         fig.suptitle(title)
     return fig
+
+
+def fig_maps_vs_truth(
+    truth: OccupancyGrid,
+    maps: Mapping[str, tuple[OccupancyGrid, float]],
+    *,
+    paths: Mapping[str, Any] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The true world, then each map with its cell agreement, side by side.
+
+    Parameters
+    ----------
+    truth : OccupancyGrid
+        ``(H, W)`` the true map (:func:`labkit.evaluation.true_map`).
+    maps : mapping of str to (OccupancyGrid, float)
+        Name -> ``(map, agreement)``, the map on the truth's grid and its cell
+        agreement in [0, 1] (:attr:`labkit.evaluation.MapScore.agreement`).
+        On each map, the cells that it and the truth both classify but
+        classify differently are shown in red.
+    paths : mapping of str to (T, 3) array_like [m, m, rad], optional
+        The poses each map was built from, drawn on its panel (same names).
+    title : str, optional
+    """
+    if not maps:
+        msg = "fig_maps_vs_truth: maps must name at least one map"
+        raise InputError(msg)
+    for name, (grid, _) in maps.items():
+        if grid.shape != truth.shape:
+            msg = f"fig_maps_vs_truth: map {name!r} has shape {grid.shape}, truth {truth.shape}"
+            raise InputError(msg)
+    fig, axes = new_figure(1, 1 + len(maps), figsize=(3.6 * (1 + len(maps)), 4.0))
+    plot_map(axes[0], truth, title="true world")
+    t = _trinary(truth.data)
+    colors = (COLORS["truth"], COLORS["odometry"], COLORS["particles"], COLORS["command"])
+    for k, (ax, (name, (grid, agreement))) in enumerate(zip(axes[1:], maps.items(), strict=True)):
+        plot_map(ax, grid, title=f"{name}: {100 * agreement:.1f} % agree")
+        g = _trinary(grid.data)
+        wrong = (g != t) & (g != -1) & (t != -1)
+        shown = np.ma.masked_where(~wrong, wrong.astype(float))
+        ax.imshow(shown, origin="lower", extent=truth.extent, cmap="autumn", vmin=0, vmax=1,
+                  interpolation="nearest", alpha=0.9)  # fmt: skip
+        if paths is not None and name in paths:
+            p = as_batch(paths[name], "paths", 3)
+            ax.plot(p[:, 0], p[:, 1], "-", color=colors[k % len(colors)], lw=1)
+    if title is not None:
+        fig.suptitle(title)
+    return fig
