@@ -249,3 +249,20 @@ def test_an_error_in_the_students_code_names_the_function(tmp_path):
     assert lines[0] == "graded functions used (the student's):"
     assert any("effective_sample_size" in line and "04_resampling.ipynb" in line for line in lines)
     assert source.origins["likelihood_field_log_likelihood"].endswith("02_beam_model.ipynb")
+
+
+def test_trials_compare_injection_strategies_on_the_kidnapped_robot():
+    """Does run_trials take the strategy, and report a recovery time per seed (house_kidnapped)?"""
+    from labkit.demos import run_trials
+    from labkit.errors import InputError
+    from labkit.mcl import MCLFunctions
+
+    with pytest.raises(InputError, match="injection must be one of"):
+        run_trials("house_kidnapped", 1, injection="sometimes", progress=False)
+    got = {s: run_trials("house_kidnapped", 1, n_particles=300, n_global=3000, n_beams=20,
+                         injection=s, functions=MCLFunctions(), progress=False)
+           for s in ("none", "augmented")}  # fmt: skip
+    assert got["none"]["runs"][0]["recovery_time_s"] is None  # plain MCL never recovers
+    assert got["augmented"]["injection"] == "augmented"
+    assert got["augmented"]["functions"] == {"all": "the MCLFunctions passed in"}
+    assert {"seed", "success", "recovery_time_s"} <= set(got["augmented"]["runs"][0])
