@@ -339,6 +339,9 @@ def test_figures_are_legible_at_the_notebook_size(grid: OccupancyGrid, rng) -> N
         "scan": plotting.fig_scan(grid, [0.5, 3.0, 0.0], ends, title="a scan"),
         "particles": plotting.fig_particles(grid, np.zeros((10, 3)), true_pose=np.zeros(3)),
         "samples": plotting.fig_samples({"a": rng.normal(size=(50, 3))}, np.zeros(3)),
+        "recovery times": plotting.fig_recovery_times(
+            {"no injection": [None, 12.5], "augmented MCL": [3.0, 4.5]}, never=70.0, title="t"
+        ),
         "resampler variance": plotting.fig_resampler_variance(
             np.full(4, 0.25), {"a": [0.1] * 4}, title="variance"
         ),

@@ -60,7 +60,12 @@ from labkit.plotting.maps import (
     plot_scan,
     plot_trajectories,
 )
-from labkit.plotting.mcl_figures import fig_particle_snapshots, fig_particles, fig_pose_errors
+from labkit.plotting.mcl_figures import (
+    fig_particle_snapshots,
+    fig_particles,
+    fig_pose_errors,
+    fig_recovery_times,
+)
 from labkit.plotting.motion_figures import (
     fig_integration_errors,
     fig_model_spread,
@@ -96,6 +101,7 @@ __all__ = [
     "fig_particle_snapshots",
     "fig_particles",
     "fig_pose_errors",
+    "fig_recovery_times",
     "fig_resample_counts",
     "fig_resampler_variance",
     "fig_samples",

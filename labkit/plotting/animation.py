@@ -31,7 +31,7 @@ def save_particle_animation(
     max_particles: int = 1000,
     dpi: int = 70,
 ) -> Path:
-    """Write an animated GIF of particle clouds over a map (matplotlib's PillowWriter).
+    """Write an animated GIF of particle clouds over a map (drawn by blitting, saved by Pillow).
 
     Parameters
     ----------
@@ -78,15 +78,29 @@ def save_particle_animation(
     out = Path(path_gif)
     out.parent.mkdir(parents=True, exist_ok=True)
     draw(0)
-    fig.canvas.draw()  # lay the figure out once (constrained layout), then freeze it:
-    fig.set_layout_engine("none")  # re-running the layout on every frame triples the time
-    from matplotlib.animation import PillowWriter
+    fig.set_dpi(dpi)
+    fig.canvas.draw()  # lay the figure out once (constrained layout), then freeze it
+    fig.set_layout_engine("none")
+    # blitting: the map, axes and legend are drawn once into a background; each frame
+    # restores it and draws only the moving artists (5x faster than redrawing it all)
+    moving = [ax.title, *artists.moving()]
+    for artist in moving:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)  # type: ignore[attr-defined]
+    from PIL import Image
 
-    writer = PillowWriter(fps=max(1, int(fps)))
-    with writer.saving(fig, str(out), dpi):
-        for k in range(n):
-            draw(k)
-            writer.grab_frame()
+    images = []
+    for k in range(n):
+        draw(k)
+        canvas.restore_region(background)  # type: ignore[attr-defined]
+        for artist in moving:
+            ax.draw_artist(artist)
+        rgba = np.asarray(canvas.buffer_rgba())  # type: ignore[attr-defined]
+        images.append(Image.fromarray(rgba[..., :3].copy()))
+    images[0].save(out, format="GIF", save_all=True, append_images=images[1:],
+                   duration=int(1000 / max(1, int(fps))), loop=0)  # fmt: skip
     return out
 
 
@@ -107,6 +121,10 @@ class _AnimationArtists:
             self.poses[name] = (trail, dot, head)
         if self.poses:
             ax.legend(loc="upper right", fontsize=8)
+
+    def moving(self) -> list[Any]:
+        """Every artist a frame changes (for blitting)."""
+        return [self.cloud, *(a for trio in self.poses.values() for a in trio)]
 
     def update(self, particles: FloatArray, truth: FloatArray | None,
                estimate: FloatArray | None) -> None:  # fmt: skip

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from labkit.errors import InputError
 from labkit.grid import OccupancyGrid
-from labkit.plotting.base import crop_around, legend, new_figure, per_frame
+from labkit.plotting.base import COLORS, crop_around, legend, new_figure, per_frame
 from labkit.plotting.maps import plot_particles, plot_pose_errors
 
 if TYPE_CHECKING:  # the figure machinery is imported where used (about 0.5 s)
@@ -84,6 +84,34 @@ def fig_pose_errors(
     if converged_at is not None:
         ax.axvline(converged_at, color="k", ls=":", label=f"converged at {converged_at:.1f} s")
         ax.legend(loc="upper right")
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
+def fig_recovery_times(
+    recovery: Mapping[str, Sequence[float | None]], *, never: float, title: str | None = None
+) -> Figure:
+    """Recovery time [s] of each run, one column per strategy (e.g. random-particle injection).
+
+    ``recovery`` maps a strategy's label to its runs' recovery times, None
+    for a run that never recovered, drawn as a red cross at ``never`` [s]
+    (e.g. a little after the end of the drive).
+    """
+    fig, (ax,) = new_figure(figsize=(6.0, 2.8))
+    for i, times in enumerate(recovery.values()):
+        n = len(times)
+        for j, t in enumerate(times):
+            x = i + 0.12 * (j - (n - 1) / 2)
+            if t is None:
+                ax.plot(x, never, "x", color="tab:red", ms=9, mew=2)
+            else:
+                ax.plot(x, t, "o", color=COLORS["particles"], ms=7)
+    ax.axhline(never, color="0.7", lw=0.8)
+    ax.set_xticks(range(len(recovery)), list(recovery))
+    ax.set_xlim(-0.5, len(recovery) - 0.5)
+    ax.set_ylim(0.0, never * 1.07)
+    ax.set_ylabel("recovery time [s]")
     if title is not None:
         ax.set_title(title)
     return fig
