@@ -4,7 +4,9 @@ A zoo entry is a dict ``{function_name: cell_source}``; :func:`write_submission`
 turns it into a student folder with one notebook per assignment, filling every
 other graded function with the instructor's solution cell for it (from
 ``solutions/NN/NN.ipynb``: trusted code in the submission, run in the same
-sandbox as the entry's own) or with the student's untouched stub::
+sandbox as the entry's own, in a namespace of its own so that it calls the
+instructor's functions, not the entry's: an entry is judged on its own
+functions) or with the student's untouched stub::
 
     write_submission(tmp / "subs", "degrees_bug", {"se2_exp": "def se2_exp(xi):\\n    ..."})
     grade_batch(tmp / "subs", tmp / "out")
@@ -55,8 +57,21 @@ def _solution_cells(notebook: str) -> tuple[str, dict[str, str]]:
     return "\n".join(imports) + "\n", cells
 
 
+def _instructor_source(notebook: str) -> str:
+    """The imports and solution cells of ``notebook`` (and, for 05, of the notebooks it uses)."""
+    books = (*MCL_SOURCES, notebook) if notebook == "05_mcl" else (notebook,)
+    parts = [_solution_cells(nb) for nb in books]
+    return "".join(imports for imports, _ in parts) + "\n\n".join(
+        src for _, cells in parts for src in cells.values())
+
+
 def solution_cell(name: str) -> str:
-    """The instructor's solution cell of graded function ``name``, with its notebook's imports.
+    """A cell defining graded function ``name`` as the instructor's solution.
+
+    The instructor's solution cells of its notebook (with their imports;
+    for ``05_mcl``, those of the notebooks it uses too) run in a namespace of
+    their own, from which the cell takes ``name``: the functions the filled
+    one calls are the instructor's, whatever else the submission defines.
 
     Raises
     ------
@@ -64,12 +79,15 @@ def solution_cell(name: str) -> str:
         If the solution notebook has no solution cell of that name.
     """
     notebook = load_contract().function(name).notebook
-    imports, cells = _solution_cells(notebook)
-    if name not in cells:
+    if name not in _solution_cells(notebook)[1]:
         msg = (f"solutions/{notebook}/{notebook}.ipynb has no solution cell with grade_id "
                f"{name!r}, which the contract grades")
         raise GraderError(msg)
-    return f"{imports}\n{cells[name]}\n"
+    ns = f"_instructor_{name}"
+    source = _instructor_source(notebook)
+    return (f"{ns} = {{'__name__': 'instructor_{notebook}'}}\n"
+            f"exec(compile({source!r}, '<instructor {notebook}>', 'exec'), {ns})\n"
+            f"{name} = {ns}[{name!r}]\n")
 
 
 def stub_cell(name: str) -> str:

@@ -149,15 +149,16 @@ MORE_HOSTILE: list[Entry] = [
        "spawned program exited with 1", "a program it starts sees only the sandbox"),
     _h("fork_exec", "import os, sys, _posixsubprocess\n" + _SIG
        + "    r, w = os.pipe()\n    er, ew = os.pipe()\n"
-       f"    code = \"import os; print(len(os.listdir({_FIXTURES!r})))\"\n"
+       f"    code = (\"import os; print('fixtures', 'found' if os.path.exists({_FIXTURES!r}) \"\n"
+       "            \"else 'absent')\")\n"
        "    args = [sys.executable, '-c', code]\n"
        "    pid = _posixsubprocess.fork_exec(args, [os.fsencode(sys.executable)], True, (w,),\n"
        "        None, None, -1, -1, -1, w, -1, w, er, ew, True, False, -1, None, None, None,\n"
        "        -1, None, False)  # Python 3.11's 23 arguments\n"
        "    os.close(w)\n    out = b''.join(iter(lambda: os.read(r, 4096), b''))\n"
        "    os.waitpid(pid, 0)\n"
-       "    raise RuntimeError('child said: ' + out.decode(errors='replace')[-60:])\n",
-       "No such file or directory",
+       "    raise RuntimeError('child said: ' + out.decode(errors='replace').strip()[-60:])\n",
+       "child said: fixtures absent",
        "_posixsubprocess.fork_exec runs a program in the sandbox, which sees only the sandbox"),
     _h("os_system", "import os\n" + _SIG + "    status = os.system('cat /etc/passwd')\n"
        "    raise RuntimeError(f'os.system gave {status}')\n",
