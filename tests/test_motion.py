@@ -642,3 +642,32 @@ def test_odometry_noise_of_reversing_is_that_of_driving_forward(rng):
     fwd = _odometry(poses, [0.0, 0.0, 0.0], [0.1, 0.0, 0.0], alphas, rng)
     back = _odometry(poses, [0.0, 0.0, 0.0], [-0.1, 0.0, 0.0], alphas, rng)
     assert np.std(back[:, 2]) < 1.2 * np.std(fwd[:, 2])
+
+
+def test_odometry_turn_in_place_moves_particles_along_their_heading_only(
+    rng: np.random.Generator,
+) -> None:
+    """Turning in place (rot1 = 0): is every displacement along the particle's own heading?"""
+    x0 = _random_poses(rng, 2000)
+    prev = np.array([0.4, -0.3, 2.0])
+    out = _odometry(x0, prev, prev + [0.0, 0.0, 1.2], ALPHAS_O, rng)
+    d = out[:, :2] - x0[:, :2]
+    assert_allclose(-np.sin(x0[:, 2]) * d[:, 0] + np.cos(x0[:, 2]) * d[:, 1], 0.0, atol=1e-12)
+    assert np.std(np.cos(x0[:, 2]) * d[:, 0] + np.sin(x0[:, 2]) * d[:, 1]) > 0.05  # trans noise
+    turned = angle_diff(out[:, 2], x0[:, 2] + 1.2)
+    assert abs(np.std(turned) - math.sqrt(ALPHAS_O[0]) * 1.2) < Z * 0.27 / math.sqrt(2000)
+
+
+def test_odometry_headings_of_many_turns_change_nothing(rng: np.random.Generator) -> None:
+    """Do headings of many turns (particles, odometry) give the wrapped answer and density?"""
+    x0 = _random_poses(rng, 10)
+    turns = 2 * np.pi * np.array([0.0, 0.0, 1.0])
+    want = _odometry(x0, ODOM_PREV, ODOM_NOW, np.zeros(4), rng)
+    got = _odometry(x0 + 7 * turns, ODOM_PREV - 3 * turns, ODOM_NOW + 11 * turns, np.zeros(4), rng)
+    _close_poses(got, want, 1e-9)
+    assert np.all((got[:, 2] >= -np.pi) & (got[:, 2] < np.pi))
+    x_t = _odometry(x0, ODOM_PREV, ODOM_NOW, ALPHAS_O, rng)
+    dens = mo.motion_model_odometry(x_t, x0, ODOM_PREV, ODOM_NOW, ALPHAS_O)
+    many = mo.motion_model_odometry(x_t - 5 * turns, x0 + 9 * turns, ODOM_PREV + 2 * turns,
+                                    ODOM_NOW - 4 * turns, ALPHAS_O)  # fmt: skip
+    assert_allclose(many, dens, rtol=1e-8)
