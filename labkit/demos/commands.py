@@ -182,6 +182,7 @@ def run_trials(
         msg = f"injection must be one of {', '.join(INJECTIONS)}, got {injection!r}"
         raise InputError(msg)
     src = source or FunctionSource()
+    given = functions is not None
     if functions is None:
         recording = _read(dataset, None, src)
     else:  # the caller's functions, the reader's se2_compose among them
@@ -213,6 +214,6 @@ def run_trials(
         "particles": config.n_particles,
         "injection": injection,
         "measurement": measurement,
-        "functions": (dict(src.origins) if functions is None
-                      else {"all": "the MCLFunctions passed in"}),
+        "functions": ({"all": "the MCLFunctions passed in"} if given
+                      else dict(src.origins)),
     }
