@@ -166,6 +166,13 @@ PUBLIC: dict[str, list[PublicCase]] = {
                                                   np.array([1.35, 0.85, 1.3, 0.85]),
                                                   _ANG[::2], dist_field(_room()), lf_params()))),
     ],
+    "beam_em_step": [
+        PublicCase("five_readings", "z* = 1 m: two hits, a short reading, one at z_max, one "
+                   "random; default parameters", "e_c = w_c p_c / sum of w p; w_c = mean of e_c; "
+                   "sigma^2 = sum e_hit (z - z*)^2 / sum e_hit; lambda = sum e_short eta / "
+                   "sum e_short (z + (eta - 1)(z* + 1/lambda)), eta = 1 / (1 - exp(-lambda z*))",
+                   Call((np.array([1.02, 0.98, 0.4, 3.5, 2.0]), np.full(5, 1.0), beam_params()))),
+    ],
     "logit": [PublicCase("values", "p = 0.5, 0.7, 0.2", "log(p / (1 - p))",
                          Call((np.array([0.5, 0.7, 0.2]),)))],
     "inverse_logit": [PublicCase("values", "l = 0, 0.85, -1.4", "1 / (1 + exp(-l))",

@@ -50,7 +50,7 @@ def test_contract_lists_the_design_functions():
     assert per_nb["01_motion"] == ["se2_exp", "se2_compose", "propagate",
                                    "sample_motion_model_velocity", "wheel_speeds_to_twist",
                                    "sample_motion_model_odometry", "motion_model_odometry"]
-    assert len(per_nb["02_beam_model"]) == 8
+    assert len(per_nb["02_beam_model"]) == 9
     assert len(per_nb["03_mapping"]) == 9
     assert len(per_nb["04_resampling"]) == 6
     assert per_nb["05_mcl"] == ["initialize_particles_uniform", "estimate_pose", "mcl_step",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
+from autograder.cases._util import hoeffding
 from labkit.checks._compare import Verdict
 from labkit.checks.spec import beam_params, field, grid, lf_params
 
@@ -314,3 +315,213 @@ def _lf_offset() -> list[Call]:
     z, a = _lf_scan(656, 10)
     return [Call((_room_poses(657, 5), z, a, field(room_grid()), lf_params()),
                  {"sensor_offset": np.array([-0.05, 0.02, np.pi / 2])})]
+
+
+# --------------------------------------------------------------------------- beam_em_step
+
+#: Readings of the statistical check, per parameter set.
+EM_M = 20_000
+#: False-alarm budget of the statistical check (split over its parameter sets and weights).
+EM_ALPHA = 1e-7
+#: Parameter sets the EM data are drawn from (all four weights distinct).
+EM_TRUTHS = (
+    {"w_hit": 0.7, "w_short": 0.15, "w_max": 0.05, "w_rand": 0.1, "sigma_hit": 0.06,
+     "lambda_short": 0.8, "range_min": 0.0},
+    {"w_hit": 0.5, "w_short": 0.3, "w_max": 0.12, "w_rand": 0.08, "sigma_hit": 0.1,
+     "lambda_short": 1.5, "range_min": 0.0},
+    {"w_hit": 0.85, "w_short": 0.04, "w_max": 0.01, "w_rand": 0.1, "sigma_hit": 0.03,
+     "lambda_short": 0.4, "range_min": 0.0},
+)
+
+
+def em_sample(seed: int, m: int, truth: dict[str, float], lo: float = 0.4,
+              hi: float = 3.1) -> tuple[np.ndarray, np.ndarray]:
+    """``m`` pairs ``(z, z*)`` drawn from the beam mixture at ``truth`` (z* uniform in [lo, hi]).
+
+    Inverse CDFs: the truncated Gaussian by ``ndtri``, the truncated
+    exponential in closed form, the two uniforms directly.
+    """
+    from scipy.special import ndtr, ndtri
+
+    q = {"z_max": Z_MAX, "max_width": 0.02, **truth}
+    g = gen(seed)
+    z_star = g.uniform(lo, hi, m)
+    comp = g.choice(4, size=m, p=[q["w_hit"], q["w_short"], q["w_max"], q["w_rand"]])
+    s, lam = q["sigma_hit"], q["lambda_short"]
+    a, b = ndtr(-z_star / s), ndtr((q["z_max"] - z_star) / s)
+    hit = z_star + s * ndtri(a + (b - a) * g.random(m))
+    short = -np.log1p(-g.random(m) * -np.expm1(-lam * z_star)) / lam
+    mx = q["z_max"] - q["max_width"] * g.random(m)
+    rand = q["z_max"] * g.random(m)
+    z = np.choose(comp, [hit, short, mx, rand])
+    return np.clip(z, 0.0, q["z_max"]), z_star
+
+
+def _em_params(call: Call) -> dict[str, float]:
+    spec = call.args[2]
+    return dict(spec["$beam_params"])
+
+
+def _em_record(values: np.ndarray, like: dict[str, float]) -> object:
+    """The BeamModelParams of an output, or None when it is not a valid parameter set."""
+    from labkit.errors import InputError
+    from labkit.sensor import BeamModelParams
+
+    v = np.asarray(values, dtype=float).ravel()
+    if v.shape != (6,) or not np.all(np.isfinite(v)):
+        return None
+    w = v[:4]
+    if np.any(w < 0) or abs(float(w.sum()) - 1.0) > 1e-6:
+        return None
+    keep = {k: like[k] for k in ("z_max", "max_width", "range_min") if k in like}
+    try:
+        return BeamModelParams(*(w / w.sum()), sigma_hit=v[4], lambda_short=v[5], **keep)
+    except InputError:
+        return None
+
+
+def _em_shape(ctx: Context) -> Verdict | None:
+    for k, out in enumerate(ctx.outputs):
+        if np.shape(out) != (6,):
+            return Verdict(False, f"returned shape {np.shape(out)} (case {k + 1}), expected (6,): "
+                                  "[w_hit, w_short, w_max, w_rand, sigma_hit, lambda_short]")
+        if not np.all(np.isfinite(out)):
+            return Verdict(False, f"returned {np.round(out, 4).tolist()} (case {k + 1}): not finite")
+    return None
+
+
+@case("beam_em_step", "values")
+def _em_values() -> list[Call]:
+    z, zs = em_sample(661, 60, EM_TRUTHS[0])
+    z2, zs2 = em_sample(662, 40, EM_TRUTHS[1])
+    z2[:3] = Z_MAX  # readings at z_max: p_max takes part
+    return [Call((z, zs, beam_params())),
+            Call((z2, zs2, beam_params(w_hit=0.55, w_short=0.25, w_max=0.15, w_rand=0.05,
+                                       sigma_hit=0.12, lambda_short=2.0)))]
+
+
+@case("beam_em_step", "all_max_range")
+def _em_all_max() -> list[Call]:
+    zs = np.concatenate([np.linspace(2.6, 3.3, 8), np.full(4, Z_MAX)])  # near z_max, and no hit
+    return [Call((np.full(12, Z_MAX), zs, beam_params(sigma_hit=0.2)))]
+
+
+@case("beam_em_step", "all_hits")
+def _em_all_hits() -> list[Call]:
+    g = gen(663)
+    zs = g.uniform(0.5, 3.0, 30)
+    return [Call((zs + g.normal(0.0, 0.02, 30), zs, beam_params()))]
+
+
+@case("beam_em_step", "zero_responsibility")
+def _em_zero() -> list[Call]:
+    z, zs = em_sample(664, 50, EM_TRUTHS[1], hi=3.0)
+    z = np.minimum(z, 3.3)  # nothing in the p_max band: w_max = 0
+    no_short = beam_params(w_hit=0.8, w_short=0.0, w_max=0.1, w_rand=0.1, lambda_short=1.7)
+    no_hit = beam_params(w_hit=0.0, w_short=0.5, w_max=0.1, w_rand=0.4, sigma_hit=0.07)
+    return [Call((z, zs, no_short)), Call((z, zs, no_hit))]
+
+
+def _em_weights_score(ctx: Context) -> Verdict:
+    """Weights non-negative and summing to one; a component that explains no reading gets 0."""
+    bad = _em_shape(ctx)
+    if bad is not None:
+        return bad
+    for k, out in enumerate(ctx.outputs):
+        w = out[:4]
+        if np.any(w < 0) or abs(float(np.sum(w)) - 1.0) > 1e-9:
+            return Verdict(False, f"case {k + 1}: weights {np.round(w, 6).tolist()} must be >= 0 "
+                                  f"and sum to 1 (they sum to {float(np.sum(w)):.9g})")
+        z, zs = (np.asarray(a, dtype=float) for a in ctx.calls[k].args[:2])
+        none = []
+        if not np.any(z <= zs):
+            none.append((1, "w_short", "no reading is shorter than z*"))
+        if not np.any(z >= Z_MAX - 0.02):
+            none.append((2, "w_max", "no reading is in the p_max band"))
+        for i, name, why in none:
+            if abs(w[i]) > 1e-12:
+                return Verdict(False, f"case {k + 1}: {why}, so {name} must be 0, got {w[i]:.6g}")
+    return Verdict(True)
+
+
+@case("beam_em_step", "weights", score=_em_weights_score)
+def _em_weights() -> list[Call]:
+    z, zs = em_sample(665, 300, EM_TRUTHS[0])
+    z2, zs2 = em_sample(666, 200, EM_TRUTHS[2], hi=3.0)
+    z2 = np.minimum(z2, 3.4)  # no max-range reading
+    zs3 = gen(667).uniform(0.5, 2.0, 100)
+    z3 = zs3 + gen(668).uniform(0.01, 1.0, 100)  # every reading beyond z*: no short one
+    return [Call((z, zs, beam_params())), Call((z2, zs2, beam_params(sigma_hit=0.2))),
+            Call((z3, zs3, beam_params(sigma_hit=0.3)))]
+
+
+def _em_loglik(call: Call, values: object) -> float:
+    from labkit.sensor import beam_mixture
+
+    z, zs = (np.asarray(a, dtype=float) for a in call.args[:2])
+    return float(np.sum(np.log(beam_mixture(z, zs, values))))
+
+
+def _em_likelihood_score(ctx: Context) -> Verdict:
+    """EM's monotonicity: each step raises the log-likelihood, by at least half of EM's gain."""
+    bad = _em_shape(ctx)
+    if bad is not None:
+        return bad
+    from labkit.sensor import BeamModelParams
+
+    for k, (out, ref, call) in enumerate(zip(ctx.outputs, ctx.expected, ctx.calls, strict=True)):
+        like = _em_params(call)
+        new = _em_record(out, like)
+        if new is None:
+            return Verdict(False, f"case {k + 1}: {np.round(out, 6).tolist()} is not a valid "
+                                  "parameter set (weights >= 0 summing to 1, sigma and lambda > 0)")
+        before = _em_loglik(call, BeamModelParams(**like))
+        gain = _em_loglik(call, _em_record(ref, like)) - before
+        got = _em_loglik(call, new) - before
+        if not got >= 0.5 * gain:
+            return Verdict(False, f"case {k + 1}: the log-likelihood of the data went from "
+                                  f"{before:.6g} to {before + got:.6g}; one EM step gains "
+                                  f"{gain:.4g} (EM never lowers it)")
+    return Verdict(True)
+
+
+@case("beam_em_step", "likelihood_increases", score=_em_likelihood_score)
+def _em_likelihood() -> list[Call]:
+    z, zs = em_sample(671, 2000, EM_TRUTHS[0])
+    z2, zs2 = em_sample(672, 2000, EM_TRUTHS[1])
+    z3, zs3 = em_sample(673, 2000, EM_TRUTHS[2])
+    return [Call((z, zs, beam_params(w_hit=0.25, w_short=0.25, w_max=0.25, w_rand=0.25,
+                                     sigma_hit=0.3, lambda_short=3.0, range_min=0.0))),
+            Call((z2, zs2, beam_params(sigma_hit=0.02, lambda_short=0.2, range_min=0.0))),
+            Call((z3, zs3, beam_params(w_hit=0.4, w_short=0.4, w_max=0.1, w_rand=0.1,
+                                       sigma_hit=0.08, lambda_short=5.0, range_min=0.0)))]
+
+
+def _em_recovers_score(ctx: Context) -> Verdict:
+    """One step from the truth: weights within Hoeffding's bound, sigma and lambda within 5 %/15 %."""
+    bad = _em_shape(ctx)
+    if bad is not None:
+        return bad
+    n = len(ctx.outputs)
+    tol_w = hoeffding(EM_M, 1.0, EM_ALPHA / (4 * n))
+    for k, (out, call) in enumerate(zip(ctx.outputs, ctx.calls, strict=True)):
+        q = _em_params(call)
+        truth = np.array([q[f] for f in ("w_hit", "w_short", "w_max", "w_rand")])
+        off = np.abs(out[:4] - truth)
+        if np.any(off > tol_w):
+            return Verdict(False, f"set {k + 1}: weights {np.round(out[:4], 4).tolist()} from "
+                                  f"data drawn with {truth.tolist()} (allowed +-{tol_w:.3f})")
+        for i, name, rel in ((4, "sigma_hit", 0.05), (5, "lambda_short", 0.15)):
+            if not abs(out[i] / q[name] - 1.0) <= rel:
+                return Verdict(False, f"set {k + 1}: {name} = {out[i]:.4g} from data drawn with "
+                                      f"{q[name]:.4g} (allowed {rel:.0%})")
+    return Verdict(True)
+
+
+@case("beam_em_step", "recovers", store=False, score=_em_recovers_score)
+def _em_recovers() -> list[Call]:
+    out = []
+    for j, truth in enumerate(EM_TRUTHS):
+        z, zs = em_sample(680 + j, EM_M, truth)
+        out.append(Call((z, zs, beam_params(**truth))))
+    return out

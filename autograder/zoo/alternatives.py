@@ -213,6 +213,31 @@ BEAM_SCIPY = {
         '''),
 }
 
+#: beam_em_step in log space (responsibilities by log-sum-exp), lambda's sums over short readings.
+BEAM_EM_LOG = {"beam_em_step": _src('''
+    import math
+
+    from scipy.special import logsumexp
+
+    def beam_em_step(z, z_star, params):
+        q = params
+        z, zs = np.asarray(z, dtype=float), np.asarray(z_star, dtype=float)
+        with np.errstate(divide="ignore"):
+            logp = np.log([q.w_hit * p_hit(z, zs, q.sigma_hit, q.z_max),
+                           q.w_short * p_short(z, zs, q.lambda_short),
+                           q.w_max * p_max(z, q.z_max, q.max_width),
+                           q.w_rand * p_rand(z, q.z_max)])
+        e = np.exp(logp - logsumexp(logp, axis=0))
+        n = e.sum(axis=1)
+        sigma = math.sqrt(e[0] @ (z - zs) ** 2 / n[0]) if n[0] > 0 else q.sigma_hit
+        lam = q.lambda_short
+        if n[1] > 0:
+            s = e[1] > 0
+            eta = 1.0 / (1.0 - np.exp(-lam * zs[s]))
+            lam = (e[1][s] @ eta) / (e[1][s] @ (z[s] + (eta - 1.0) * (zs[s] + 1.0 / lam)))
+        return np.array([*(n / len(z)), sigma, lam])
+    ''')}
+
 # --------------------------------------------------------------------------- 03_mapping
 
 MAPPING_OTHER = {
@@ -722,6 +747,7 @@ ALTERNATIVES: list[Entry] = [
     Entry("alt_sampler_eigen_columns", SAMPLER_EIGEN, full=tuple(SAMPLER_EIGEN)),
     Entry("alt_odometry_loops_column_draws", ODOMETRY_LOOPS, full=tuple(ODOMETRY_LOOPS)),
     Entry("alt_beam_scipy_loops", BEAM_SCIPY, full=tuple(BEAM_SCIPY)),
+    Entry("alt_beam_em_log_space", BEAM_EM_LOG, full=tuple(BEAM_EM_LOG)),
     Entry("alt_mapping_other_formulas", MAPPING_OTHER, full=tuple(MAPPING_OTHER)),
     Entry("alt_raycast_vectorised_and_fresh_boundaries", RAYCAST_OTHER,
           full=tuple(RAYCAST_OTHER)),

@@ -50,6 +50,7 @@ from labkit.plotting.mapping_figures import (
     fig_log_odds,
     fig_map_comparison,
     fig_maps_vs_truth,
+    fig_ray_walks,
 )
 from labkit.plotting.maps import (
     plot_log_odds,
@@ -80,6 +81,7 @@ from labkit.plotting.resampling_figures import (
 )
 from labkit.plotting.sensor_figures import (
     fig_beam_components,
+    fig_beam_fit,
     fig_distance_field,
     fig_likelihood_grid,
     fig_scan,
@@ -88,6 +90,7 @@ from labkit.plotting.sensor_figures import (
 __all__ = [
     "COLORS",
     "fig_beam_components",
+    "fig_beam_fit",
     "fig_bresenham",
     "fig_deprivation",
     "fig_distance_field",
@@ -98,6 +101,7 @@ __all__ = [
     "fig_map_comparison",
     "fig_maps_vs_truth",
     "fig_model_spread",
+    "fig_ray_walks",
     "fig_particle_snapshots",
     "fig_particles",
     "fig_pose_errors",

@@ -58,6 +58,48 @@ def fig_beam_components(
     return fig
 
 
+def fig_beam_fit(
+    z: Any,
+    densities: Mapping[str, Any],
+    *,
+    measured: Any,
+    z_max: float,
+    title: str | None = None,
+) -> Figure:
+    """Histogram of recorded ranges [m] with the densities [1/m] that models give them.
+
+    Parameters
+    ----------
+    z : (P,) array_like [m]
+        The ranges the densities are evaluated at.
+    densities : mapping of str to (P,) array_like [1/m]
+        Label -> density of a range under a model, e.g. the beam mixture
+        averaged over the recorded ``z*`` with the default and the learned
+        parameters (Table 6.2).
+    measured : (M,) array_like [m]
+        The recorded ranges (a normalised histogram, 70 bins on ``[0, z_max]``).
+    z_max : float [m]
+    title : str, optional
+    """
+    zz = as_vector(z, "z")
+    fig, (ax,) = new_figure(figsize=(7.0, 4.0))
+    ax.hist(as_vector(measured, "measured"), bins=70, range=(0.0, z_max), density=True,
+            color="0.8", label="recorded ranges")
+    styles = ("k", "C3", "C0", "C2")
+    for k, (name, dens) in enumerate(densities.items()):
+        ax.plot(zz, as_vector(dens, f"densities[{name!r}]"), color=styles[k % 4], lw=1.6,
+                ls="-" if k else "--", label=name)
+    ax.set_xlim(0.0, z_max * 1.02)
+    ax.set_xlabel("range z [m]")
+    ax.set_ylabel("density [1/m] (log scale)")
+    ax.set_yscale("log")
+    ax.set_ylim(1e-3, None)
+    ax.legend(loc="upper right", fontsize=8)
+    if title is not None:
+        ax.set_title(title)
+    return fig
+
+
 def fig_scan(
     grid: OccupancyGrid,
     sensor_pose: Any,
