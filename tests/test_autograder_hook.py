@@ -27,7 +27,8 @@ from autograder.supervisor import GradeConfig
 from autograder.zoo import CORRECT_01, Entry, grade_entries
 
 CONTRACT = load_contract()
-NB01 = [f.name for f in CONTRACT.of_notebook("01_motion")]
+# Notebook 01's graded functions that the zoo's plain-numpy CORRECT_01 implements.
+NB01 = [f.name for f in CONTRACT.of_notebook("01_motion") if f.name in CORRECT_01]
 # A partly wrong se2_exp: the Taylor branch is used far too long (errors ~ omega^4 / 120).
 BUGGY = {**CORRECT_01, "se2_exp": CORRECT_01["se2_exp"].replace("< 1e-6", "< 0.5")}
 HIDDEN = ('# Hidden tests of {name}.\n### BEGIN HIDDEN TESTS\n'
@@ -75,7 +76,7 @@ def test_hook_agrees_with_the_batch_grader(kit_grades, capsys):
     for student, sources in (("honest", CORRECT_01), ("buggy", BUGGY)):
         ns = _namespace(sources)
         hook = {name: grade(name, ns) for name in NB01}
-        assert hook == kit_grades[student]
+        assert hook == {name: kit_grades[student][name] for name in NB01}
     assert 0 < kit_grades["buggy"]["se2_exp"] < CONTRACT.function("se2_exp").points
     assert "largest difference" in capsys.readouterr().out
 
