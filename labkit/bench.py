@@ -200,7 +200,7 @@ def benchmark_likelihood_field(
 ) -> dict[str, float]:
     """Time :func:`~labkit.sensor.likelihood_field_log_likelihood`, ``n`` particles x 360 beams.
 
-    On :func:`labkit.raycast.make_benchmark_map` (384 x 384 at 0.05 m); the
+    On :func:`make_benchmark_map` (384 x 384 at 0.05 m); the
     figure ``likelihood_field_ms_10k`` [ms] is scaled to 10 000 particles.
     """
     grid = make_benchmark_map(seed)

@@ -270,7 +270,9 @@ def _room(origin: tuple[float, float, float]) -> OccupancyGrid:
 
 def _edt_m(grid: OccupancyGrid, cap: float) -> np.ndarray:
     """Distances [m] from cell centres to the nearest occupied centre (scipy), capped."""
-    return np.minimum(ndimage.distance_transform_edt(~grid.occupied) * grid.resolution, cap)
+    d: np.ndarray = np.minimum(ndimage.distance_transform_edt(~grid.occupied) * grid.resolution,
+                               cap)
+    return d
 
 
 def test_distance_field_matches_scipy_edt() -> None:
@@ -552,7 +554,8 @@ def test_doctests() -> None:
 def test_scan_log_likelihood_in_a_global_localization_step(rng: np.random.Generator) -> None:
     """With particles spread over a map (most beams off by many sigma, many at max range),
     where the kernel skips terms below rounding, does it still equal the plain double loop?"""
-    from labkit.raycast import Raycaster, make_benchmark_map, random_free_poses
+    from labkit.bench import make_benchmark_map
+    from labkit.raycast import Raycaster, random_free_poses
 
     grid = make_benchmark_map(2, shape=(128, 128), n_boxes=15)
     angles = np.arange(90) * (2 * np.pi / 90)

@@ -8,6 +8,8 @@ from autograder.cases import Call, Context, case, gen
 from autograder.cases._util import hoeffding
 from labkit.checks._compare import Verdict
 from labkit.checks.spec import beam_params, field, grid, lf_params
+from labkit.errors import InputError
+from labkit.sensor import BeamModelParams, beam_mixture
 
 Z_MAX = 3.5
 
@@ -362,11 +364,8 @@ def _em_params(call: Call) -> dict[str, float]:
     return dict(spec["$beam_params"])
 
 
-def _em_record(values: np.ndarray, like: dict[str, float]) -> object:
+def _em_record(values: np.ndarray, like: dict[str, float]) -> BeamModelParams | None:
     """The BeamModelParams of an output, or None when it is not a valid parameter set."""
-    from labkit.errors import InputError
-    from labkit.sensor import BeamModelParams
-
     v = np.asarray(values, dtype=float).ravel()
     if v.shape != (6,) or not np.all(np.isfinite(v)):
         return None
@@ -375,7 +374,9 @@ def _em_record(values: np.ndarray, like: dict[str, float]) -> object:
         return None
     keep = {k: like[k] for k in ("z_max", "max_width", "range_min") if k in like}
     try:
-        return BeamModelParams(*(w / w.sum()), sigma_hit=v[4], lambda_short=v[5], **keep)
+        w = w / w.sum()
+        return BeamModelParams(w_hit=w[0], w_short=w[1], w_max=w[2], w_rand=w[3],
+                               sigma_hit=v[4], lambda_short=v[5], **keep)
     except InputError:
         return None
 
@@ -386,7 +387,8 @@ def _em_shape(ctx: Context) -> Verdict | None:
             return Verdict(False, f"returned shape {np.shape(out)} (case {k + 1}), expected (6,): "
                                   "[w_hit, w_short, w_max, w_rand, sigma_hit, lambda_short]")
         if not np.all(np.isfinite(out)):
-            return Verdict(False, f"returned {np.round(out, 4).tolist()} (case {k + 1}): not finite")
+            return Verdict(False, f"returned {np.round(out, 4).tolist()} (case {k + 1}): "
+                                  "not finite")
     return None
 
 
@@ -455,9 +457,7 @@ def _em_weights() -> list[Call]:
             Call((z3, zs3, beam_params(sigma_hit=0.3)))]
 
 
-def _em_loglik(call: Call, values: object) -> float:
-    from labkit.sensor import beam_mixture
-
+def _em_loglik(call: Call, values: BeamModelParams) -> float:
     z, zs = (np.asarray(a, dtype=float) for a in call.args[:2])
     return float(np.sum(np.log(beam_mixture(z, zs, values))))
 
@@ -467,8 +467,6 @@ def _em_likelihood_score(ctx: Context) -> Verdict:
     bad = _em_shape(ctx)
     if bad is not None:
         return bad
-    from labkit.sensor import BeamModelParams
-
     for k, (out, ref, call) in enumerate(zip(ctx.outputs, ctx.expected, ctx.calls, strict=True)):
         like = _em_params(call)
         new = _em_record(out, like)
@@ -476,7 +474,10 @@ def _em_likelihood_score(ctx: Context) -> Verdict:
             return Verdict(False, f"case {k + 1}: {np.round(out, 6).tolist()} is not a valid "
                                   "parameter set (weights >= 0 summing to 1, sigma and lambda > 0)")
         before = _em_loglik(call, BeamModelParams(**like))
-        gain = _em_loglik(call, _em_record(ref, like)) - before
+        best = _em_record(ref, like)
+        if best is None:  # the reference's own output: always a valid parameter set
+            return Verdict(False, "internal: the known output is not a parameter set")
+        gain = _em_loglik(call, best) - before
         got = _em_loglik(call, new) - before
         if not got >= 0.5 * gain:
             return Verdict(False, f"case {k + 1}: the log-likelihood of the data went from "
@@ -498,7 +499,7 @@ def _em_likelihood() -> list[Call]:
 
 
 def _em_recovers_score(ctx: Context) -> Verdict:
-    """One step from the truth: weights within Hoeffding's bound, sigma and lambda within 5 %/15 %."""
+    """One step from the truth: weights within Hoeffding's bound, sigma 5 %, lambda 15 %."""
     bad = _em_shape(ctx)
     if bad is not None:
         return bad
