@@ -24,8 +24,11 @@ instructor's nbgrader extensions (Formgrader, Create Assignment, the course
 and assignment lists, whose server side needs a course the student does not
 have) disabled, in JupyterLab (``labconfig/page_config.json``) and in the
 server (``jupyter_server_config.d/zz-labkit-student.json``, read after
-nbgrader's own file), with the Validate button kept; and the
-``nbgrader_config.py`` above, so Validate finds it wherever the server starts.
+nbgrader's own file), with the Validate button kept; the
+``nbgrader_config.py`` above, so Validate finds it wherever the server starts;
+and JupyterLab's settings override (``share/jupyter/lab/settings/overrides.d/labkit.json``)
+turning on the widget manager's ``saveState``, so a saved notebook keeps its
+explorers' last frame and a reopened one shows it instead of "model not found".
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from pathlib import Path
 __all__ = [
     "DISABLED_LAB_EXTENSIONS",
     "DISABLED_SERVER_EXTENSIONS",
+    "LAB_SETTINGS",
     "NBGRADER_CONFIG",
     "configure_jupyter",
     "pyproject",
@@ -188,6 +192,12 @@ def write_student_files(target: Path, repo: Path, order: Sequence[str]) -> list[
     return list(files)
 
 
+#: JupyterLab settings the student's environment overrides (plugin id -> settings).
+LAB_SETTINGS: dict[str, dict[str, bool]] = {
+    "@jupyter-widgets/jupyterlab-manager:plugin": {"saveState": True},
+}
+
+
 def _merge_json(path: Path, update: dict[str, dict[str, bool]]) -> None:
     data: dict[str, dict[str, bool]] = {}
     if path.is_file():
@@ -204,7 +214,7 @@ def _merge_json(path: Path, update: dict[str, dict[str, bool]]) -> None:
 
 
 def configure_jupyter(prefix: Path | str | None = None) -> list[Path]:
-    """Disable the instructor's nbgrader extensions and make Validate check every cell.
+    """Disable the instructor's nbgrader extensions, make Validate check every cell, save widgets.
 
     Parameters
     ----------
@@ -226,4 +236,9 @@ def configure_jupyter(prefix: Path | str | None = None) -> list[Path]:
         indent=2, sort_keys=True) + "\n", encoding="utf-8")  # fmt: skip
     nbgrader = etc / "nbgrader_config.py"
     nbgrader.write_text(NBGRADER_CONFIG, encoding="utf-8")
-    return [page, server, nbgrader]
+    root = Path(prefix if prefix is not None else sys.prefix)
+    overrides = root / "share" / "jupyter" / "lab" / "settings" / "overrides.d" / "labkit.json"
+    overrides.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(LAB_SETTINGS, indent=2, sort_keys=True) + "\n"
+    overrides.write_text(text, encoding="utf-8")
+    return [page, server, nbgrader, overrides]

@@ -223,6 +223,16 @@ def test_jupyter_setup_writes_the_configs(tmp_path: Path) -> None:
     assert enabled["nbgrader.server_extensions.formgrader"] is False
 
 
+def test_jupyter_setup_makes_jupyterlab_save_widget_state(tmp_path: Path) -> None:
+    """Does JupyterLab, reading the prefix's settings overrides, save the explorers' state?"""
+    from jupyterlab_server.settings_utils import _get_overrides  # the loader LabApp uses
+
+    assert main(["jupyter-setup", "--prefix", str(tmp_path)]) == 0
+    overrides, error = _get_overrides(str(tmp_path / "share" / "jupyter" / "lab" / "settings"))
+    assert error == ""
+    assert overrides["@jupyter-widgets/jupyterlab-manager:plugin"]["saveState"] is True
+
+
 def test_check_says_where_helpers_go(tmp_path: Path) -> None:
     """Does a function calling a helper defined outside the solution cells get a hint?"""
     from labkit.checking import check_notebooks, format_reports
