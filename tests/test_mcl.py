@@ -231,7 +231,7 @@ def test_functions_from_the_students_notebooks_drive_the_filter(rng):
     record = MCLFunctions.from_namespace(fns)
     assert record.beam_endpoints is fns["beam_endpoints"]
     assert record.se2_compose is fns["se2_compose"]
-    assert record.sample_motion_model_odometry is MCLFunctions().sample_motion_model_odometry
+    assert record.sample_motion_model_odometry is fns["sample_motion_model_odometry"]  # notebook 1
     poses, z = np.array([[1.0, 2.0, 0.5]]), np.array([1.0, 2.0])
     np.testing.assert_allclose(record.beam_endpoints(poses, z, np.zeros(2), np.zeros(3)),
                                ref_endpoints(poses, z, np.zeros(2), np.zeros(3)), atol=1e-12)
