@@ -418,8 +418,10 @@ def _wstep_call(particles: np.ndarray, log_w: np.ndarray, z: np.ndarray, seed: i
 
 
 def _weighted_score(ctx: Context) -> Verdict:
-    """Particles as the reference's (1e-5); weights normalised and, per group of identical
-    input particles, summing to the reference's (2 % + 1e-4).
+    """Particles as the reference's (1e-5), weights normalised, group weights within 2 %.
+
+    A group is the particles of identical inputs; its weight must match the reference's
+    within 2 % + 1e-4.
 
     The motion noise is tiny (1e-7 m) but not zero, and z* on a grid is not smooth in the
     pose (a ray grazing a cell corner jumps by a cell): a particle's own weight moves with
