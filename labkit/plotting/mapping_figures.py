@@ -235,7 +235,7 @@ def fig_maps_vs_truth(
         if grid.shape != truth.shape:
             msg = f"fig_maps_vs_truth: map {name!r} has shape {grid.shape}, truth {truth.shape}"
             raise InputError(msg)
-    fig, axes = new_figure(1, 1 + len(maps), figsize=(3.6 * (1 + len(maps)), 4.0))
+    fig, axes = new_figure(1, 1 + len(maps), figsize=(3.4 * (1 + len(maps)), 3.9))
     plot_map(axes[0], truth, title="true world")
     t = _trinary(truth.data)
     colors = (COLORS["truth"], COLORS["odometry"], COLORS["particles"], COLORS["command"])
@@ -243,7 +243,7 @@ def fig_maps_vs_truth(
         plot_map(ax, grid, title=f"{name}: {100 * agreement:.1f} % agree")
         g = _trinary(grid.data)
         wrong = (g != t) & (g != -1) & (t != -1)
-        shown = np.ma.masked_where(~wrong, wrong.astype(float))
+        shown = np.ma.masked_where(~wrong, np.zeros(wrong.shape))  # 0: the red of autumn
         ax.imshow(shown, origin="lower", extent=truth.extent, cmap="autumn", vmin=0, vmax=1,
                   interpolation="nearest", alpha=0.9)  # fmt: skip
         if paths is not None and name in paths:
