@@ -24,6 +24,11 @@ Beam classes (how the mapper reads ``ranges``)
 * **invalid**: ``NaN``, ``-inf``, ``z <= 0`` (the LDS-01's "no return" ``0.0``)
   and ``z < range_min``: the beam is skipped and changes nothing, because a
   zero may as well mean a dark surface right in front of the sensor.
+
+A caller that trusts returns only up to some ``use_range < z_max`` passes
+``max_range = use_range``: longer returns then become max-range beams that
+clear up to ``use_range``. Notebook 3 (section 7) scores that choice, and
+dropping them, against the simulator's true world (:mod:`labkit.evaluation`).
 """
 
 from __future__ import annotations

@@ -106,3 +106,19 @@ def test_bad_inputs_name_the_problem() -> None:
         score_map(a.data, a)  # type: ignore[arg-type]
     with pytest.raises(InputError, match="world must be one of"):
         true_map("moon", a)
+
+
+def test_maps_vs_truth_figure_has_a_panel_per_map() -> None:
+    """Does fig_maps_vs_truth draw the truth and each map titled with its agreement?"""
+    from labkit import plotting
+
+    truth = arena().true_grid()
+    fig = plotting.fig_maps_vs_truth(
+        truth, {"a": (truth, 1.0), "b": (truth, 0.5)}, paths={"b": [[0.0, 0.0, 0.0]] * 2}
+    )
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == ["true world", "a: 100.0 % agree", "b: 50.0 % agree"]
+    assert fig.get_figwidth() <= 10.5
+    small = OccupancyGrid(np.zeros((3, 3), dtype=np.int8), 0.05, ORIGIN)
+    with pytest.raises(InputError, match="has shape"):
+        plotting.fig_maps_vs_truth(truth, {"small": (small, 1.0)})
