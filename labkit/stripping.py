@@ -55,6 +55,7 @@ SHARED: dict[str, str] = {
     "labkit._checks:*": "input validation and coercion (shapes, finiteness, positivity)",
     "labkit.errors:*": "the error classes a graded function raises",
     "labkit.geometry:wrap_angle": "wraps angles to [-pi, pi); given to students as a tool",
+    "labkit.geometry:angle_diff": "wrap_angle(a - b), a tool like wrap_angle",
     "labkit.geometry:_check_broadcast": "raises InputError when two batch shapes do not broadcast",
     "labkit.grid:OccupancyGrid": "the map type a graded function is handed",
     "labkit.grid:OccupancyGrid.__post_init__": "validates the map",
@@ -76,6 +77,7 @@ SHARED: dict[str, str] = {
     "labkit.motion:_twist3": "validates a (3,) twist",
     "labkit.motion:_finite_scalar": "validates a finite scalar",
     "labkit.mcl:_check_weights": "validates a weight vector",
+    "labkit.raycast:_grid_or_raise": "raises InputError unless a caster is handed an OccupancyGrid",
     "labkit.raycast:_check_inputs": "validates the casters' arguments (grid, poses, angles, range)",
     "labkit.raycast:_grid_frame": (
         "the sensors' continuous map coordinates, the fast caster's input (not floored to cells)"),
