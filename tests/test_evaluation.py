@@ -122,3 +122,57 @@ def test_maps_vs_truth_figure_has_a_panel_per_map() -> None:
     small = OccupancyGrid(np.zeros((3, 3), dtype=np.int8), 0.05, ORIGIN)
     with pytest.raises(InputError, match="has shape"):
         plotting.fig_maps_vs_truth(truth, {"small": (small, 1.0)})
+
+
+def _arena_maps() -> dict[str, MapScore]:
+    """Notebook 3's section 7 with labkit's mapper (bit-identical to the notebook's functions)."""
+    from labkit.datasets import MAPPER, dataset_path
+    from labkit.io.bags import read_bag
+    from labkit.io.maps import load_map
+    from labkit.io.recording import interpolate_poses
+    from labkit.mapping import InverseSensorModel, OccupancyMapper
+
+    rec, ref = read_bag(dataset_path("arena_mapping")), load_map(dataset_path("arena_map"))
+    scans = rec.scans
+    assert rec.ground_truth is not None
+    assert rec.odom is not None
+    gt = interpolate_poses(rec.ground_truth, scans.stamps)
+    od = interpolate_poses(rec.odom, scans.stamps)
+    yaw = gt[0, 2] - od[0, 2]  # x_t = x_0 (+) (o_0^-1 (+) o_t)
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = od[:, :2] - od[0, :2]
+    od = np.column_stack(
+        [gt[0, 0] + c * d[:, 0] - s * d[:, 1], gt[0, 1] + s * d[:, 0] + c * d[:, 1], od[:, 2] + yaw]
+    )
+    ism = InverseSensorModel(p_occ=MAPPER.p_occ, p_free=MAPPER.p_free, alpha=MAPPER.alpha)
+    truth = true_map("arena", ref)
+    out = {}
+    for name, poses, every, beams in (
+        ("true poses, every 4th scan, all beams", gt, 4, slice(None)),
+        ("odometry, every 4th scan, all beams", od, 4, slice(None)),
+        ("true poses, every 16th scan, every 2nd beam", gt, 16, slice(None, None, 2)),
+        ("odometry, every 16th scan, every 2nd beam", od, 16, slice(None, None, 2)),
+    ):
+        m = OccupancyMapper(ref.shape, ref.resolution, ref.origin, scans.range_max, ism)
+        for k in range(0, len(scans), every):
+            z = scans.ranges[k][beams].copy()
+            z[z > MAPPER.use_range] = np.nan  # dropped, as in the notebook
+            m.integrate(poses[k], z, scans.angles[beams], rec.laser_pose, scans.range_min)
+        out[name] = score_map(m.to_grid(), truth)
+    return out
+
+
+def test_odometry_poses_degrade_the_arena_map() -> None:
+    """Does the arena map agree with the world far better at true poses than at /odom poses?
+
+    ``pytest -q -s tests/test_evaluation.py -k odometry`` prints the figures of notebook 3.
+    """
+    scores = _arena_maps()
+    for name, score in scores.items():
+        print(f"\n{name}: {score}\n{score.table()}")
+    for every in ("every 4th scan, all beams", "every 16th scan, every 2nd beam"):
+        true, odom = scores[f"true poses, {every}"], scores[f"odometry, {every}"]
+        assert true.agreement > 0.975
+        assert odom.agreement < true.agreement - 0.05
+        assert odom.confusion[1, 1] < 0.6 * true.confusion[1, 1]  # walls lost
+        assert odom.confusion[1, 0] > 3 * true.confusion[1, 0]  # walls called free
