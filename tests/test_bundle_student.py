@@ -137,12 +137,14 @@ def test_the_default_folder_is_the_bundles_notebooks(bundle: Path, finished: Pat
 
 def test_labkit_check(bundle: Path, finished: Path) -> None:
     """Does labkit check fail on the untouched notebooks and pass on the solutions?"""
+    contract = json.loads((REPO / "autograder" / "contract.json").read_text(encoding="utf-8"))
+    n = len(contract["functions"])
     run = _labkit(bundle, "check")
     assert run.returncode == 1
-    assert "29 of 29 functions fail their visible checks (29 not written yet)" in run.stdout
+    assert f"{n} of {n} functions fail their visible checks ({n} not written yet)" in run.stdout
     run = _labkit(bundle, "check", "--student", str(finished))
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "all 29 functions pass their visible checks" in run.stdout
+    assert f"all {n} functions pass their visible checks" in run.stdout
 
 
 def test_nbgrader_validate_lists_what_fails(bundle: Path) -> None:
