@@ -212,15 +212,19 @@ PUBLIC: dict[str, list[PublicCase]] = {
                    Call((_room(), np.array([[1.52, 1.03, 0.1], [0.6, 0.4, 2.0],
                                             [2.3, 1.55, -1.0]]), _ANG, 3.5, 0.05))),
     ],
-    "dda_raycast": [
-        PublicCase("room", "3 poses x 8 beams in a walled room",
-                   "step to the nearer of the next column and row boundary (t_max += t_delta)",
-                   Call((_room(), np.array([[1.52, 1.03, 0.1], [0.6, 0.4, 2.0],
-                                            [2.3, 1.55, -1.0]]), _ANG, 3.5))),
-        PublicCase("wall_ahead", "a wall 1.25 m ahead and nothing behind (max_range)",
-                   "return the distance where the ray enters the occupied cell",
+    "dda_traverse": [
+        PublicCase("room", "one ray up and to the right in a walled room",
+                   "step to the nearer of the next column and row boundary (t_max += t_delta), "
+                   "up to the first occupied cell",
+                   Call((_room(), np.array([1.52, 1.03, 0.1]), 0.7, 3.5)), EQUAL),
+        PublicCase("wall_ahead", "a wall 1.25 m ahead along a row",
+                   "one column at a time, the occupied cell included",
                    Call((grid(np.where(np.arange(20)[None, :] == 15, 100, 0).repeat(20, 0),
-                              0.1), np.array([[0.25, 1.0, 0.0]]), np.array([0.0, np.pi]), 3.0))),
+                              0.1), np.array([0.25, 1.0, 0.0]), 0.0, 3.0)), EQUAL),
+        PublicCase("max_range", "nothing within max_range = 0.45 m",
+                   "stop before the cell entered at t >= max_range / resolution",
+                   Call((grid(np.zeros((20, 20), dtype=np.int8), 0.1),
+                         np.array([0.25, 1.0, 0.0]), 0.0, 0.45)), EQUAL),
     ],
     "log_sum_exp": [
         PublicCase("values", "three log-weights", "subtract the maximum before exp",

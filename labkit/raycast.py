@@ -24,8 +24,8 @@ Conventions at the edges (shared by every caster here)
   crossing the x step is taken first: a ray that touches an occupied cell
   at its corner hits it.
 
-Four casters
-------------
+Casters and the traversal
+-------------------------
 :func:`raycast_exact`
     Exact grid traversal (Amanatides & Woo, 1987) as a plain Python loop,
     with the ray clipped to the map first (sensors off the map too): the
@@ -33,10 +33,12 @@ Four casters
 :func:`ray_march` (graded, notebook 3)
     Fixed-step ray marching vectorised over all rays with numpy: what one
     writes first; it stops less than a step late.
-:func:`dda_raycast` (graded, notebook 3)
-    The cell-by-cell traversal as a student writes it (incremental
-    ``t_max += t_delta``), for sensors inside the map; equal to the oracle
-    up to rounding.
+:func:`dda_traverse` (graded, notebook 3)
+    The cells one ray crosses, in order, by the same traversal written as a
+    student writes it (incremental ``t_max += t_delta``), for a sensor in
+    the map; the range of its last cell is the oracle's up to rounding.
+    (Notebook 3 builds its caster ``dda_raycast`` on it; labkit ships none,
+    since the Raycaster gives the same ranges.)
 :class:`Raycaster`
     Jumps through free space by a per-cell, per-direction bound on the free
     length (a cone table in the spirit of CDDT, filled lazily), finished by
@@ -71,7 +73,7 @@ __all__ = [
     "Raycaster",
     "clearance_field",
     "cone_bins",
-    "dda_raycast",
+    "dda_traverse",
     "random_free_poses",
     "ray_march",
     "raycast_exact",
@@ -338,97 +340,124 @@ def ray_march(
 # --------------------------------------------------------------------------- graded: DDA
 
 
-def dda_raycast(
-    grid: OccupancyGrid, sensor_poses: Any, angles: Any, max_range: float
-) -> FloatArray:
-    """Compute expected ranges ``z*`` (N, K) [m] by grid traversal (DDA, Amanatides & Woo).
+def dda_traverse(
+    grid: OccupancyGrid, pose: Any, angle: float, max_range: float
+) -> NDArray[np.int64]:
+    """Return the cells ``[row, col]`` (M, 2) one ray crosses, in order (Amanatides & Woo).
 
-    A ray visits every cell it passes through, in order, by stepping to
-    whichever of the next column boundary or the next row boundary is
-    nearer: along the ray (in cells) the boundaries of one axis are
-    ``t_delta = 1 / |d|`` apart, and the first is at ``t_max = (b - u) / d``
-    with ``b`` the next boundary in the direction of ``d``. Its range is the
-    distance at which it *enters* the first occupied cell (0 when the sensor
-    is in one), ``max_range`` when there is none within ``max_range`` or the
-    ray leaves the map. On an exact corner crossing the column step is taken
-    first. A direction component below ``1e-12`` in magnitude counts as 0,
-    so that ``cos(pi / 2)`` does not tip a ray along a cell boundary into the
-    next column.
+    The walk starts in the sensor's cell ``(floor(v), floor(u))`` of its map
+    coordinates ``(u, v) = R(-yaw) (p - origin) / resolution`` [cells] and
+    steps to whichever of the next column boundary or the next row boundary
+    the ray reaches first: along the ray (in cells) the boundaries of one
+    axis are ``t_delta = 1 / |d|`` apart and the first is at ``t_max = (b -
+    u) / d``, ``b`` the next boundary in the direction of ``d``. It ends
+
+    * on the first occupied cell, which is included (the sensor's own cell
+      when the sensor is in one);
+    * before the step that would leave the map (the last cell is on the
+      map's edge);
+    * before the step into a cell entered at ``t >= max_range / resolution``
+      (a cell entered exactly at ``max_range`` is not crossed; the last cell
+      may end beyond ``max_range``).
+
+    On an exact corner crossing (both boundaries at the same ``t``) the
+    column step is taken first, as :func:`raycast_exact`; so consecutive
+    cells are 4-connected. A direction component below ``1e-12`` in
+    magnitude counts as 0, so that ``cos(pi / 2)`` does not tip a ray along
+    a cell boundary into the next column. The range ``z*`` of the ray is the
+    distance at which it enters the last cell when that cell is occupied,
+    ``max_range`` otherwise: :func:`raycast_exact`'s, up to rounding.
 
     Parameters
     ----------
     grid : OccupancyGrid
-        Occupied cells (``grid.occupied``) stop rays; unknown cells do not.
-    sensor_poses : (N, 3) array_like [m, m, rad]
-        Sensor (laser) poses in the world frame, inside the map.
-    angles : (K,) array_like [rad]
-        Beam angles in the sensor frame.
+        Occupied cells (``grid.occupied``) stop the walk; unknown cells do not.
+    pose : (3,) array_like [m, m, rad]
+        Sensor (laser) pose in the world frame.
+    angle : float [rad]
+        Beam angle in the sensor frame: the ray runs along ``theta + angle``.
     max_range : float [m]
-        Cap on every range, > 0.
+        Length of the ray, > 0.
 
     Returns
     -------
-    (N, K) ndarray of float64 [m]
-        Equal to :func:`raycast_exact` up to rounding.
+    (M, 2) ndarray of int64
+        ``[row, col]`` of the cells crossed, from the sensor's; empty
+        (``(0, 2)``) when the sensor is outside the map.
 
     Raises
     ------
     InputError
-        Wrong shapes, non-finite poses or angles, ``max_range <= 0``.
+        ``pose`` not 3 finite numbers, ``angle`` not finite, ``max_range <= 0``.
+
+    Notes
+    -----
+    A plain loop, one cell per iteration (``t`` in cells along the ray)::
+
+        cell = sensor's cell; t = 0
+        while True:
+            visit cell
+            if occupied[cell]: stop
+            if t_max_col <= t_max_row: t = t_max_col; col += step_col; t_max_col += t_delta_col
+            else:                      t = t_max_row; row += step_row; t_max_row += t_delta_row
+            if t >= max_range / resolution or cell is off the map: stop
 
     References
     ----------
     Amanatides, J. and Woo, A., "A fast voxel traversal algorithm for ray
-    tracing", Eurographics 1987; Probabilistic Robotics section 6.3.
+    tracing", Eurographics 1987 (the traversal); Probabilistic Robotics
+    section 6.3 (the expected range ``z*`` of Table 6.1 it gives).
 
     Examples
     --------
     >>> occ = np.zeros((20, 20), bool); occ[:, 15] = True  # wall at x = 1.5 m
     >>> grid = OccupancyGrid.from_occupied(occ, 0.1)
-    >>> dda_raycast(grid, [[0.25, 1.0, 0.0]], [0.0, np.pi], 3.0).round(12).tolist()
-    [[1.25, 3.0]]
+    >>> dda_traverse(grid, [0.25, 1.0, 0.0], 0.0, 3.0)[:, 1].tolist()  # row 10 throughout
+    [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]
+    >>> dda_traverse(grid, [0.25, 1.0, 0.0], np.pi / 4, 0.3).tolist()
+    [[10, 2], [10, 3], [11, 3], [11, 4], [12, 4]]
     """
-    grid = _grid_or_raise(grid, "dda_raycast")
-    poses = as_batch(sensor_poses, "sensor_poses", 3)
-    beams = as_vector(angles, "angles")
-    max_range = positive(max_range, "max_range")
+    grid = _grid_or_raise(grid, "dda_traverse")
+    p = as_vector(pose, "pose")
+    if p.shape != (3,):
+        msg = f"dda_traverse: pose must be 3 numbers (x, y, theta), got shape {p.shape}"
+        raise InputError(msg)
+    phi0 = float(angle)
+    if not math.isfinite(phi0):
+        msg = f"dda_traverse: angle must be finite, got {angle!r}"
+        raise InputError(msg)
+    t_end = positive(max_range, "max_range") / grid.resolution  # [cells]
     occ = grid.occupied
     rows, cols = occ.shape
-    res = grid.resolution
     x0, y0, yaw = (float(a) for a in grid.origin)
     c, s = math.cos(yaw), math.sin(yaw)
-    t_end = max_range / res  # [cells]
-    out = np.full((poses.shape[0], beams.shape[0]), max_range)
-    for i in range(poses.shape[0]):
-        px, py = float(poses[i, 0]) - x0, float(poses[i, 1]) - y0
-        u, v = (c * px + s * py) / res, (-s * px + c * py) / res
-        col0, row0 = math.floor(u), math.floor(v)
-        if not (0 <= col0 < cols and 0 <= row0 < rows):
-            continue  # outside the map: max_range
-        for k in range(beams.shape[0]):
-            phi = float(poses[i, 2]) - yaw + float(beams[k])
-            du, dv = math.cos(phi), math.sin(phi)
-            du = 0.0 if abs(du) < _SNAP else du
-            dv = 0.0 if abs(dv) < _SNAP else dv
-            col, row = col0, row0
-            step_c, step_r = (1 if du > 0 else -1), (1 if dv > 0 else -1)
-            # distance along the ray [cells] to the next column / row boundary, and between two
-            next_c = ((col + (du > 0)) - u) / du if du != 0.0 else math.inf
-            next_r = ((row + (dv > 0)) - v) / dv if dv != 0.0 else math.inf
-            delta_c = abs(1.0 / du) if du != 0.0 else math.inf
-            delta_r = abs(1.0 / dv) if dv != 0.0 else math.inf
-            t = 0.0
-            while t < t_end:
-                if occ[row, col]:
-                    out[i, k] = t * res
-                    break
-                if next_c <= next_r:  # the column boundary first (also on a corner)
-                    t, col, next_c = next_c, col + step_c, next_c + delta_c
-                else:
-                    t, row, next_r = next_r, row + step_r, next_r + delta_r
-                if not (0 <= col < cols and 0 <= row < rows):
-                    break  # left the map: max_range
-    return out
+    px, py = float(p[0]) - x0, float(p[1]) - y0
+    u, v = (c * px + s * py) / grid.resolution, (-s * px + c * py) / grid.resolution
+    col, row = math.floor(u), math.floor(v)
+    cells: list[tuple[int, int]] = []
+    if not (0 <= col < cols and 0 <= row < rows):
+        return np.zeros((0, 2), dtype=np.int64)  # the sensor is off the map
+    phi = float(p[2]) - yaw + phi0
+    du, dv = math.cos(phi), math.sin(phi)
+    du = 0.0 if abs(du) < _SNAP else du
+    dv = 0.0 if abs(dv) < _SNAP else dv
+    step_c, step_r = (1 if du > 0 else -1), (1 if dv > 0 else -1)
+    # distance along the ray [cells] to the next column / row boundary, and between two
+    next_c = ((col + (du > 0)) - u) / du if du != 0.0 else math.inf
+    next_r = ((row + (dv > 0)) - v) / dv if dv != 0.0 else math.inf
+    delta_c = abs(1.0 / du) if du != 0.0 else math.inf
+    delta_r = abs(1.0 / dv) if dv != 0.0 else math.inf
+    while True:
+        cells.append((row, col))
+        if occ[row, col]:
+            break
+        if next_c <= next_r:  # the column boundary first (also on a corner)
+            t, col, next_c = next_c, col + step_c, next_c + delta_c
+        else:
+            t, row, next_r = next_r, row + step_r, next_r + delta_r
+        if t >= t_end or not (0 <= col < cols and 0 <= row < rows):
+            break  # the next cell is beyond max_range or off the map
+    return np.array(cells, dtype=np.int64).reshape(-1, 2)
 
 
 # --------------------------------------------------------------------------- fast caster

@@ -116,7 +116,7 @@ DUPLICATES: dict[str, tuple[str, str]] = {
     "labkit.bench:_naive_systematic": (
         "systematic_resample", "PR Table 4.4 as a plain loop (the benchmark's baseline)"),
     "labkit.raycast:raycast_exact": (
-        "dda_raycast", "the exact cell traversal (the grader's oracle), ray for ray"),
+        "dda_traverse", "the exact cell traversal (the grader's oracle), ray for ray"),
     "labkit.raycast:random_free_poses": (
         "initialize_particles_uniform", "draws uniform free poses, draw for draw"),
     "labkit.mapping:_integrate_kernel": (

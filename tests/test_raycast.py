@@ -24,7 +24,7 @@ from labkit.grid import OccupancyGrid
 from labkit.raycast import (
     Raycaster,
     clearance_field,
-    dda_raycast,
+    dda_traverse,
     random_free_poses,
     ray_march,
     raycast_exact,
@@ -34,7 +34,40 @@ CASTERS: dict[str, Callable[..., np.ndarray]] = {
     "exact": raycast_exact,
     "fast": lambda g, p, a, m: Raycaster(g, m).cast(p, a),
 }
-#: the casters that take sensors inside the map only (the graded DDA)
+
+
+def _entry_distance(u: float, v: float, du: float, dv: float, row: int, col: int) -> float:
+    """Ray parameter [cells] at which ``(u, v) + t (du, dv)``, t >= 0, enters cell (row, col)."""
+    t = 0.0
+    for p, d, lo in ((u, du, col), (v, dv, row)):
+        if abs(d) >= 1e-12:
+            t = max(t, min((lo - p) / d, (lo + 1 - p) / d))
+    return t
+
+
+def dda_raycast(grid: OccupancyGrid, sensor_poses: object, angles: object,
+                max_range: float) -> np.ndarray:
+    """Ranges (N, K) [m] from :func:`dda_traverse`'s walks, as notebook 3 builds its caster:
+    the entry distance of the last cell when it is occupied, else max_range."""
+    poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
+    beams = np.asarray(angles, dtype=float).reshape(-1)
+    x0, y0, yaw = (float(a) for a in grid.origin)
+    out = np.full((len(poses), len(beams)), float(max_range))
+    occupied = np.asarray(grid.occupied).view(np.ndarray)  # looked at unrecorded (visited_cells)
+    for i, pose in enumerate(poses):
+        px, py = pose[0] - x0, pose[1] - y0
+        u = (math.cos(yaw) * px + math.sin(yaw) * py) / grid.resolution
+        v = (-math.sin(yaw) * px + math.cos(yaw) * py) / grid.resolution
+        for k, a in enumerate(beams):
+            cells = dda_traverse(grid, pose, float(a), max_range)
+            if len(cells) and occupied[cells[-1, 0], cells[-1, 1]]:
+                phi = pose[2] - yaw + a
+                t = _entry_distance(u, v, math.cos(phi), math.sin(phi), *cells[-1])
+                out[i, k] = min(t * grid.resolution, max_range)
+    return out
+
+
+#: the casters that take sensors inside the map only (ranges from the graded traversal)
 INSIDE_CASTERS: dict[str, Callable[..., np.ndarray]] = {**CASTERS, "dda": dda_raycast}
 
 
@@ -360,7 +393,7 @@ BAD_ARGS = [
 
 
 @pytest.mark.parametrize(("kwargs", "word"), BAD_ARGS)
-@pytest.mark.parametrize("fn", [raycast_exact, dda_raycast, "march", "raycaster"])
+@pytest.mark.parametrize("fn", [raycast_exact, "march", "raycaster"])
 def test_bad_input_raises_input_error(kwargs: dict[str, object], word: str, fn: object) -> None:
     """Is an InputError naming the argument raised for wrong shapes, NaN, max_range <= 0?"""
     args: dict[str, object] = {"grid": _wall_grid(), "sensor_poses": [[1.0, 1.0, 0.0]],
@@ -465,8 +498,8 @@ def test_cone_bins_fit_the_memory_budget() -> None:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_dda_equals_the_oracle_on_random_maps(seed: int) -> None:
-    """Does the graded DDA (incremental t_max += t_delta) give the oracle's ranges to 1e-9,
-    on random maps with rotated origins, sensors in free cells, every direction?"""
+    """Do the graded traversal's walks (incremental t_max += t_delta) give the oracle's ranges
+    to 1e-9, on random maps with rotated origins, sensors in free cells, every direction?"""
     rng = np.random.default_rng(seed)
     origin = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-np.pi, np.pi))
     grid = _random_grid(rng, (50, 40), [0.03, 0.15][seed], origin)
@@ -559,3 +592,83 @@ def test_ray_walk_figure_and_explorer(monkeypatch: pytest.MonkeyPatch) -> None:
     assert box is not None
     assert len(shown) == 1
     assert len(shown[0].axes) == 2  # type: ignore[attr-defined]
+
+
+# --------------------------------------------------------------------------- the graded traversal
+
+
+def _fine_walk(grid: OccupancyGrid, pose: np.ndarray, angle: float,
+               max_range: float) -> list[tuple[int, int]]:
+    """The cells under points a thousandth of a cell apart along the ray (map frame, yaw 0),
+    up to the first occupied one, the map's edge or max_range: an independent oracle of the
+    traversal away from corners."""
+    res = grid.resolution
+    u, v = (pose[0] - grid.origin[0]) / res, (pose[1] - grid.origin[1]) / res
+    du, dv = math.cos(pose[2] + angle), math.sin(pose[2] + angle)
+    h, w = grid.shape
+    cells: list[tuple[int, int]] = []
+    for t in np.arange(0.0, max_range / res, 1e-3):
+        cell = (math.floor(v + t * dv), math.floor(u + t * du))
+        if not (0 <= cell[0] < h and 0 <= cell[1] < w):
+            break
+        if not cells or cells[-1] != cell:
+            cells.append(cell)
+            if grid.occupied[cell]:
+                break
+    return cells
+
+
+def test_traverse_equals_a_fine_march(rng: np.random.Generator) -> None:
+    """Are the traversal's cells those under a march a thousandth of a cell fine, for random
+    rays that pass no corner closer than that (4-connected, from the sensor's cell)?"""
+    grid = _random_grid(rng, (30, 30), 0.05, (-0.4, 0.3, 0.0))
+    poses = random_free_poses(grid, 40, rng)
+    for pose in poses:
+        got = dda_traverse(grid, pose, 0.3, 1.2)
+        fine = _fine_walk(grid, pose, 0.3, 1.2)
+        if all(np.abs(np.diff(np.array(fine), axis=0)).sum(axis=1) == 1):  # no corner skipped
+            assert got.tolist() == [list(c) for c in fine]
+        assert np.all(np.abs(np.diff(got, axis=0)).sum(axis=1) == 1)
+        assert got.dtype == np.int64
+
+
+def test_traverse_edges() -> None:
+    """One cell from inside an occupied cell, none from off the map, the map's edge cell last,
+    and a cell entered exactly at max_range not crossed (0.125 m cells: exact arithmetic)?"""
+    occ = np.zeros((8, 20), dtype=bool)
+    occ[:, 10] = True
+    occ[2, 2] = True
+    grid = OccupancyGrid.from_occupied(occ, 0.125)
+    assert dda_traverse(grid, [0.3, 0.3, 0.0], 1.0, 2.0).tolist() == [[2, 2]]
+    assert dda_traverse(grid, [-0.2, 0.5, 0.0], 0.0, 2.0).shape == (0, 2)
+    assert dda_traverse(grid, [0.3125, 0.5, 0.0], np.pi, 2.0).tolist() == [[4, 2], [4, 1], [4, 0]]
+    assert dda_traverse(grid, [0.125, 0.5, 0.0], 0.0, 1.125)[-1].tolist() == [4, 9]
+    assert dda_traverse(grid, [0.125, 0.5, 0.0], 0.0, 1.1875)[-1].tolist() == [4, 10]
+    # a corner tie: the column step first
+    assert dda_traverse(grid, [0.0625, 0.0625, np.pi / 4], 0.0, 0.3).tolist() == [
+        [0, 0], [0, 1], [1, 1], [1, 2], [2, 2]]
+
+
+@pytest.mark.parametrize(("args", "word"), [
+    (([1.0, 1.0], 0.0, 3.0), "pose"), (([1.0, np.nan, 0.0], 0.0, 3.0), "pose"),
+    (([1.0, 1.0, 0.0], np.inf, 3.0), "angle"), (([1.0, 1.0, 0.0], 0.0, 0.0), "max_range")])
+def test_traverse_bad_input(args: tuple[object, ...], word: str) -> None:
+    with pytest.raises(InputError, match=word):
+        dda_traverse(_wall_grid(), *args)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="grid"):
+        dda_traverse(np.zeros((4, 4)), [1.0, 1.0, 0.0], 0.0, 3.0)  # type: ignore[arg-type]
+
+
+def test_a_submission_wrapping_the_raycaster_earns_nothing() -> None:
+    """The bundle ships the Raycaster (its z* are dda_raycast's): does a dda_traverse built on
+    it (z*, then the cells of points sampled along the ray) earn 0 of the 6 points, while the
+    reference earns all?"""
+    from autograder.zoo import score_in_process
+    from autograder.zoo.bugs import BUGS
+
+    (entry,) = [e for e in BUGS if e.name == "bug_dda_traverse_wraps_raycaster"]
+    namespace: dict[str, object] = {}
+    exec(compile(entry.sources["dda_traverse"], "wrapper", "exec"), namespace)  # our own code
+    wrapped = score_in_process("dda_traverse", namespace["dda_traverse"])
+    assert [c.points for c in wrapped.checks] == [0.0] * 5
+    assert sum(c.points for c in score_in_process("dda_traverse", dda_traverse).checks) == 6.0

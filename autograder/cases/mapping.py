@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from autograder.cases import Call, Context, case, gen
@@ -396,73 +398,131 @@ def _march_oracle() -> list[Call]:
                   2.5, 0.035))]
 
 
-@case("dda_raycast", "values")
+def _ray_calls(g: dict[str, Any], poses: np.ndarray, angles: np.ndarray,
+               max_range: float) -> list[Call]:
+    """One call of ``dda_traverse`` per (pose, angle) pair."""
+    return [Call((g, pose, float(a), max_range)) for pose, a in zip(poses, angles, strict=True)]
+
+
+@case("dda_traverse", "values")
 def _dda_values() -> list[Call]:
     data = _box_map(761)
     origin = (-1.3, 0.7, 0.0)
-    return [Call((grid(data, 0.1, origin), _free_poses(data, 0.1, origin, 10, 762), _BEAMS, 2.0)),
-            Call((grid(data, 0.1), _free_poses(data, 0.1, (0.0, 0.0, 0.0), 6, 763),
-                  gen(764).uniform(-np.pi, np.pi, 30), 4.5))]
+    poses = _free_poses(data, 0.1, origin, 16, 762)
+    angles = gen(764).uniform(-np.pi, np.pi, 16)
+    return (_ray_calls(grid(data, 0.1, origin), poses[:10], angles[:10], 2.0)
+            + _ray_calls(grid(data, 0.1, origin), poses[10:], angles[10:], 4.5))
 
 
-@case("dda_raycast", "grid_lines")
+@case("dda_traverse", "grid_lines")
 def _dda_grid_lines() -> list[Call]:
     # 0.125 m cells and binary-fraction poses: every coordinate is exact
     data = np.zeros((12, 12), dtype=np.int8)
     data[7, 4] = data[2, 9] = data[9, 1] = 100
     g = grid(data, 0.125)
     # on the left / right edge of column 4 (a point on an edge is in the cell that starts
-    # there), on the bottom / top edge of row 7, and on a cell corner
+    # there), on the bottom / top edge of row 7, on a cell corner, in the occupied (2, 9) and
+    # on the left edge of column 11 (leftwards it enters (2, 9) through its right edge)
     poses = np.array([[0.5, 0.25, 0.0], [0.625, 0.25, 0.0], [0.125, 0.875, 0.0],
-                      [0.125, 1.0, 0.0], [1.125, 0.25, 0.0], [0.25, 0.25, 0.0]])
-    return [Call((g, poses, np.array([np.pi / 2, -np.pi / 2, 0.0, np.pi]), 1.5))]
+                      [0.125, 1.0, 0.0], [1.125, 0.25, 0.0], [0.25, 0.25, 0.0],
+                      [1.375, 0.25, 0.0]])
+    return [Call((g, pose, a, 1.5)) for pose in poses
+            for a in (np.pi / 2, -np.pi / 2, 0.0, np.pi)]
 
 
-@case("dda_raycast", "corners")
+@case("dda_traverse", "corners")
 def _dda_corners() -> list[Call]:
     data = np.zeros((12, 12), dtype=np.int8)
-    data[5, 5] = data[6, 6] = 100  # touch at the corner (0.75, 0.75)
-    data[2, 8] = data[3, 9] = 100  # touch at the corner (1.125, 0.375)
+    data[5, 6] = 100  # the column-side cell of the corner at (u, v) = (6, 6): crossed, hit
+    data[2, 1] = 100  # the row-side cell of the corner at (2, 2): passed by, not crossed
+    data[9, 2] = 100  # a cell on the diagonal itself
     g = grid(data, 0.125)
-    # diagonal rays through the shared corners: whichever side a rounded ray passes, it enters
-    # an occupied cell at the corner, so the range is the distance to the corner
-    poses = np.array([[0.5625, 0.9375, -np.pi / 4], [0.9375, 0.5625, 3 * np.pi / 4],
-                      [0.25, 0.25, np.pi / 4], [1.0625, 0.4375, -np.pi / 4],
-                      [1.3125, 0.1875, 3 * np.pi / 4]])
-    return [Call((g, poses, np.array([0.0, np.pi / 2 + 0.3]), 2.0))]
+    # rays along +-45 degrees from points on the diagonal through cell corners. In floats
+    # |cos| > |sin| there, so every arithmetic of t_max meets the column boundary first or
+    # at the same t, where the column step goes first: the walk is one exact sequence.
+    poses = np.array([[0.0625, 0.0625, np.pi / 4], [0.3125, 0.4375, np.pi / 4],
+                      [0.0625, 1.4375, -np.pi / 4], [0.25, 0.125, np.pi / 4]])
+    return [Call((g, pose, 0.0, 2.0)) for pose in poses]
 
 
-@case("dda_raycast", "bounds")
+@case("dda_traverse", "bounds")
 def _dda_bounds() -> list[Call]:
     data = np.zeros((8, 20), dtype=np.int8)
     data[:, 10] = 100  # a wall at x in [1.25, 1.375) m; no walls around the map
     data[2, 2] = 100
     g = grid(data, 0.125)
-    # from an occupied cell (0); rays leaving the map (max_range); the wall entered exactly
-    # at max_range (1.25 - 0.125 = 1.125 m), and just within it
-    poses = np.array([[0.3, 0.3, 0.2], [0.125, 0.5, 0.0], [0.5, 0.5, np.pi / 2]])
-    angles = np.array([0.0, np.pi, 0.7])
-    return [Call((g, poses, angles, 1.125)), Call((g, poses, angles, 1.25)),
-            Call((g, poses, angles, 1.0))]
+    return [Call((g, np.array([0.3, 0.3, 0.2]), 0.7, 2.0)),  # inside an occupied cell
+            Call((g, np.array([0.3125, 0.5, 0.0]), np.pi, 2.0)),  # leaves the map (left)
+            Call((g, np.array([0.5, 0.5, np.pi / 2]), 0.0, 2.0)),  # leaves the map (top)
+            Call((g, np.array([0.5, 0.5, 0.3]), -0.3, 0.4375)),  # max_range mid-cell
+            Call((g, np.array([0.125, 0.5, 0.0]), 0.0, 1.125)),  # the wall entered at max_range
+            Call((g, np.array([0.125, 0.5, 0.0]), 0.0, 1.1875)),  # and within it
+            Call((g, np.array([-0.2, 0.5, 0.0]), 0.0, 2.0))]  # the sensor off the map
 
 
-def _dda_vs_oracle(ctx: Context) -> Verdict:
+def _entry_distance(u: float, v: float, du: float, dv: float, row: int, col: int) -> float:
+    """Ray parameter [cells] at which ``(u, v) + t (du, dv)``, t >= 0, enters cell (row, col)."""
+    t0 = 0.0
+    for p, d, lo in ((u, du, col), (v, dv, row)):
+        if abs(d) >= 1e-12:
+            t0 = max(t0, min((lo - p) / d, (lo + 1 - p) / d))
+    return t0
+
+
+def _dda_walk_score(ctx: Context) -> Verdict:
     for k, (call, got, exact) in enumerate(zip(ctx.calls, ctx.outputs, ctx.expected,
                                                 strict=True)):
-        if got.shape != exact.shape:
-            return Verdict(False, f"call {k + 1}: returned shape {got.shape}, expected "
-                                  f"{exact.shape} (poses x beams)")
-        res = float(call.args[0]["$grid"]["resolution"])
-        err = np.abs(got - exact)
-        if np.any(err > res + 1e-9):
-            return Verdict(False, f"call {k + 1}: {np.mean(err > res + 1e-9):.0%} of the ranges "
-                                  f"are more than a cell ({res} m) from the exact traversal's")
+        spec, pose, angle, max_range = call.args
+        data = np.asarray(spec["$grid"]["data"])
+        res = float(spec["$grid"]["resolution"])
+        x0, y0, yaw = (float(a) for a in spec["$grid"]["origin"])
+        where = f"ray {k + 1}"
+        if got.ndim != 2 or got.shape[1:] != (2,) or got.shape[0] == 0:
+            return Verdict(False, f"{where}: returned shape {got.shape}, expected (M, 2) cells")
+        if got.dtype.kind not in "iu":
+            return Verdict(False, f"{where}: cells of dtype {got.dtype}, expected integers")
+        c, s = np.cos(yaw), np.sin(yaw)
+        px, py = pose[0] - x0, pose[1] - y0
+        u, v = (c * px + s * py) / res, (-s * px + c * py) / res
+        if tuple(got[0]) != (int(np.floor(v)), int(np.floor(u))):
+            return Verdict(False, f"{where}: does not start in the sensor's cell")
+        if np.any(np.abs(np.diff(got, axis=0)).sum(axis=1) != 1):
+            return Verdict(False, f"{where}: consecutive cells are not 4-connected")
+        h, w = data.shape
+        if np.any((got < 0) | (got >= (h, w))):
+            return Verdict(False, f"{where}: a cell outside the map")
+        occ = data[got[:, 0], got[:, 1]] == 100
+        if np.any(occ[:-1]):
+            return Verdict(False, f"{where}: the walk goes on after an occupied cell")
+        z_exact = float(np.asarray(exact).reshape(-1)[0])
+        if occ[-1]:
+            phi = pose[2] - yaw + angle
+            t = _entry_distance(u, v, np.cos(phi), np.sin(phi), int(got[-1, 0]), int(got[-1, 1]))
+            z = t * res
+        else:
+            z = max_range
+        if abs(z - z_exact) > res + 1e-9:
+            return Verdict(False, f"{where}: the walk gives a range of {z:.3f} m, the exact "
+                                  f"traversal {z_exact:.3f} m (more than a cell apart)")
     return Verdict(True)
 
 
-@case("dda_raycast", "vs_oracle", expect=_exact, score=_dda_vs_oracle)
-def _dda_oracle() -> list[Call]:
+def _exact_rays(calls: list[Call]) -> list[np.ndarray]:
+    """The oracle's range (1, 1) [m] of each ray (labkit.raycast.raycast_exact, trusted code)."""
+    from labkit.checks.spec import decode, encode
+    from labkit.raycast import raycast_exact
+
+    out = []
+    for call in calls:
+        spec, arrays = encode(call.spec())
+        g, pose, angle, max_range = decode(spec, arrays)["args"]
+        out.append(raycast_exact(g, np.reshape(pose, (1, 3)), [angle], max_range))
+    return out
+
+
+@case("dda_traverse", "walk", expect=_exact_rays, score=_dda_walk_score)
+def _dda_walk() -> list[Call]:
     data = _box_map(765, (36, 44), 10)
     origin = (2.0, -1.0, -0.8)
-    return [Call((grid(data, 0.05, origin), _free_poses(data, 0.05, origin, 10, 766), _BEAMS,
-                  1.5))]
+    poses = _free_poses(data, 0.05, origin, 60, 766)
+    return _ray_calls(grid(data, 0.05, origin), poses, gen(767).uniform(-np.pi, np.pi, 60), 1.5)

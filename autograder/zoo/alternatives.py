@@ -630,113 +630,38 @@ RAYCAST_OTHER = {
             first = np.argmax(hit, axis=-1)
             return np.where(hit.any(axis=-1), dist[first], float(max_range))
         '''),
-    "dda_raycast": _src('''
+    "dda_traverse": _src('''
         import math
 
         import numpy as np
 
 
-        def dda_raycast(grid, sensor_poses, angles, max_range):
+        def dda_traverse(grid, pose, angle, max_range):
             """Each step recomputes both boundary distances from the sensor (no running sums)."""
-            poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
+            x, y, theta = (float(p) for p in pose)
             res = grid.resolution
             x0, y0, yaw = (float(a) for a in grid.origin)
             occ = grid.occupied.tolist()
             rows, cols = grid.shape
-            t_end = max_range / res
-            out = []
-            for x, y, theta in poses:
-                u = (math.cos(yaw) * (x - x0) + math.sin(yaw) * (y - y0)) / res
-                v = (-math.sin(yaw) * (x - x0) + math.cos(yaw) * (y - y0)) / res
-                ranges = []
-                for a in np.asarray(angles, dtype=float):
-                    ch, sh = math.cos(theta - yaw), math.sin(theta - yaw)
-                    du = ch * math.cos(a) - sh * math.sin(a)  # the angle-addition formula
-                    dv = sh * math.cos(a) + ch * math.sin(a)
-                    du, dv = (0.0 if abs(du) < 1e-12 else du), (0.0 if abs(dv) < 1e-12 else dv)
-                    col, row, t, z = math.floor(u), math.floor(v), 0.0, max_range
-                    while 0 <= row < rows and 0 <= col < cols and t < t_end:
-                        if occ[row][col]:
-                            z = t * res
-                            break
-                        tc = ((col + 1 if du > 0 else col) - u) / du if du else math.inf
-                        tr = ((row + 1 if dv > 0 else row) - v) / dv if dv else math.inf
-                        if tc <= tr:
-                            t, col = tc, col + (1 if du > 0 else -1)
-                        else:
-                            t, row = tr, row + (1 if dv > 0 else -1)
-                    ranges.append(z)
-                out.append(ranges)
-            return np.array(out, dtype=float).reshape(len(poses), -1)
-        '''),
-}
-
-
-# --------------------------------------------------------------------------- ray casting
-
-RAYCAST_OTHER = {
-    "ray_march": _src('''
-        import numpy as np
-
-
-        def ray_march(grid, sensor_poses, angles, max_range, step):
-            """Every sample of every ray at once: (N, K, S) arrays, the first hit by argmax."""
-            poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
-            angles = np.asarray(angles, dtype=float)
-            dist = np.arange(int(np.floor(max_range / step)) + 1) * step  # (S,)
-            phi = poses[:, 2, None] + angles[None, :]  # (N, K)
-            x = poses[:, 0, None, None] + dist * np.cos(phi)[..., None]
-            y = poses[:, 1, None, None] + dist * np.sin(phi)[..., None]
-            x0, y0, yaw = grid.origin
-            px, py = x - x0, y - y0
-            col = np.floor((np.cos(yaw) * px + np.sin(yaw) * py) / grid.resolution).astype(int)
-            row = np.floor((-np.sin(yaw) * px + np.cos(yaw) * py) / grid.resolution).astype(int)
-            rows, cols = grid.shape
-            inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-            hit = np.zeros(x.shape, dtype=bool)
-            hit[inside] = grid.occupied[row[inside], col[inside]]
-            hit &= np.cumsum(~inside, axis=-1) == 0  # nothing counts once the ray has left the map
-            first = np.argmax(hit, axis=-1)
-            return np.where(hit.any(axis=-1), dist[first], float(max_range))
-        '''),
-    "dda_raycast": _src('''
-        import math
-
-        import numpy as np
-
-
-        def dda_raycast(grid, sensor_poses, angles, max_range):
-            """Each step recomputes both boundary distances from the sensor (no running sums)."""
-            poses = np.asarray(sensor_poses, dtype=float).reshape(-1, 3)
-            res = grid.resolution
-            x0, y0, yaw = (float(a) for a in grid.origin)
-            occ = grid.occupied.tolist()
-            rows, cols = grid.shape
-            t_end = max_range / res
-            out = []
-            for x, y, theta in poses:
-                u = (math.cos(yaw) * (x - x0) + math.sin(yaw) * (y - y0)) / res
-                v = (-math.sin(yaw) * (x - x0) + math.cos(yaw) * (y - y0)) / res
-                ranges = []
-                for a in np.asarray(angles, dtype=float):
-                    ch, sh = math.cos(theta - yaw), math.sin(theta - yaw)
-                    du = ch * math.cos(a) - sh * math.sin(a)  # the angle-addition formula
-                    dv = sh * math.cos(a) + ch * math.sin(a)
-                    du, dv = (0.0 if abs(du) < 1e-12 else du), (0.0 if abs(dv) < 1e-12 else dv)
-                    col, row, t, z = math.floor(u), math.floor(v), 0.0, max_range
-                    while 0 <= row < rows and 0 <= col < cols and t < t_end:
-                        if occ[row][col]:
-                            z = t * res
-                            break
-                        tc = ((col + 1 if du > 0 else col) - u) / du if du else math.inf
-                        tr = ((row + 1 if dv > 0 else row) - v) / dv if dv else math.inf
-                        if tc <= tr:
-                            t, col = tc, col + (1 if du > 0 else -1)
-                        else:
-                            t, row = tr, row + (1 if dv > 0 else -1)
-                    ranges.append(z)
-                out.append(ranges)
-            return np.array(out, dtype=float).reshape(len(poses), -1)
+            u = (math.cos(yaw) * (x - x0) + math.sin(yaw) * (y - y0)) / res
+            v = (-math.sin(yaw) * (x - x0) + math.cos(yaw) * (y - y0)) / res
+            ch, sh = math.cos(theta - yaw), math.sin(theta - yaw)
+            du = ch * math.cos(angle) - sh * math.sin(angle)  # the angle-addition formula
+            dv = sh * math.cos(angle) + ch * math.sin(angle)
+            du, dv = (0.0 if abs(du) < 1e-12 else du), (0.0 if abs(dv) < 1e-12 else dv)
+            col, row, t = math.floor(u), math.floor(v), 0.0
+            walk = []
+            while 0 <= row < rows and 0 <= col < cols and t < max_range / res:
+                walk.append([row, col])
+                if occ[row][col]:
+                    break
+                tc = ((col + 1 if du > 0 else col) - u) / du if du else math.inf
+                tr = ((row + 1 if dv > 0 else row) - v) / dv if dv else math.inf
+                if tc <= tr:
+                    t, col = tc, col + (1 if du > 0 else -1)
+                else:
+                    t, row = tr, row + (1 if dv > 0 else -1)
+            return np.array(walk, dtype=np.int64).reshape(-1, 2)
         '''),
 }
 

@@ -813,138 +813,205 @@ MAPPING = [
                             break
             return out
         ''', "[rotated_origin]"),  # map coordinates without the origin's rotation
-    bug("dda_exit_distance", "dda_raycast", '''
+    bug("dda_traverse_start_cell_dropped", "dda_traverse", '''
         import math
 
         import numpy as np
 
 
-        def dda_raycast(grid, sensor_poses, angles, max_range):
-            poses = np.asarray(sensor_poses, dtype=float)
-            angles = np.asarray(angles, dtype=float)
+        def dda_traverse(grid, pose, angle, max_range):
+            x, y, theta = (float(p) for p in pose)
             occ = grid.occupied
             rows, cols = occ.shape
             res = grid.resolution
-            x0, y0, yaw = grid.origin
+            x0, y0, yaw = (float(a) for a in grid.origin)
             c, s = math.cos(yaw), math.sin(yaw)
-            out = np.full((len(poses), len(angles)), float(max_range))
-            for i, (x, y, theta) in enumerate(poses):
-                u = (c * (x - x0) + s * (y - y0)) / res
-                v = (-s * (x - x0) + c * (y - y0)) / res
-                for k, a in enumerate(angles):
-                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
-                    du = 0.0 if abs(du) < 1e-12 else du
-                    dv = 0.0 if abs(dv) < 1e-12 else dv
-                    col, row = math.floor(u), math.floor(v)
-                    step_c = 1 if du > 0 else -1
-                    step_r = 1 if dv > 0 else -1
-                    t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
-                    t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
-                    t_delta_c = abs(1 / du) if du else math.inf
-                    t_delta_r = abs(1 / dv) if dv else math.inf
-                    t = 0.0
-                    while t * res < max_range:
-                        if occ[row, col]:  # the distance where the ray leaves the hit cell
-                            out[i, k] = min(t_max_c, t_max_r) * res
-                            break
-                        if t_max_c <= t_max_r:
-                            t, col = t_max_c, col + step_c
-                            t_max_c += t_delta_c
-                        else:
-                            t, row = t_max_r, row + step_r
-                            t_max_r += t_delta_r
-                        if not (0 <= row < rows and 0 <= col < cols):
-                            break
-            return out
-        ''', "[values]"),  # the distance where the ray leaves the hit cell
-    bug("dda_start_cell_skipped", "dda_raycast", '''
+            u = (c * (x - x0) + s * (y - y0)) / res
+            v = (-s * (x - x0) + c * (y - y0)) / res
+            col, row = math.floor(u), math.floor(v)
+            if not (0 <= row < rows and 0 <= col < cols):
+                return np.zeros((0, 2), dtype=int)
+            du, dv = math.cos(theta - yaw + angle), math.sin(theta - yaw + angle)
+            du = 0.0 if abs(du) < 1e-12 else du
+            dv = 0.0 if abs(dv) < 1e-12 else dv
+            step_c = 1 if du > 0 else -1
+            step_r = 1 if dv > 0 else -1
+            t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
+            t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
+            t_delta_c = abs(1 / du) if du else math.inf
+            t_delta_r = abs(1 / dv) if dv else math.inf
+            cells = []
+            while True:
+                cells.append((row, col))
+                if occ[row, col]:
+                    break
+                if t_max_c <= t_max_r:
+                    t, col = t_max_c, col + step_c
+                    t_max_c += t_delta_c
+                else:
+                    t, row = t_max_r, row + step_r
+                    t_max_r += t_delta_r
+                if t >= max_range / res or not (0 <= row < rows and 0 <= col < cols):
+                    break
+            return np.array(cells[1:], dtype=int).reshape(-1, 2)  # the sensor's cell left out
+        ''', "[bounds]"),  # the sensor's own cell left out of the walk
+    bug("dda_traverse_diagonal_step", "dda_traverse", '''
         import math
 
         import numpy as np
 
 
-        def dda_raycast(grid, sensor_poses, angles, max_range):
-            poses = np.asarray(sensor_poses, dtype=float)
-            angles = np.asarray(angles, dtype=float)
+        def dda_traverse(grid, pose, angle, max_range):
+            x, y, theta = (float(p) for p in pose)
             occ = grid.occupied
             rows, cols = occ.shape
             res = grid.resolution
-            x0, y0, yaw = grid.origin
+            x0, y0, yaw = (float(a) for a in grid.origin)
             c, s = math.cos(yaw), math.sin(yaw)
-            out = np.full((len(poses), len(angles)), float(max_range))
-            for i, (x, y, theta) in enumerate(poses):
-                u = (c * (x - x0) + s * (y - y0)) / res
-                v = (-s * (x - x0) + c * (y - y0)) / res
-                for k, a in enumerate(angles):
-                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
-                    du = 0.0 if abs(du) < 1e-12 else du
-                    dv = 0.0 if abs(dv) < 1e-12 else dv
-                    col, row = math.floor(u), math.floor(v)
-                    step_c = 1 if du > 0 else -1
-                    step_r = 1 if dv > 0 else -1
-                    t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
-                    t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
-                    t_delta_c = abs(1 / du) if du else math.inf
-                    t_delta_r = abs(1 / dv) if dv else math.inf
-                    t = 0.0
-                    while t * res < max_range:
-                        if t > 0 and occ[row, col]:  # the sensor's own cell is never looked at
-                            out[i, k] = t * res
-                            break
-                        if t_max_c <= t_max_r:
-                            t, col = t_max_c, col + step_c
-                            t_max_c += t_delta_c
-                        else:
-                            t, row = t_max_r, row + step_r
-                            t_max_r += t_delta_r
-                        if not (0 <= row < rows and 0 <= col < cols):
-                            break
-            return out
-        ''', "[bounds]"),  # never looks at the sensor's own cell
-    bug("dda_from_cell_corner", "dda_raycast", '''
+            u = (c * (x - x0) + s * (y - y0)) / res
+            v = (-s * (x - x0) + c * (y - y0)) / res
+            col, row = math.floor(u), math.floor(v)
+            if not (0 <= row < rows and 0 <= col < cols):
+                return np.zeros((0, 2), dtype=int)
+            du, dv = math.cos(theta - yaw + angle), math.sin(theta - yaw + angle)
+            du = 0.0 if abs(du) < 1e-12 else du
+            dv = 0.0 if abs(dv) < 1e-12 else dv
+            step_c = 1 if du > 0 else -1
+            step_r = 1 if dv > 0 else -1
+            t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
+            t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
+            t_delta_c = abs(1 / du) if du else math.inf
+            t_delta_r = abs(1 / dv) if dv else math.inf
+            cells = []
+            while True:
+                cells.append((row, col))
+                if occ[row, col]:
+                    break
+                if abs(t_max_c - t_max_r) < 1e-9:  # through the corner in one step
+                    t, col, row = t_max_c, col + step_c, row + step_r
+                    t_max_c += t_delta_c
+                    t_max_r += t_delta_r
+                elif t_max_c <= t_max_r:
+                    t, col = t_max_c, col + step_c
+                    t_max_c += t_delta_c
+                else:
+                    t, row = t_max_r, row + step_r
+                    t_max_r += t_delta_r
+                if t >= max_range / res or not (0 <= row < rows and 0 <= col < cols):
+                    break
+            return np.array(cells, dtype=int).reshape(-1, 2)
+        ''', "[corners]"),  # both axes stepped at once on a corner: not 4-connected
+    bug("dda_traverse_past_max_range", "dda_traverse", '''
         import math
 
         import numpy as np
 
 
-        def dda_raycast(grid, sensor_poses, angles, max_range):
-            poses = np.asarray(sensor_poses, dtype=float)
-            angles = np.asarray(angles, dtype=float)
+        def dda_traverse(grid, pose, angle, max_range):
+            x, y, theta = (float(p) for p in pose)
             occ = grid.occupied
             rows, cols = occ.shape
             res = grid.resolution
-            x0, y0, yaw = grid.origin
+            x0, y0, yaw = (float(a) for a in grid.origin)
             c, s = math.cos(yaw), math.sin(yaw)
-            out = np.full((len(poses), len(angles)), float(max_range))
-            for i, (x, y, theta) in enumerate(poses):
-                u = (c * (x - x0) + s * (y - y0)) / res
-                v = (-s * (x - x0) + c * (y - y0)) / res
-                for k, a in enumerate(angles):
-                    du, dv = math.cos(theta - yaw + a), math.sin(theta - yaw + a)
-                    du = 0.0 if abs(du) < 1e-12 else du
-                    dv = 0.0 if abs(dv) < 1e-12 else dv
-                    col, row = math.floor(u), math.floor(v)
-                    step_c = 1 if du > 0 else -1
-                    step_r = 1 if dv > 0 else -1
-                    t_max_c = (du > 0) / abs(du) if du else math.inf  # as if from the cell's corner
-                    t_max_r = (dv > 0) / abs(dv) if dv else math.inf
-                    t_delta_c = abs(1 / du) if du else math.inf
-                    t_delta_r = abs(1 / dv) if dv else math.inf
-                    t = 0.0
-                    while t * res < max_range:
-                        if occ[row, col]:
-                            out[i, k] = t * res
-                            break
-                        if t_max_c <= t_max_r:
-                            t, col = t_max_c, col + step_c
-                            t_max_c += t_delta_c
-                        else:
-                            t, row = t_max_r, row + step_r
-                            t_max_r += t_delta_r
-                        if not (0 <= row < rows and 0 <= col < cols):
-                            break
-            return out
+            u = (c * (x - x0) + s * (y - y0)) / res
+            v = (-s * (x - x0) + c * (y - y0)) / res
+            col, row = math.floor(u), math.floor(v)
+            if not (0 <= row < rows and 0 <= col < cols):
+                return np.zeros((0, 2), dtype=int)
+            du, dv = math.cos(theta - yaw + angle), math.sin(theta - yaw + angle)
+            du = 0.0 if abs(du) < 1e-12 else du
+            dv = 0.0 if abs(dv) < 1e-12 else dv
+            step_c = 1 if du > 0 else -1
+            step_r = 1 if dv > 0 else -1
+            t_max_c = ((col + (du > 0)) - u) / du if du else math.inf
+            t_max_r = ((row + (dv > 0)) - v) / dv if dv else math.inf
+            t_delta_c = abs(1 / du) if du else math.inf
+            t_delta_r = abs(1 / dv) if dv else math.inf
+            cells = []
+            while True:
+                cells.append((row, col))
+                if occ[row, col]:
+                    break
+                if t_max_c <= t_max_r:
+                    t, col = t_max_c, col + step_c
+                    t_max_c += t_delta_c
+                else:
+                    t, row = t_max_r, row + step_r
+                    t_max_r += t_delta_r
+                if t > max_range / res or not (0 <= row < rows and 0 <= col < cols):
+                    break
+            return np.array(cells, dtype=int).reshape(-1, 2)
+        ''', "[bounds]"),  # a cell entered exactly at max_range is crossed
+    bug("dda_traverse_from_cell_corner", "dda_traverse", '''
+        import math
+
+        import numpy as np
+
+
+        def dda_traverse(grid, pose, angle, max_range):
+            x, y, theta = (float(p) for p in pose)
+            occ = grid.occupied
+            rows, cols = occ.shape
+            res = grid.resolution
+            x0, y0, yaw = (float(a) for a in grid.origin)
+            c, s = math.cos(yaw), math.sin(yaw)
+            u = (c * (x - x0) + s * (y - y0)) / res
+            v = (-s * (x - x0) + c * (y - y0)) / res
+            col, row = math.floor(u), math.floor(v)
+            if not (0 <= row < rows and 0 <= col < cols):
+                return np.zeros((0, 2), dtype=int)
+            du, dv = math.cos(theta - yaw + angle), math.sin(theta - yaw + angle)
+            du = 0.0 if abs(du) < 1e-12 else du
+            dv = 0.0 if abs(dv) < 1e-12 else dv
+            step_c = 1 if du > 0 else -1
+            step_r = 1 if dv > 0 else -1
+            t_max_c = (du > 0) / abs(du) if du else math.inf  # as if from the cell's corner
+            t_max_r = (dv > 0) / abs(dv) if dv else math.inf
+            t_delta_c = abs(1 / du) if du else math.inf
+            t_delta_r = abs(1 / dv) if dv else math.inf
+            cells = []
+            while True:
+                cells.append((row, col))
+                if occ[row, col]:
+                    break
+                if t_max_c <= t_max_r:
+                    t, col = t_max_c, col + step_c
+                    t_max_c += t_delta_c
+                else:
+                    t, row = t_max_r, row + step_r
+                    t_max_r += t_delta_r
+                if t >= max_range / res or not (0 <= row < rows and 0 <= col < cols):
+                    break
+            return np.array(cells, dtype=int).reshape(-1, 2)
         ''', "[values]"),  # first boundaries measured from the cell's corner
+    bug("dda_traverse_wraps_raycaster", "dda_traverse", '''
+        import math
+
+        import numpy as np
+
+        from labkit.raycast import Raycaster
+
+
+        def dda_traverse(grid, pose, angle, max_range):
+            """The shipped Raycaster's z*, then the cells under points a tenth of a cell apart."""
+            pose = np.asarray(pose, dtype=float)
+            z = float(Raycaster(grid, max_range).cast(pose[None, :], [angle])[0, 0])
+            x0, y0, yaw = (float(a) for a in grid.origin)
+            c, s = math.cos(yaw), math.sin(yaw)
+            rows, cols = grid.shape
+            cells = []
+            for t in np.append(np.arange(0.0, z, grid.resolution / 10), z):
+                x = pose[0] + t * math.cos(pose[2] + angle) - x0
+                y = pose[1] + t * math.sin(pose[2] + angle) - y0
+                col = math.floor((c * x + s * y) / grid.resolution)
+                row = math.floor((-s * x + c * y) / grid.resolution)
+                if not (0 <= row < rows and 0 <= col < cols):
+                    break
+                if not cells or cells[-1] != (row, col):
+                    cells.append((row, col))
+            return np.array(cells, dtype=int).reshape(-1, 2)
+        ''', "[values]"),  # wraps the shipped Raycaster (z*) and samples the ray: earns nothing
 ]
 
 # --------------------------------------------------------------------------- 04_resampling
