@@ -29,6 +29,7 @@ import json
 import os
 import select
 import signal
+import subprocess
 import threading
 import time
 from dataclasses import dataclass, field
@@ -353,15 +354,30 @@ class Session:
                 failure = CallFailed.from_header(reply)
                 self.cell_errors.setdefault(cell.index, f"cell '{cell.label}' {failure.text()}")
 
-    def call(self, function: str, spec: Any, arrays: list[NDArray[Any]]) -> Outcome | None:
-        """One call; returns the outcome, or raises WorkerLost (the worker is then retired)."""
+    def call(self, function: str, spec: Any, arrays: list[NDArray[Any]], *,
+             retry: bool = True) -> Outcome | None:
+        """One call; returns the outcome, or raises WorkerLost (the worker is then retired).
+
+        A lost worker's sandbox is ended with it, so that nothing the lost
+        worker left running meets the next one. If the sandbox had ended by
+        itself (everything in it killed from inside, e.g. by a process an
+        earlier call left behind), the call is not charged for it: it runs
+        once more in a fresh sandbox, and only a second loss counts.
+        """
         worker = self.live()
+        if worker.zygote.proc.poll() is not None:  # ended since the last request
+            self._retire()
+            worker = self.live()
         seconds = min(self.config.call_seconds, max(self.left(), 0.1))
         try:
             reply, outs = worker.request({"op": "call", "function": function, "spec": spec},
                                          arrays, seconds, f"running {function}")
         except WorkerLost:
+            ended = _ended(worker.zygote)
             self._retire()
+            worker.zygote.close()
+            if ended and retry and self.left() > 0:
+                return self.call(function, spec, arrays, retry=False)
             raise
         if reply.get("ok") is True and len(outs) == 1:
             return outs[0]
@@ -372,6 +388,15 @@ class Session:
     def close(self) -> None:
         """Retire the worker."""
         self._retire()
+
+
+def _ended(zygote: Zygote, wait: float = 0.5) -> bool:
+    """Whether a sandbox has ended by itself (waiting up to ``wait`` s for bwrap to exit)."""
+    try:
+        zygote.proc.wait(timeout=wait)
+    except subprocess.TimeoutExpired:
+        return False
+    return True
 
 
 def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
