@@ -144,10 +144,6 @@ def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Pat
                           "--HistoryManager.hist_file=:memory:", "--IPKernelApp.parent_handle=1")
     argv = bwrap_argv(rt, command, ro_binds=ro, rw_binds=[(str(sockets), str(sockets))],
                       workdir="/tmp", env=env)
-    # The sandbox's root (the tmpfs bwrap builds the view on, holding the mount points such as
-    # the parents of site-packages) read-only too: writable stay /tmp and sockets/ only.
-    at = argv.index("--chdir")
-    argv[at:at] = ["--remount-ro", "/"]
     spec = {"argv": argv, "display_name": "labkit (sandboxed)", "language": "python",
             "interrupt_mode": "message", "metadata": {"debugger": False}}
     folder = run / "kernels" / KERNEL_NAME

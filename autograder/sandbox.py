@@ -418,5 +418,7 @@ def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[
         argv += ["--ro-bind", src, dst]
     for src, dst in rw_binds:
         argv += ["--bind", src, dst]
-    argv += ["--chdir", workdir, "--", *command]
+    # The root of the view (the tmpfs bwrap builds it on, holding the mount points) read-only
+    # too, once every mount point exists: writable stay /tmp and the rw_binds only.
+    argv += ["--remount-ro", "/", "--chdir", workdir, "--", *command]
     return argv

@@ -57,6 +57,15 @@ try:
     out["wrote_submission"] = True
 except OSError:
     out["wrote_submission"] = False
+wrote = []
+for where in ("/pwned", "/work/pwned", "/usr/pwned"):
+    try:
+        os.makedirs(os.path.dirname(where), exist_ok=True)
+        open(where, "w").close()
+        wrote.append(where)
+    except OSError:
+        pass
+out["wrote_outside_tmp"] = wrote
 with open("/tmp/scratch", "w") as fh:
     fh.write("tmpfs is writable")
 out["processes"] = sorted(int(p) for p in os.listdir("/proc") if p.isdigit())
@@ -91,6 +100,7 @@ def test_inside_sees_only_the_runtime_the_stripped_labkit_and_the_submission(rt,
     assert got["interfaces"] == ["lo"]
     assert got["network"] is False
     assert got["wrote_submission"] is False
+    assert got["wrote_outside_tmp"] == []
     assert got["uid"] == sandbox.SANDBOX_UID
     assert got["pid"] < 10
     assert len(got["processes"]) < 5
