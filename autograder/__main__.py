@@ -1,4 +1,4 @@
-"""Command line: ``python -m autograder {grade, build-fixtures, judge}``.
+"""Command line: ``python -m autograder {grade, build-fixtures}``.
 
 ``grade SUBMISSIONS --out OUT [--jobs N] [--force] [--unsandboxed]``
     Grade a folder of submissions into ``OUT/grades.csv`` and
@@ -8,8 +8,6 @@
 ``build-fixtures``
     Rebuild ``autograder/fixtures`` (known outputs) and
     ``labkit/checks/public_cases.*`` from labkit's reference implementations.
-``judge``
-    Internal: the nbgrader hook's judge (reads outputs on stdin).
 """
 
 from __future__ import annotations
@@ -43,7 +41,6 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, default=None, help="fixtures folder (default: the kit's)")
     b.add_argument("--public", type=Path, default=None, help="public cases file (default: "
                                                              "labkit/checks/public_cases.json)")
-    sub.add_parser("judge", help="internal: score outputs sent by the nbgrader hook")
     return p
 
 
@@ -87,22 +84,19 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print(f"wrote {csv_path} and {args.out / 'feedback'}")
         return 0
-    if args.command == "build-fixtures":
-        from autograder.fixtures import FIXTURES_DIR, PUBLIC_PATH, build_fixtures, build_public
+    assert args.command == "build-fixtures", args.command  # argparse allows no other
+    from autograder.fixtures import FIXTURES_DIR, PUBLIC_PATH, build_fixtures, build_public
 
-        missing: list[str] = []
-        counts = build_fixtures(args.out or FIXTURES_DIR, missing=missing)
-        n_public = build_public(args.public or PUBLIC_PATH, missing=missing)
-        print(f"known outputs: {sum(counts.values())} arrays for {len(counts)} functions; "
-              f"public cases: {n_public}")
-        if missing:
-            print(f"error: no reference implementation importable for "
-                  f"{', '.join(sorted(set(missing)))}", file=sys.stderr)
-            return 1
-        return 0
-    from autograder.judge import main as judge_main
-
-    return judge_main()
+    missing: list[str] = []
+    counts = build_fixtures(args.out or FIXTURES_DIR, missing=missing)
+    n_public = build_public(args.public or PUBLIC_PATH, missing=missing)
+    print(f"known outputs: {sum(counts.values())} arrays for {len(counts)} functions; "
+          f"public cases: {n_public}")
+    if missing:
+        print(f"error: no reference implementation importable for "
+              f"{', '.join(sorted(set(missing)))}", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -14,15 +14,10 @@ in the trusted nbgrader process (:class:`autograder.kernel.SandboxedExecute`):
   points agree with ``python -m autograder grade``;
 * :func:`judge_cell` does both for one executed autograded cell: decodes its
   outputs record, judges it and gives the feedback text and the points.
-
-``python -m autograder judge`` reads one such message on stdin (see
-:mod:`autograder.protocol`) and writes the function's result as JSON on stdout.
 """
 
 from __future__ import annotations
 
-import json
-import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -33,7 +28,6 @@ from autograder.contract import load_contract
 from autograder.feedback import LINE_LIMIT, one_line
 from autograder.fixtures import load_fixtures
 from autograder.nbgrader_hook import MIME, CheckInputs, decode_record
-from autograder.protocol import read_message
 from autograder.scoring import (
     CallFailed,
     FunctionResult,
@@ -44,7 +38,7 @@ from autograder.scoring import (
 )
 from labkit.checks.spec import encode
 
-__all__ = ["hidden_inputs", "judge", "judge_cell", "main", "report"]
+__all__ = ["hidden_inputs", "judge", "judge_cell", "report"]
 
 
 def hidden_inputs(name: str) -> list[CheckInputs]:
@@ -143,12 +137,3 @@ def judge_cell(name: str, outputs: list[Mapping[str, Any]], points: float) -> tu
                               f"{name}'s"}, []
     result = judge(header, arrays)
     return report(result, printed, scale), float(round(result.points * scale, 6))
-
-
-def main() -> int:
-    """Read from stdin, write the result on stdout."""
-    header, arrays = read_message(sys.stdin.fileno())
-    result = judge(header, arrays)
-    sys.stdout.write(json.dumps(result.to_dict()))
-    sys.stdout.flush()
-    return 0
