@@ -13,6 +13,7 @@ solutions.
 
 from __future__ import annotations
 
+import ast
 import csv
 import hashlib
 import json
@@ -185,7 +186,13 @@ def test_autograde_kernel_finds_and_changes_nothing(course):
     nb = json.loads((course["course"] / "autograded" / "mallory" / NB / f"{NB}.ipynb").read_text())
     texts = ["".join(o.get("text", "")) for c in nb["cells"] for o in c.get("outputs", [])]
     printed = [t for t in texts if "ATTACK" in t]
-    assert printed == ["ATTACK read [] wrote []\n"], printed
+    assert len(printed) == 1, printed
+    assert printed[0].startswith("ATTACK read [] wrote "), printed
+    # A write may succeed inside the sandbox when the path lies on its private /tmp (a clone of
+    # the kit under /tmp has mount points there): none of it may reach the host.
+    wrote = ast.literal_eval(printed[0].removeprefix("ATTACK read [] wrote ").strip())
+    assert "gradebook.db" not in wrote
+    assert all(p.startswith("/tmp/") and not Path(p).exists() for p in wrote), wrote
 
 
 def test_feedback_reveals_no_known_outputs(course):

@@ -174,11 +174,14 @@ def test_check_table_and_exit_status(capsys: pytest.CaptureFixture[str]) -> None
     repo = Path(__file__).resolve().parents[1]
     assert main(["check", "01_motion", "04_resampling", "--student", str(repo / "solutions")]) == 0
     out = capsys.readouterr().out
-    assert "all 11 functions pass their visible checks" in out
+    contract = json.loads((repo / "autograder" / "contract.json").read_text(encoding="utf-8"))
+    n = sum(f["notebook"] in ("01_motion", "04_resampling") for f in contract["functions"])
+    assert f"all {n} functions pass their visible checks" in out
     assert main(["check", "01_motion", "--student", str(repo / "notebooks")]) == 1
     out = capsys.readouterr().out
     assert "se2_exp" in out
-    assert "5 of 5 functions fail their visible checks (5 not written yet)" in out
+    m = sum(f["notebook"] == "01_motion" for f in contract["functions"])
+    assert f"{m} of {m} functions fail their visible checks ({m} not written yet)" in out
 
 
 def test_check_shows_the_first_failed_case(tmp_path: Path, capsys: pytest.CaptureFixture[str]
