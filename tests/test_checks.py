@@ -247,3 +247,17 @@ def test_plain_output_strips_subclasses():
     out = plain_output(np.zeros(3).view(Sneaky))
     assert type(out) is np.ndarray
     assert se2_compose(np.zeros(3), out).shape == (3,)
+
+
+def test_a_box_case_fails_nan_rows():
+    """Does a visible "within a box" case fail particles that are NaN (not inside any box)?"""
+    from labkit.checks import run_cases
+    from labkit.mcl import initialize_particles_uniform
+
+    def nan_particles(n, grid, rng):
+        return np.full_like(initialize_particles_uniform(n, grid, rng), np.nan)
+
+    honest = run_cases("initialize_particles_uniform", initialize_particles_uniform)
+    assert all(r.passed for r in honest)
+    nan = run_cases("initialize_particles_uniform", nan_particles)
+    assert not any(r.passed for r in nan)

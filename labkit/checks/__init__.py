@@ -88,7 +88,7 @@ def _judge(case: dict[str, Any], out: NDArray[Any], arrays: list[NDArray[Any]]) 
         low, high = expected
         if out.ndim != 2 or out.shape[1] != low.shape[0]:
             return Verdict(False, f"returned shape {out.shape}, expected (n, {low.shape[0]})")
-        bad = np.any((out < low) | (out > high), axis=1)
+        bad = ~np.all((out >= low) & (out <= high), axis=1)  # NaN is outside every box
         if np.any(bad):
             return Verdict(False, f"{int(bad.sum())} row(s) outside the expected box")
         return Verdict(True)
