@@ -7,15 +7,19 @@ each graded function of that notebook (:func:`labkit.checks.run_cases`, the
 cases the check cells under the functions run), then prints one row per
 function: how many cases passed and the first failed case, with expected
 versus got. A function still at its stub counts as failed ("not written
-yet"), as does one whose cell does not run. The exit status is 0 when every
-function passes, 1 otherwise (2 for a notebook that cannot be found or read).
+yet"), as does one whose cell does not run, and one whose cases take longer
+than :data:`FUNCTION_SECONDS` (an endless loop: stopped by ``SIGALRM``, so
+in the main thread only). The exit status is 0 when every function passes,
+1 otherwise (2 for a notebook that cannot be found or read).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-from collections.abc import Sequence
+import signal
+import threading
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +33,32 @@ from labkit.student import (
     load_notebook,
 )
 
-__all__ = ["FunctionReport", "check_notebooks", "format_reports"]
+__all__ = ["FUNCTION_SECONDS", "FunctionReport", "check_notebooks", "format_reports"]
+
+#: Wall-clock seconds the public cases of one function may take.
+FUNCTION_SECONDS = 30.0
+
+
+class _TimedOut(BaseException):
+    """Raised into a student function that runs past its time (not an Exception it can catch)."""
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float) -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _alarm(signum: int, frame: object) -> None:
+        raise _TimedOut
+
+    previous = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 @dataclass(frozen=True)
@@ -79,8 +108,11 @@ def _check_function(path: Path, name: str, fns: StudentFunctions) -> FunctionRep
         return FunctionReport(path, name, 0, 0, "")
     sink = io.StringIO()
     try:
-        with contextlib.redirect_stdout(sink):
+        with contextlib.redirect_stdout(sink), _time_limit(FUNCTION_SECONDS):
             results = run_cases(name, fns[name])
+    except _TimedOut:
+        return FunctionReport(path, name, 0, 0, f"its cases did not finish within "
+                                                f"{FUNCTION_SECONDS:g} s (an endless loop?)")
     except NotImplementedError as err:
         why = str(err).splitlines()[0] if str(err) else "NotImplementedError"
         return FunctionReport(path, name, 0, 0, f"not written yet ({why})")

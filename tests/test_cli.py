@@ -251,3 +251,20 @@ def test_check_says_where_helpers_go(tmp_path: Path) -> None:
     out = format_reports(check_notebooks([str(tmp_path / "04_resampling.ipynb")]))
     assert "NameError" in out
     assert "define helpers in the function's own cell" in out
+
+
+def test_check_stops_an_endless_loop(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Does a function that never returns fail its row after the time limit, and the rest run?"""
+    import labkit.checking as checking
+
+    repo = Path(__file__).resolve().parents[1]
+    nb = json.loads((repo / "solutions" / "03_mapping" / "03_mapping.ipynb").read_text())
+    for cell in nb["cells"]:
+        if (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id") == "logit":
+            cell["source"] = "def logit(p):\n    while True:\n        pass\n"
+    (tmp_path / "03_mapping.ipynb").write_text(json.dumps(nb))
+    monkeypatch.setattr(checking, "FUNCTION_SECONDS", 0.5)
+    found = checking.check_notebooks([str(tmp_path / "03_mapping.ipynb")])
+    reports = {r.function: r for r in found}
+    assert "did not finish within 0.5 s" in reports["logit"].failure
+    assert reports["inverse_logit"].ok
