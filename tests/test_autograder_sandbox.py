@@ -79,6 +79,20 @@ def rt() -> sandbox.Runtime:
     return sandbox.runtime()
 
 
+def _mount_tops(argv: list[str]) -> set[str]:
+    """The top-level names of every mount point the bwrap command line asks for."""
+    tops = set()
+    two = {"--ro-bind", "--bind", "--symlink", "--ro-bind-try", "--bind-try"}
+    one = {"--proc", "--dev", "--tmpfs", "--dir"}
+    for i, arg in enumerate(argv):
+        if arg == "--":
+            break
+        dest = argv[i + 2] if arg in two else argv[i + 1] if arg in one else None
+        if dest is not None:
+            tops.add(Path(dest).parts[1])
+    return tops
+
+
 def test_inside_sees_only_the_runtime_the_stripped_labkit_and_the_submission(rt, tmp_path):
     """Does a process in the sandbox see no instructor file, the stub, its folder read-only?"""
     folder = tmp_path / "ann"
@@ -91,8 +105,8 @@ def test_inside_sees_only_the_runtime_the_stripped_labkit_and_the_submission(rt,
                               ro_binds=[(str(folder), "/submission")])
     done = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=True)
     got = json.loads(done.stdout)
-    assert set(got["root"]) <= {"dev", "lib", "lib64", "proc", "tmp", "usr", "submission",
-                                "root", "work", "home", "opt", "bin"}
+    assert set(got["root"]) <= _mount_tops(argv)
+    assert not {"etc", "var", "srv", "boot"} & set(got["root"])
     assert got["exists"] == {p: p == "/submission/01_motion.ipynb" for p in secret}
     assert got["home"] == [".pyenv"] or str(Path.home()) not in sys.base_prefix
     assert got["labkit"].startswith(rt.labkit_root)
