@@ -84,6 +84,21 @@ def execute(notebook: Path, *, timeout: int = 120, hidden: bool = True) -> dict[
     return {"seconds": time.perf_counter() - start, "error": error, "nb": nb}
 
 
+def assert_full_marks(nb: Any, graded: list[dict[str, Any]]) -> None:
+    """Did every graded function of an executed solution notebook pass its visible checks and
+    score its contract points (``graded``: the contract's entries of that notebook)?"""
+    cells = {c.metadata["nbgrader"]["grade_id"]: c for c in nb.cells
+             if c.get("metadata", {}).get("nbgrader", {}).get("grade_id")}  # fmt: skip
+    for f in graded:
+        fn = f["name"]
+        check_out = "".join(o.get("text", "") for o in cells[f"check_{fn}"].outputs)
+        assert f"visible checks of {fn} passed" in check_out, check_out
+        results = [o for o in cells[f"test_{fn}"].outputs if o.output_type == "execute_result"]
+        assert len(results) == 1, f"{fn}: the hidden-test cell returned no score"
+        score = float(results[0]["data"]["text/plain"])
+        assert abs(score - float(f["points"])) < 1e-9, f"{fn}: {score} of {f['points']} points"
+
+
 def first_error(nb: Any) -> dict[str, Any] | None:
     """The first cell with an error output: index, exception name and value, grade_id, stdout."""
     for i, cell in enumerate(nb.cells):

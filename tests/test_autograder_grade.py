@@ -27,6 +27,9 @@ from autograder.grader import grade_batch
 from autograder.supervisor import GradeConfig
 from autograder.zoo import CORRECT_01, HOSTILE, Entry, grade_entries
 
+# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
+pytestmark = pytest.mark.xdist_group("autograder_grade")
+
 CONTRACT = load_contract()
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -35,8 +35,10 @@ ROOT = Path(__file__).resolve().parents[1]
 NB = "01_motion"
 SOURCE = ROOT / "solutions" / NB / f"{NB}.ipynb"
 
+# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.xdist_group("autograder_nbgrader"),
     pytest.mark.skipif(not SOURCE.exists(), reason=f"{SOURCE} not written yet"),
     pytest.mark.skipif(not (ROOT / "nbgrader_config.py").exists(), reason="no nbgrader_config.py"),
 ]

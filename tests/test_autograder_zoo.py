@@ -31,7 +31,8 @@ from autograder.zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
 from autograder.zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
 from autograder.zoo.hostile import DETACHED_MARK, HOSTILE_ALL, LEFT_FILES, REASONS, W
 
-pytestmark = pytest.mark.slow
+# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("autograder_zoo")]
 
 CONTRACT = load_contract()
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,6 +31,9 @@ from labkit.bundle import (
     verify_bundle,
 )
 
+# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
+pytestmark = pytest.mark.xdist_group("bundle")
+
 REPO = Path(__file__).resolve().parents[1]
 NBUTILS = Path(__file__).with_name("nbutils.py")
 CONTRACT = json.loads((REPO / "autograder" / "contract.json").read_text(encoding="utf-8"))

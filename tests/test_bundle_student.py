@@ -22,6 +22,9 @@ import pytest
 from labkit.bundle import build_bundle
 from labkit.bundle_files import DISABLED_LAB_EXTENSIONS, DISABLED_SERVER_EXTENSIONS
 
+# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
+pytestmark = pytest.mark.xdist_group("bundle_student")
+
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("01_motion", "02_beam_model", "03_mapping", "04_resampling", "05_mcl")
 TIMES: dict[str, float] = {}

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from nbutils import copy_notebook, execute
+from nbutils import assert_full_marks, copy_notebook, execute
 
 from labkit.bundle import assignments, generate_notebooks
 
@@ -131,27 +131,21 @@ def copy_course(folder: Path, workdir: Path, name: str) -> Path:
     return workdir / name / f"{name}.ipynb"
 
 
+# Every solution notebook runs and scores full marks in tests/test_notebooks_in_order.py (all
+# five in one folder, in order); here notebook 5 alone, where it localizes in the shipped map.
 @pytest.mark.slow
-@pytest.mark.parametrize("name", NAMES)
-def test_solution_notebook_runs_and_scores_full_marks(name: str, tmp_path: Path) -> None:
-    """Does the solution run top to bottom in < 90 s, pass every check and score every point?"""
+def test_notebook_5_alone_runs_in_the_shipped_map_and_scores_full_marks(tmp_path: Path) -> None:
+    """Without notebook 3's map beside it, does notebook 5 take the shipped one, converge in
+    it in < 90 s, pass every check and score every point?"""
+    name = "05_mcl"
     notebook = copy_course(SOLUTIONS, tmp_path, name)
     result = execute(notebook, timeout=int(TIME_LIMIT))
     assert result["error"] is None, f"{name} failed: {result['error']}"
     assert result["seconds"] < TIME_LIMIT, f"{name} took {result['seconds']:.0f} s"
-    if name == "05_mcl":  # alone, notebook 5 localizes in the shipped map; it converges there too
-        log = "".join(o.get("text", "") for c in result["nb"].cells for o in c.get("outputs", []))
-        assert "map: the shipped reference map" in log, log
-        assert "within 0.2 m for good" in log, log
-    cells = _cells_by_id(result["nb"])
-    for f in _graded(name):
-        fn = f["name"]
-        check_out = "".join(o.get("text", "") for o in cells[f"check_{fn}"][1].outputs)
-        assert f"visible checks of {fn} passed" in check_out, check_out
-        results = [o for o in cells[f"test_{fn}"][1].outputs if o.output_type == "execute_result"]
-        assert len(results) == 1, f"{fn}: the hidden-test cell returned no score"
-        score = float(results[0]["data"]["text/plain"])
-        assert score == pytest.approx(f["points"]), f"{fn}: {score} of {f['points']} points"
+    log = "".join(o.get("text", "") for c in result["nb"].cells for o in c.get("outputs", []))
+    assert "map: the shipped reference map" in log, log
+    assert "within 0.2 m for good" in log, log
+    assert_full_marks(result["nb"], _graded(name))
 
 
 @pytest.mark.slow

@@ -10,16 +10,18 @@ bottom with nbclient in a real kernel, in one temporary folder.
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import pytest
-from nbutils import copy_notebook, execute
+from nbutils import assert_full_marks, copy_notebook, execute
 
 REPO = Path(__file__).resolve().parents[1]
 SOLUTIONS = REPO / "solutions"
 NAMES = ["01_motion", "02_beam_model", "03_mapping", "04_resampling", "05_mcl"]
 TIME_LIMIT = 90.0
+CONTRACT = json.loads((REPO / "autograder" / "contract.json").read_text(encoding="utf-8"))
 
 
 def _stdout(nb) -> str:
@@ -33,8 +35,9 @@ def _stdout(nb) -> str:
 
 
 @pytest.mark.slow
-def test_notebook_5_converges_in_the_map_notebook_3_built(tmp_path: Path) -> None:
-    """Run in order in one folder, does each notebook pass, and notebook 5 converge in map 3?"""
+def test_notebooks_in_order_score_full_marks_and_5_converges_in_map_3(tmp_path: Path) -> None:
+    """Run in order in one folder, does each solution notebook finish in < 90 s, pass every
+    visible check and score every point, and notebook 5 converge in notebook 3's map?"""
     for name in NAMES:
         copy_notebook(SOLUTIONS / name / f"{name}.ipynb", tmp_path / name)
     outputs = {}
@@ -42,6 +45,7 @@ def test_notebook_5_converges_in_the_map_notebook_3_built(tmp_path: Path) -> Non
         result = execute(tmp_path / name / f"{name}.ipynb", timeout=int(TIME_LIMIT))
         assert result["error"] is None, f"{name} failed: {result['error']}"
         assert result["seconds"] < TIME_LIMIT, f"{name} took {result['seconds']:.0f} s"
+        assert_full_marks(result["nb"], [f for f in CONTRACT["functions"] if f["notebook"] == name])
         outputs[name] = _stdout(result["nb"])
     assert (tmp_path / "03_mapping" / "out" / "arena_built.yaml").is_file()
     log = outputs["05_mcl"]
