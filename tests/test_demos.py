@@ -266,3 +266,38 @@ def test_trials_compare_injection_strategies_on_the_kidnapped_robot():
     assert got["augmented"]["injection"] == "augmented"
     assert got["augmented"]["functions"] == {"all": "the MCLFunctions passed in"}
     assert {"seed", "success", "recovery_time_s"} <= set(got["augmented"]["runs"][0])
+
+
+def test_trials_hand_the_beam_parameters_to_the_filter(monkeypatch):
+    """Do run_trials' beam and likelihood_scale reach the filter's beam model (z_max the scan's)?"""
+    import labkit.demos.commands as commands
+    from labkit.demos import run_trials
+    from labkit.sensor import BeamModelParams, scan_log_likelihood
+
+    seen: list[tuple[BeamModelParams, int]] = []
+
+    def recording_likelihood(z, z_star, params):
+        seen.append((params, len(z)))
+        return scan_log_likelihood(z, z_star, params)
+
+    mine = BeamModelParams(w_hit=0.7, w_short=0.0, w_max=0.0, w_rand=0.3, sigma_hit=0.11)
+    configs: list[FilterConfig] = []
+    localize = commands.localize
+
+    def recording_localize(recording, grid, config, rng, **kwargs):
+        configs.append(config)
+        return localize(recording, grid, config, rng, **kwargs)
+
+    monkeypatch.setattr(commands, "localize", recording_localize)
+    fns = MCLFunctions(scan_log_likelihood=recording_likelihood)
+    out = run_trials("arena_relocalization", 1, n_particles=200, measurement="beam", n_beams=12,
+                     max_scans=6, beam=mine, likelihood_scale=0.5, functions=fns, progress=False)
+    assert out["measurement"] == "beam" and len(out["runs"]) == 1
+    assert seen, "the filter never called the beam model"
+    params = {p for p, _ in seen}
+    assert len(params) == 1
+    (used,) = params
+    assert (used.w_hit, used.w_rand, used.sigma_hit) == (0.7, 0.3, 0.11)
+    assert used.z_max == pytest.approx(3.5)  # the LDS-01's range_max, not the default's
+    assert {k for _, k in seen} == {12}
+    assert [c.likelihood_scale for c in configs] == [0.5]

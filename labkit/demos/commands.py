@@ -16,6 +16,7 @@ from labkit.demos.sources import FunctionSource
 from labkit.errors import InputError, MapMismatchError
 from labkit.io.recording import Recording
 from labkit.mcl import FilterConfig, MCLFunctions
+from labkit.sensor import BeamModelParams
 
 __all__ = [
     "DEFAULT_BAG",
@@ -163,6 +164,8 @@ def run_trials(
     n_beams: int | None = None,
     random_fraction: float | None = None,
     functions: MCLFunctions | None = None,
+    beam: BeamModelParams | None = None,
+    likelihood_scale: float | None = None,
 ) -> dict[str, Any]:
     """Relocalize one recording with ``n_seeds`` seeds and count successes.
 
@@ -173,7 +176,9 @@ def run_trials(
 
     ``injection`` is the random-particle strategy (:data:`INJECTIONS`:
     augmented MCL, a fixed fraction ``random_fraction`` or none);
-    ``n_global`` and ``n_beams`` as in :class:`~labkit.mcl.FilterConfig`.
+    ``n_global``, ``n_beams``, ``beam`` (the mixture's parameters with
+    ``measurement="beam"``; its ``z_max`` is the scan's) and
+    ``likelihood_scale`` as in :class:`~labkit.mcl.FilterConfig`.
     ``functions`` (e.g. ``MCLFunctions.from_namespace(globals())`` in a
     notebook) replaces the ones ``source`` would hand out. Each run's row
     has its ``recovery_time_s`` (None when not kidnapped or not recovered).
@@ -191,7 +196,8 @@ def run_trials(
     grid = load_grid(map_name or _map_of(datasets.dataset_info(dataset)))
     config = _filter_config(recording, n_particles, measurement, "auto", True,
                             injection=injection, n_global=n_global, n_beams=n_beams,
-                            random_fraction=random_fraction)  # fmt: skip
+                            random_fraction=random_fraction, beam=beam,
+                            likelihood_scale=likelihood_scale)  # fmt: skip
     if functions is None:
         functions = MCLFunctions.from_namespace(src.take(*localization_needs(config)))
     rows = []
