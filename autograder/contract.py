@@ -12,6 +12,9 @@ each check has an ``id``, a ``kind`` (exact / edge / invariant /
 statistical), ``points``, an optional ``tolerance`` (``atol``, ``rtol``,
 ``angles``: indices of the last axis compared as wrapped angles, or
 ``exact``) and a ``description`` that is safe to show to students.
+``hours`` gives each notebook's expected student work; its points follow it
+(about 13 per hour), so that a notebook's share of the grade is its share of
+the work.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ class Contract:
     functions: tuple[FunctionSpec, ...]
     limits: dict[str, float]
     raw: dict[str, Any]
+    hours: dict[str, float]
 
     def function(self, name: str) -> FunctionSpec:
         """The function called ``name`` (KeyError if it is not graded)."""
@@ -72,6 +76,10 @@ class Contract:
     def of_notebook(self, notebook: str) -> tuple[FunctionSpec, ...]:
         """Graded functions of one notebook, in contract order."""
         return tuple(f for f in self.functions if f.notebook == notebook)
+
+    def notebook_points(self, notebook: str) -> float:
+        """The points of one notebook: the sum of its functions' points."""
+        return sum(f.points for f in self.of_notebook(notebook))
 
     def uses_closure(self, name: str) -> tuple[str, ...]:
         """Graded functions ``name`` uses, directly or through others, in contract order."""
@@ -133,7 +141,11 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
                 msg = f"{f.name}: uses {u!r}, which is not a graded function listed before it"
                 raise ValueError(msg)
     limits = {k: float(v) for k, v in raw.get("limits", {}).items()}
-    return Contract(notebooks, tuple(functions), limits, raw)
+    hours = {str(k): float(v) for k, v in raw.get("hours", {}).items()}
+    if set(hours) != set(notebooks) or min(hours.values(), default=0.0) <= 0:
+        msg = f"hours must give every notebook of {notebooks} a positive workload, got {hours}"
+        raise ValueError(msg)
+    return Contract(notebooks, tuple(functions), limits, raw, hours)
 
 
 @functools.cache

@@ -58,7 +58,8 @@ def test_hook_gives_full_marks_and_prints_on_stdout_only(capsys):
         assert score == CONTRACT.function(name).points
     out = capsys.readouterr()
     assert out.err == ""
-    assert "se2_exp: 6 / 6 points" in out.out
+    full = CONTRACT.function("se2_exp").points
+    assert f"se2_exp: {full:g} / {full:g} points" in out.out
 
 
 @pytest.fixture(scope="module")
@@ -144,12 +145,13 @@ def test_nbgrader_reads_the_sandboxed_score_as_partial_credit(tmp_path: Path):
             assert not any(o.get("name") == "stderr" for o in cell.outputs)
             assert not any(MIME in o.get("data", {}) for o in cell.outputs)  # judged, replaced
             grades[meta["grade_id"].removeprefix("test_")] = determine_grade(cell)
-    assert grades["wheel_speeds_to_twist"] == (5.0, 5.0)
-    assert grades["se2_compose"] == (0.0, 5.0)
+    wheel = CONTRACT.function("wheel_speeds_to_twist").points
+    assert grades["wheel_speeds_to_twist"] == (wheel, wheel)
+    assert grades["se2_compose"] == (0.0, CONTRACT.function("se2_compose").points)
     got, top = grades["se2_exp"]
-    assert 0 < got < top == 6.0
+    assert 0 < got < top == CONTRACT.function("se2_exp").points
     text = "".join(o.get("text", "") for c in nb.cells for o in c.outputs)
-    assert re.search(r"se2_exp: [0-9.]+ / 6 points", text)
+    assert re.search(rf"se2_exp: [0-9.]+ / {top:g} points", text)
     assert "se2_compose is not implemented yet" in text
 
 
@@ -172,5 +174,6 @@ def test_sandboxed_kernel_survives_a_spinning_cell_and_a_memory_bomb(tmp_path: P
     assert [o.get("ename") for o in nb.cells[2].outputs] == ["MemoryError"]
     grades = {c.metadata["nbgrader"]["grade_id"]: determine_grade(c) for c in nb.cells
               if c.metadata.get("nbgrader", {}).get("grade")}
-    assert grades["test_wheel_speeds_to_twist"] == (5.0, 5.0)
-    assert grades["test_se2_exp"] == (0.0, 6.0)  # not defined: nothing, not nbgrader's full marks
+    wheel = CONTRACT.function("wheel_speeds_to_twist").points
+    assert grades["test_wheel_speeds_to_twist"] == (wheel, wheel)
+    assert grades["test_se2_exp"] == (0.0, CONTRACT.function("se2_exp").points)  # not defined: nothing, not nbgrader's full marks
