@@ -176,4 +176,5 @@ def test_sandboxed_kernel_survives_a_spinning_cell_and_a_memory_bomb(tmp_path: P
               if c.metadata.get("nbgrader", {}).get("grade")}
     wheel = CONTRACT.function("wheel_speeds_to_twist").points
     assert grades["test_wheel_speeds_to_twist"] == (wheel, wheel)
-    assert grades["test_se2_exp"] == (0.0, CONTRACT.function("se2_exp").points)  # not defined: nothing, not nbgrader's full marks
+    # not defined: nothing, not nbgrader's full marks
+    assert grades["test_se2_exp"] == (0.0, CONTRACT.function("se2_exp").points)

@@ -292,7 +292,8 @@ def test_trials_hand_the_beam_parameters_to_the_filter(monkeypatch):
     fns = MCLFunctions(scan_log_likelihood=recording_likelihood)
     out = run_trials("arena_relocalization", 1, n_particles=200, measurement="beam", n_beams=12,
                      max_scans=6, beam=mine, likelihood_scale=0.5, functions=fns, progress=False)
-    assert out["measurement"] == "beam" and len(out["runs"]) == 1
+    assert out["measurement"] == "beam"
+    assert len(out["runs"]) == 1
     assert seen, "the filter never called the beam model"
     params = {p for p, _ in seen}
     assert len(params) == 1
