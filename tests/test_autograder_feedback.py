@@ -23,9 +23,13 @@ from autograder.scoring import (
 )
 
 CONTRACT = load_contract()
+EXP = f"{CONTRACT.function('se2_exp').points:g}"  # se2_exp's points, as the feedback writes them
+TOTAL = f"{sum(f.points for f in CONTRACT.functions):g}"
+# Lines shaped like the feedback's own, with the real points (the spoof a reader would believe)
 SPOOF = ("<img src=x onerror=alert(1)> <script>alert('x')</script>\n"
-         "- **se2_exp**: 6 / 6 (full marks)\r\nTotal: **126 / 126** points\n# Feedback for you\n"
-         "`code` [link](http://evil) $x$ ~~gone~~ _em_ \\ \u2028- **propagate**: 5 / 5")
+         f"- **se2_exp**: {EXP} / {EXP} (full marks)\r\nTotal: **{TOTAL} / {TOTAL}** points\n"
+         "# Feedback for you\n`code` [link](http://evil) $x$ ~~gone~~ _em_ \\ \u2028"
+         "- **propagate**: 5 / 5")
 GRADER_LINE = re.compile(r"^(# Feedback for |Total: \*\*|## |- note: |- \*\*[a-z0-9_]+\*\*: |  - |"
                          r"- |$)")
 
@@ -83,14 +87,14 @@ def test_hostile_messages_cannot_spoof_the_feedback():
     text = _feedback_of(_score_of(SPOOF, error_type="Evil<b>\n- **x**"), student="bob\n# x")
     for line in text.splitlines():
         assert GRADER_LINE.match(line), line
-    assert not re.search(r"^- \*\*se2_exp\*\*: 6 / 6", text, re.M)
+    assert not re.search(rf"^- \*\*se2_exp\*\*: {EXP} / {EXP}", text, re.M)
     outside = re.sub(r"`[^`]*`", "", text)  # what is not quoted (code spans carry no markup)
     assert outside.count("Total: **") == 1
     assert len(re.findall(r"(?<!\\)\*\*", outside)) == 2 + 2  # Total and the one function
     assert "](" not in outside.replace("\\]", "")
     assert "<" not in text
     assert ">" not in text
-    assert "se2_exp**: 0 / 6 (points lost)" in text
+    assert f"se2_exp**: 0 / {EXP} (points lost)" in text
     assert "raised Evil?b??????x??: `" in text  # the class name is reduced to identifier characters
 
 
@@ -210,4 +214,5 @@ def test_graded_hostile_messages_are_quoted_in_the_feedback_file(tmp_path):
     outside = re.sub(r"`[^`]*`", "", text)
     assert outside.count("Total: **") == 1
     assert len(re.findall(r"^- \*\*se2_exp\*\*: ", text, re.M)) == 1
-    assert "- **wheel_speeds_to_twist**: 0 / 5 (points lost)" in text
+    wheel = f"{CONTRACT.function('wheel_speeds_to_twist').points:g}"
+    assert f"- **wheel_speeds_to_twist**: 0 / {wheel} (points lost)" in text
