@@ -1,8 +1,10 @@
 """The student notebooks in a real browser: JupyterLab driven by headless Chromium.
 
-One JupyterLab server (127.0.0.1, a free port, a token, ``--no-browser``, its
-own Jupyter config and runtime folders, this virtual environment's kernel)
-serves a copy of the student notebooks (``notebooks/``). Playwright drives
+A freshly built student bundle (``labkit bundle``) is served by one JupyterLab
+server (127.0.0.1, a free port, a token, ``--no-browser``, its own Jupyter
+config and runtime folders), whose kernels import the *bundle's* labkit, the
+student edition with every graded function a stub: the bundle's notebooks
+run as a student runs them (asserted from the kernel). Playwright drives
 Debian's ``/usr/bin/chromium`` through each notebook in order, as a student
 does:
 
@@ -15,7 +17,9 @@ does:
 
 Notebook 3 therefore saves the student's own map, which notebook 5 then
 localizes in, with the functions it loads from the saved notebooks 1, 2
-and 4. Screenshots go to ``out/browser-screenshots/`` (printed), for a person
+and 4. This is the one run of every finished notebook on the bundle, in order;
+``tests/test_bundle.py`` runs them headless only where Chromium is absent.
+Screenshots go to ``out/browser-screenshots/`` (printed), for a person
 to look at. The test is skipped only where ``/usr/bin/chromium`` is absent.
 """
 
@@ -92,6 +96,8 @@ BUSY_JS = """() => {
       .some((p) => p.textContent.includes('*'));
   return {queued, status: kernel ? kernel.status : 'none'};
 }"""
+PROMPTS_JS = """() => [...window.jupyterapp.shell.currentWidget.node
+    .querySelectorAll('.jp-InputArea-prompt')].map((p) => p.textContent)"""
 
 
 def _free_port() -> int:
@@ -112,10 +118,13 @@ class Lab:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
-    """Start JupyterLab on a copy of the student notebooks; stop it at the end."""
+    """Start JupyterLab on a fresh student bundle's notebooks, its labkit first on the kernels'
+    path; stop it at the end."""
+    from labkit.bundle import build_bundle
+
     base = tmp_path_factory.mktemp("browser")
-    root = base / "notebooks"
-    shutil.copytree(NOTEBOOKS, root)
+    bundle = build_bundle(base / "dist", make_zip=False)
+    root = bundle / "notebooks"
     config, runtime = base / "jupyter-config", base / "jupyter-runtime"
     for name, value in USER_SETTINGS.items():
         target = config / "lab" / "user-settings" / name
@@ -125,7 +134,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
     port, token = _free_port(), secrets.token_hex(16)
     env = {**os.environ, "JUPYTER_CONFIG_DIR": str(config), "JUPYTER_RUNTIME_DIR": str(runtime),
            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-           "MPLBACKEND": "Agg"}  # fmt: skip
+           "MPLBACKEND": "Agg", "PYTHONPATH": str(bundle)}  # fmt: skip
     env.pop("LABKIT_STUDENT_DIR", None)
     log = base / "jupyterlab.log"
     cmd = [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ip=127.0.0.1",
@@ -209,10 +218,12 @@ def _close(page: Any) -> None:
 
 def _run_all(page: Any) -> float:
     """Run every cell and wait until nothing is queued; return the seconds it took."""
+    before = page.evaluate(PROMPTS_JS)
     start = time.monotonic()
     page.evaluate("() => window.jupyterapp.commands.execute('notebook:run-all-cells')")
-    deadline = start + 5
-    while time.monotonic() < deadline and not page.evaluate(BUSY_JS)["queued"]:
+    deadline = start + 5  # until the run shows: a prompt queued ([*]) or numbered anew
+    while (time.monotonic() < deadline and not page.evaluate(BUSY_JS)["queued"]
+           and page.evaluate(PROMPTS_JS) == before):  # fmt: skip
         time.sleep(0.1)
     while True:
         busy = page.evaluate(BUSY_JS)
@@ -237,6 +248,19 @@ def _cell(page: Any, index: int) -> Any:
     """Cell ``index`` of the notebook in the current tab."""
     panel = page.evaluate("() => window.jupyterapp.shell.currentWidget.id")
     return page.locator(f"[id='{panel}'] .jp-Notebook .jp-Cell").nth(index)
+
+
+def _kernel_says(page: Any, code: str) -> str:
+    """Run ``code`` in the current notebook's kernel (not in a cell); return what it printed."""
+    return str(page.evaluate(
+        """async (code) => {
+          const kernel = window.jupyterapp.shell.currentWidget.sessionContext.session.kernel;
+          let out = '';
+          const future = kernel.requestExecute({code, silent: false, store_history: false});
+          future.onIOPub = (msg) => {
+            if (msg.header.msg_type === 'stream') { out += msg.content.text; } };
+          await future.done;
+          return out; }""", code))  # fmt: skip
 
 
 def _type_into(page: Any, index: int, source: str) -> None:
@@ -294,6 +318,10 @@ def _walk_through(lab: Lab, page: Any, timings: dict[str, float]) -> None:
         _open(page, lab, name)
         # 1. the untouched notebook: the first check says what to do, in one line
         seconds = _run_all(page)
+        edition = _kernel_says(page, "import labkit; print(labkit.is_student_edition(), "
+                                     "labkit.__file__)").split()  # fmt: skip
+        assert edition[0] == "True", f"{name}: the kernel's labkit is {edition}, not the bundle's"
+        assert Path(edition[1]).is_relative_to(lab.root.parent), edition
         cells = _cells(page)
         errors = _errors(cells)
         assert len(errors) == 1, f"{name}: expected one error (the first stub), got {errors}"

@@ -254,6 +254,9 @@ def test_student_notebook_runs_to_its_first_stub_from_the_bundle(
 # integrators, bags, recordings, maps, mapping, raycasting, sensor, MCL); 02 adds only the
 # distance field and 04 nothing, so they are left out to keep the suite fast.
 @pytest.mark.slow
+@pytest.mark.skipif(Path("/usr/bin/chromium").exists(),
+                    reason="tests/test_browser.py runs every finished notebook on the bundle, "
+                           "in order, in JupyterLab")  # fmt: skip
 @pytest.mark.parametrize("name", ["01_motion", "03_mapping", "05_mcl"])
 def test_completed_notebook_runs_on_the_bundle(venv: Path, name: str, tmp_path: Path) -> None:
     """With every function written (the solutions, hidden tests removed), does each notebook run
