@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autograder.errors import ContractError
+
 __all__ = ["CONTRACT_PATH", "CheckSpec", "Contract", "FunctionSpec", "load_contract"]
 
 CONTRACT_PATH = Path(__file__).with_name("contract.json")
@@ -108,7 +110,7 @@ def _check(raw: dict[str, Any], where: str) -> CheckSpec:
     )
     if spec.kind not in KINDS:
         msg = f"{where}: check {spec.id!r} has kind {spec.kind!r}, expected one of {KINDS}"
-        raise ValueError(msg)
+        raise ContractError(msg)
     return spec
 
 
@@ -123,28 +125,28 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
                             tuple(str(i) for i in f.get("intervals", ())))
         if spec.notebook not in notebooks:
             msg = f"{spec.name}: notebook {spec.notebook!r} is not in {notebooks}"
-            raise ValueError(msg)
+            raise ContractError(msg)
         if abs(spec.points - sum(c.points for c in checks)) > 1e-9:
             msg = f"{spec.name}: points {spec.points} differ from the sum of its checks"
-            raise ValueError(msg)
+            raise ContractError(msg)
         if len({c.id for c in checks}) != len(checks):
             msg = f"{spec.name}: duplicate check ids"
-            raise ValueError(msg)
+            raise ContractError(msg)
         functions.append(spec)
     if len({f.name for f in functions}) != len(functions):
         msg = "a graded function is listed twice"
-        raise ValueError(msg)
+        raise ContractError(msg)
     order = {f.name: k for k, f in enumerate(functions)}
     for f in functions:
         for u in f.uses:
             if order.get(u, len(functions)) >= order[f.name]:
                 msg = f"{f.name}: uses {u!r}, which is not a graded function listed before it"
-                raise ValueError(msg)
+                raise ContractError(msg)
     limits = {k: float(v) for k, v in raw.get("limits", {}).items()}
     hours = {str(k): float(v) for k, v in raw.get("hours", {}).items()}
     if set(hours) != set(notebooks) or min(hours.values(), default=0.0) <= 0:
         msg = f"hours must give every notebook of {notebooks} a positive workload, got {hours}"
-        raise ValueError(msg)
+        raise ContractError(msg)
     return Contract(notebooks, tuple(functions), limits, raw, hours)
 
 

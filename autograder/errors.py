@@ -8,11 +8,15 @@ from __future__ import annotations
 
 from labkit.errors import LabkitError
 
-__all__ = ["GraderError", "SandboxUnavailable", "WorkerLost"]
+__all__ = ["ContractError", "GraderError", "SandboxUnavailable", "WorkerLost"]
 
 
 class GraderError(LabkitError):
     """Base class of every error the grader raises on purpose."""
+
+
+class ContractError(GraderError, ValueError):
+    """``contract.json`` contradicts itself (points, notebooks, hours, check kinds, uses)."""
 
 
 class SandboxUnavailable(GraderError):

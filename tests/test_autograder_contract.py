@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from autograder.contract import CONTRACT_PATH, load_contract, parse_contract
+from autograder.errors import ContractError
 
 REPO = Path(__file__).resolve().parents[1]
 CONTRACT = load_contract()
@@ -53,9 +54,9 @@ def test_a_notebook_without_hours_is_refused() -> None:
     raw = json.loads(CONTRACT_PATH.read_text(encoding="utf-8"))
     missing = copy.deepcopy(raw)
     del missing["hours"]["05_mcl"]
-    with pytest.raises(ValueError, match="hours must give every notebook"):
+    with pytest.raises(ContractError, match="hours must give every notebook"):
         parse_contract(missing)
     zero = copy.deepcopy(raw)
     zero["hours"]["04_resampling"] = 0
-    with pytest.raises(ValueError, match="hours must give every notebook"):
+    with pytest.raises(ContractError, match="hours must give every notebook"):
         parse_contract(zero)
