@@ -60,3 +60,13 @@ def test_a_notebook_without_hours_is_refused() -> None:
     zero["hours"]["04_resampling"] = 0
     with pytest.raises(ContractError, match="hours must give every notebook"):
         parse_contract(zero)
+
+
+def test_design_md_states_the_contracts_hours_and_points() -> None:
+    """Does docs/design.md's list of graded functions give each notebook's hours and points?"""
+    text = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
+    for name in CONTRACT.notebooks:
+        found = re.search(rf"`{name}` \((?:about )?([0-9.]+) h, ([0-9.]+) points\)", text)
+        assert found, name
+        assert float(found[1]) == CONTRACT.hours[name]
+        assert float(found[2]) == CONTRACT.notebook_points(name)
