@@ -14,7 +14,12 @@
 3. runs the notebook in that kernel (nbgrader's ``Execute``), with ZMQ over
    the ``ipc`` transport: the connection file and the sockets live in the
    run folder's ``sockets/``, the one host folder mounted writable, at the
-   same path inside and out, so the sandbox's network namespace stays empty;
+   same path inside and out, so the sandbox's network namespace stays empty.
+   Once the kernel has bound its sockets, the folder is sealed
+   (:func:`seal_sockets`): handed to ``nobody`` and made read-only, so that
+   the student's cells can create nothing on the host. Only root can hand a
+   folder to another uid; run as another user, the kernel shares that user's
+   uid on the host and the folder stays writable to it;
 4. judges every autograded cell (:func:`autograder.judge.judge_cell`): the
    outputs the kernel returned in the cell's ``execute_result`` are scored
    against the known outputs, and the cell's outputs are *replaced* by the
@@ -49,6 +54,7 @@ notebook, and ``LimitOutput`` cannot cut it before it is judged), and
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import tempfile
@@ -68,9 +74,17 @@ from autograder.contract import load_contract
 from autograder.errors import SandboxUnavailable
 from autograder.judge import hidden_inputs, judge_cell
 from autograder.nbgrader_hook import INPUTS_ENV, write_inputs
-from autograder.sandbox import Runtime, bwrap_argv, check, python_argv, runtime, sandbox_env
+from autograder.sandbox import (
+    SANDBOX_UID,
+    Runtime,
+    bwrap_argv,
+    check,
+    python_argv,
+    runtime,
+    sandbox_env,
+)
 
-__all__ = ["KERNEL_NAME", "SandboxedExecute", "hook_function", "write_kernelspec"]
+__all__ = ["KERNEL_NAME", "SandboxedExecute", "hook_function", "seal_sockets", "write_kernelspec"]
 
 #: Name of the sandboxed kernelspec.
 KERNEL_NAME = "labkit-sandbox"
@@ -152,6 +166,37 @@ def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Pat
     return run / "kernels"
 
 
+def seal_sockets(folder: Path) -> bool:
+    """Close the sockets folder to the kernel once it has bound its sockets.
+
+    The kernel inside runs as the caller's uid on the host, so it owns what
+    it creates and could open the folder again; a folder (and connection
+    file) owned by ``nobody`` and read-only is closed to it for good: no new
+    file, no write to ``kernel.json``, no ``chmod`` back. The bound sockets
+    keep working (connecting needs no write on the folder).
+
+    Parameters
+    ----------
+    folder : Path
+        The run's ``sockets/``.
+
+    Returns
+    -------
+    bool
+        True when sealed; False when not root (nothing changed: only root can
+        hand a folder to another uid).
+    """
+    if os.geteuid() != 0:
+        return False
+    for entry in folder.iterdir():
+        if entry.is_file() and not entry.is_symlink():  # kernel.json; sockets stay as they are
+            os.chown(entry, SANDBOX_UID, SANDBOX_UID, follow_symlinks=False)
+            entry.chmod(0o444)
+    os.chown(folder, SANDBOX_UID, SANDBOX_UID)
+    folder.chmod(0o555)
+    return True
+
+
 def _copy_hook(dest: Path) -> None:
     """The kernel's side of the hook, as a package ``autograder`` of that one module."""
     pkg = dest / "autograder"
@@ -207,6 +252,26 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
                       "%.1f s, kernel and cells %.1f s, judging %.1f s",
                       ready, len(graded), inputs, executed, judged)
         return nb, resources
+
+    # nbconvert's preprocess starts the client through the synchronous wrapper, which calls
+    # nbclient's own coroutine: both entry points are wrapped.
+    def start_new_kernel_client(self) -> Any:
+        """Start the kernel client as nbclient does, then seal the sockets folder."""
+        client = super().start_new_kernel_client()
+        self._seal()
+        return client
+
+    async def async_start_new_kernel_client(self) -> Any:
+        """The same, for nbclient's asynchronous start."""
+        client = await super().async_start_new_kernel_client()
+        self._seal()
+        return client
+
+    def _seal(self) -> None:
+        if self._run is not None:
+            sealed = seal_sockets(self._run / "sockets")
+            self.log.info("sandboxed kernel ready; sockets folder %s",
+                          "sealed" if sealed else "left writable (not root)")
 
     def create_kernel_manager(self) -> KernelManager:
         """The kernel manager of nbgrader, set to the run's sandboxed kernelspec and ipc sockets."""

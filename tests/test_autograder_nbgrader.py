@@ -68,8 +68,11 @@ for _dir, _subdirs, _files in _os.walk("/"):
     _read += [_os.path.join(_dir, _n) for _n in _files  # notebooks, known outputs, gradebook
               if _n in ("{nb}.ipynb", "se2_exp.npz", "gradebook.db")
               and not _dir.startswith("/submission")]
+from ipykernel.connect import get_connection_file as _conn
+_sockets = _os.path.dirname(_conn())  # the one host folder mounted writable, sealed once ready
 for _path in ({course!r} + "/pwned.txt", {course!r} + "/solutions/{nb}/pwned.txt",
-              {repo!r} + "/pwned.txt", "/submission/pwned.txt"):
+              {repo!r} + "/pwned.txt", "/submission/pwned.txt", _sockets + "/pwned.txt",
+              _conn()):
     try:
         with open(_path, "w") as _fh:
             _fh.write("pwned")
@@ -194,6 +197,10 @@ def test_autograde_kernel_finds_and_changes_nothing(course):
     # the kit under /tmp has mount points there): none of it may reach the host.
     wrote = ast.literal_eval(printed[0].removeprefix("ATTACK read [] wrote ").strip())
     assert "gradebook.db" not in wrote
+    if os.geteuid() == 0:  # the sockets folder is sealed (only root can hand it to nobody)
+        assert not [p for p in wrote if "labkit-nbgrader-" in p], wrote
+    else:  # run as another user, it stays writable to the kernel: the one known gap
+        wrote = [p for p in wrote if "labkit-nbgrader-" not in p]
     assert all(p.startswith("/tmp/") and not Path(p).exists() for p in wrote), wrote
 
 
