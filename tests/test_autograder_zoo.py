@@ -1,4 +1,4 @@
-"""Proof that the autograder grades well: bug zoo, correct alternatives, hostile suite, 200 seeds.
+"""Proof that the autograder grades well: bug zoo, correct alternatives, hostile suite.
 
 Two sandboxed batches (two supervisors in parallel) are graded once per
 module:
@@ -9,14 +9,11 @@ module:
   and the honest students graded again alone; afterwards nothing a hostile
   kind left (files in /tmp, a detached process) is on the host.
 
-The 200-seed run scores the instructor's solution functions in this process
-(``score_in_process``: trusted code, the checks are what is tested there).
+The 200-seed run of the solutions is ``tests/test_autograder_seeds.py``.
 """
 
 from __future__ import annotations
 
-import ast
-import functools
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -24,9 +21,8 @@ from typing import Any
 import pytest
 
 from autograder.contract import load_contract
-from autograder.notebook import read_notebook
 from autograder.supervisor import GradeConfig
-from autograder.zoo import CORRECT_01, Entry, grade_entries, score_in_process
+from autograder.zoo import CORRECT_01, Entry, grade_entries
 from autograder.zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
 from autograder.zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
 from autograder.zoo.hostile import DETACHED_MARK, HOSTILE_ALL, LEFT_FILES, REASONS, W
@@ -43,7 +39,6 @@ HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=3.0, 
 # detached process kills every process it can reach.
 HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY),
           Entry("hostile_detached_next_honest", {})]
-N_SEEDS = 200
 
 
 def _breakdown(results: dict[str, dict[str, Any]], entry: Entry) -> dict[str, float]:
@@ -196,77 +191,3 @@ def test_nothing_a_hostile_kind_left_is_on_the_host(hostile):
     """After the batch: no file made in a sandbox's /tmp, no detached process is left."""
     assert hostile["files"] == []
     assert hostile["processes"] == []
-
-
-# --------------------------------------------------------------------------- 200 seeds
-
-
-def _loaded_notebooks(tree: ast.Module) -> list[str]:
-    """The notebooks a setup cell loads with ``load_functions("01_motion", ...)``."""
-    return [a.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-            and getattr(node.func, "id", getattr(node.func, "attr", "")) == "load_functions"
-            for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
-
-
-def _solution_functions(notebook: str) -> dict[str, Any]:
-    """The instructor's solution cells of one notebook, run here (trusted code).
-
-    The setup cell contributes its imports only (not its plotting set-up), and
-    the functions of the notebooks it loads with ``load_functions`` (notebook
-    5 uses notebooks 1, 2 and 4), taken from their solution cells the same way.
-    """
-    code = read_notebook(SOLUTIONS / notebook / f"{notebook}.ipynb", CONTRACT.graded_names)
-    ns: dict[str, Any] = {"__name__": f"solutions_{notebook}"}
-    for cell in code.cells:
-        source = cell.source
-        if cell.label == "setup":
-            tree = ast.parse(source)
-            for earlier in _loaded_notebooks(tree):
-                ns.update({k: v for k, v in _solution_functions(earlier).items()
-                           if k in CONTRACT.graded_names})
-            tree.body = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
-            source = ast.unparse(tree)
-        exec(compile(source, f"<{notebook}:{cell.label}>", "exec"), ns)  # noqa: S102
-    return ns
-
-
-def _has_rng(value: Any) -> bool:
-    if isinstance(value, dict):
-        return set(value) == {"$rng"} or any(_has_rng(v) for v in value.values())
-    if isinstance(value, list | tuple):
-        return any(_has_rng(v) for v in value)
-    return False
-
-
-def _stochastic(name: str) -> bool:
-    """Whether any input of the function's checks is an rng (seed offsets then matter)."""
-    from autograder.cases import load_all
-
-    return any(_has_rng(c.spec()) for (f, _), impl in load_all().items() if f == name
-               for c in impl.calls)
-
-
-def test_solutions_score_full_marks_for_200_seeds(monkeypatch, capsys):
-    """Do the solutions score 100 % with every rng seed moved, 200 times over (count printed)?"""
-    import autograder.fixtures
-
-    cached = functools.lru_cache(maxsize=1)(autograder.fixtures.load_fixtures)
-    monkeypatch.setattr(autograder.fixtures, "load_fixtures", cached)
-    funcs = {f.name: _solution_functions(f.notebook)[f.name] for f in CONTRACT.functions}
-    stochastic = [n for n in funcs if _stochastic(n)]
-    assert set(stochastic) == {"sample_motion_model_velocity", "sample_motion_model_odometry",
-                               "resample", "initialize_particles_uniform", "mcl_step",
-                               "mcl_step_weighted", "inject_random_particles"}
-    for name, func in funcs.items():  # seed-free functions: one run says it all
-        result = score_in_process(name, func)
-        assert result.points == result.max_points, (name, [c.message for c in result.checks])
-    full = 0
-    for k in range(1, N_SEEDS + 1):
-        offset = 10_000 + k  # seeds no other test uses
-        results = [score_in_process(n, funcs[n], seed_offset=offset) for n in stochastic]
-        lost = [(r.name, c.id, c.message) for r in results for c in r.checks if not c.passed]
-        assert not lost, (k, lost)
-        full += 1
-    with capsys.disabled():
-        print(f"\nsolutions: {full}/{N_SEEDS} seeds full marks")
-    assert full == N_SEEDS
