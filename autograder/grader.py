@@ -45,9 +45,9 @@ from autograder import sandbox
 from autograder.contract import Contract, load_contract
 from autograder.errors import GraderError
 from autograder.feedback import render_feedback
-from autograder.notebook import NotebookFormatError, detect_notebook, read_notebook
 from autograder.pool import run_pool
 from autograder.scoring import FunctionResult, failed
+from labkit.cells import NotebookFormatError, assignments, graded_code, read_notebook_json
 
 __all__ = ["Unit", "discover", "grade_batch", "grade_unit", "write_reports"]
 
@@ -90,42 +90,19 @@ def _student_dirs(root: Path) -> list[Path]:
     return sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
 
 
-def _notebook_files(student_dir: Path) -> list[Path]:
-    files = [p for p in student_dir.rglob("*.ipynb")
-             if ".ipynb_checkpoints" not in p.parts and len(p.relative_to(student_dir).parts) <= 2]
-    return sorted(files)
-
-
-def _outside(path: Path, student_dir: Path) -> bool:
-    """Whether ``path`` is a link to a file outside the student's folder (e.g. the solutions)."""
-    return not path.resolve().is_relative_to(student_dir.resolve())
-
-
 def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list[str]]]:
-    """Every (student, assignment) unit under ``root``, and notes per student."""
+    """Every (student, assignment) unit under ``root``, and notes per student.
+
+    Which file is which assignment is :func:`labkit.cells.assignments`, the
+    rule notebook 5's loader uses inside the sandbox too.
+    """
     by_function = {f.name: f.notebook for f in contract.functions}
     units: list[Unit] = []
     notes: dict[str, list[str]] = {}
     for sdir in _student_dirs(root):
-        found: dict[str, Path] = {}
-        for path in _notebook_files(sdir):
-            if _outside(path, sdir):
-                notes.setdefault(sdir.name, []).append(f"{path.name}: a link to a file outside "
-                                                        "the submission, ignored")
-                continue
-            try:
-                grade_ids = read_notebook(path, contract.graded_names).grade_ids
-            except NotebookFormatError:
-                grade_ids = []
-            nb = detect_notebook(path, grade_ids, by_function, contract.notebooks)
-            if nb is None:
-                notes.setdefault(sdir.name, []).append(f"{path.name}: not one of the "
-                                                        "assignments, ignored")
-            elif nb in found and found[nb].stem == nb:
-                notes.setdefault(sdir.name, []).append(f"{path.name}: another copy of {nb}, "
-                                                        f"ignored (graded {found[nb].name})")
-            else:
-                found[nb] = path
+        found, ignored = assignments(sdir, by_function, contract.notebooks)
+        if ignored:
+            notes.setdefault(sdir.name, []).extend(ignored)
         for nb in contract.notebooks:
             units.append(Unit(sdir.name, nb, str(found[nb]) if nb in found else None,
                               str(sdir)))
@@ -182,7 +159,7 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
         functions = _zero_all(contract, unit.notebook, f"{unit.notebook} was not submitted")
     else:
         try:
-            code = read_notebook(Path(unit.path), contract.graded_names)
+            code = graded_code(read_notebook_json(Path(unit.path)))
         except NotebookFormatError as err:
             functions = _zero_all(contract, unit.notebook, f"{err}: 0 points")
         else:
@@ -263,12 +240,11 @@ def _imports(todo: list[Unit]) -> list[str]:
     """What the first notebook of each assignment imports (the fork server imports it at start)."""
     from autograder.supervisor import notebook_imports
 
-    graded = load_contract().graded_names
     first = {u.notebook: u.path for u in reversed(todo) if u.path is not None}
     out: set[str] = set()
     for path in first.values():
         try:
-            out.update(notebook_imports(read_notebook(Path(path), graded)))
+            out.update(notebook_imports(graded_code(read_notebook_json(Path(path)))))
         except NotebookFormatError:
             continue
     return sorted(out)

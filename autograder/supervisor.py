@@ -25,6 +25,7 @@ submission points, never the batch):
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import select
@@ -41,7 +42,6 @@ from autograder.cases import CaseImpl, load_all
 from autograder.contract import Contract, FunctionSpec, load_contract
 from autograder.errors import WorkerLost
 from autograder.forkserver import STARTUP_SECONDS, Zygote, student_sandbox
-from autograder.notebook import Cell, NotebookCode
 from autograder.protocol import Closed, ProtocolError, Timeout, read_message
 from autograder.scoring import (
     CallFailed,
@@ -51,6 +51,7 @@ from autograder.scoring import (
     failed,
     score_check,
 )
+from labkit.cells import CodeUnit, GradedCode
 from labkit.checks.spec import encode
 
 __all__ = ["GradeConfig", "NotebookGrade", "WorkerLost", "adopt", "grade_code",
@@ -288,7 +289,7 @@ class Session:
 
     config: GradeConfig
     init: dict[str, Any]
-    cells: list[Cell]
+    cells: tuple[CodeUnit, ...]
     deadline: float
     folder: str | None = None
     worker: Worker | None = None
@@ -342,7 +343,8 @@ class Session:
             seconds = min(self.config.cell_seconds, max(self.left(), 0.1))
             try:
                 reply, _ = self.worker.request(
-                    {"op": "exec", "label": cell.label, "source": cell.source}, [], seconds,
+                    {"op": "exec", "label": cell.label, "source": cell.source,
+                     "whole": cell.whole, "index": cell.index}, [], seconds,
                     f"running cell '{cell.label}'")
             except WorkerLost as err:
                 self.excluded.add(cell.index)
@@ -448,12 +450,10 @@ def _warmups(functions: tuple[FunctionSpec, ...]) -> list[str]:
     return out
 
 
-def notebook_imports(code: NotebookCode) -> list[str]:
-    """Modules the cells import (the worker imports the allow-listed ones early)."""
-    import ast
-
+def notebook_imports(code: GradedCode) -> list[str]:
+    """Modules the graded code imports (the worker imports the allow-listed ones early)."""
     mods: list[str] = []
-    for cell in code.cells:
+    for cell in code.units:
         try:
             tree = ast.parse(cell.source)
         except (SyntaxError, ValueError, RecursionError, MemoryError):
@@ -489,7 +489,7 @@ class NotebookGrade:
     internal_errors: list[str]
 
 
-def grade_code(code: NotebookCode, notebook: str, config: GradeConfig,
+def grade_code(code: GradedCode, notebook: str, config: GradeConfig,
                fixtures: dict[tuple[str, str], list[NDArray[Any]]], *,
                folder: str | None = None, path: str | None = None) -> NotebookGrade:
     """Grade the runnable cells of one notebook in the sandbox of the student's ``folder``.
@@ -508,7 +508,7 @@ def grade_code(code: NotebookCode, notebook: str, config: GradeConfig,
     }
     if path is not None:
         init["cwd_host"] = os.path.dirname(os.path.abspath(path))
-    session = Session(config, init, code.cells, time.monotonic() + config.notebook_seconds,
+    session = Session(config, init, code.units, time.monotonic() + config.notebook_seconds,
                       folder)
     results: list[FunctionResult] = []
     try:

@@ -22,10 +22,8 @@ the fork server ends its sandbox, which the supervisor then starts anew.
 
 from __future__ import annotations
 
-import builtins
 import gc
 import importlib
-import linecache
 import os
 import resource
 import signal
@@ -37,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from autograder.protocol import ProtocolError, read_message, write_message
+from labkit.cells import CodeUnit, new_module, run_units
 from labkit.checks.spec import run_call
 
 # Modules imported before a notebook's cells run (so that no worker pays for them): the
@@ -160,20 +159,6 @@ def _set_limits(limits: dict[str, float]) -> None:
 # --------------------------------------------------------------------------- requests
 
 
-def _strip_magics(source: str) -> str:
-    lines = source.splitlines()
-    if lines and lines[0].lstrip().startswith("%%"):
-        lines = lines[1:]
-    out = []
-    for line in lines:
-        body = line.lstrip()
-        if body.startswith(("%", "!")):
-            out.append(line[: len(line) - len(body)] + "pass  # IPython magic removed")
-        else:
-            out.append(line)
-    return "\n".join(out) + "\n"
-
-
 def _error_reply(err: BaseException, prefix: str = "<cell") -> dict[str, Any]:
     where = ""
     try:
@@ -191,15 +176,15 @@ def _error_reply(err: BaseException, prefix: str = "<cell") -> dict[str, Any]:
             "mro": [c.__name__ for c in type(err).__mro__], "where": where}
 
 
-def _exec_cell(ns: dict[str, Any], label: str, source: str) -> dict[str, Any]:
-    filename = f"<cell {label}>"
-    text = _strip_magics(source)
-    linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
-    try:
-        exec(compile(text, filename, "exec"), ns)  # noqa: S102 - this is the sandbox
-    except BaseException as err:  # noqa: BLE001 - SystemExit, KeyboardInterrupt too
-        return _error_reply(err)
-    return {"ok": True}
+def _exec_unit(ns: dict[str, Any], unit: CodeUnit) -> dict[str, Any]:
+    """Run one unit of the graded code (:func:`labkit.cells.run_units`); reply its first error."""
+    errors = run_units(ns, [unit], catch=BaseException)  # SystemExit too
+    if not errors:
+        return {"ok": True}
+    first = errors[0]
+    where = f"line {first.line} of cell {first.label}" if first.line else ""
+    return {"ok": False, "error_type": first.error_type, "message": first.message,
+            "mro": list(first.mro), "where": where, "errors": len(errors)}
 
 
 def _call(ns: dict[str, Any], name: str, spec: Any,
@@ -217,8 +202,8 @@ def _call(ns: dict[str, Any], name: str, spec: Any,
 
 
 def _namespace() -> dict[str, Any]:
-    return {"__name__": "__main__", "__builtins__": builtins,
-            "display": lambda *a, **k: None, "get_ipython": lambda: None}
+    """The notebook's module, ``__main__`` as in a kernel (``labkit.cells.new_module``)."""
+    return new_module("__main__").__dict__
 
 
 def serve(req_fd: int, resp_fd: int) -> None:
@@ -238,7 +223,9 @@ def serve(req_fd: int, resp_fd: int) -> None:
         req, arrays = read_message(req_fd)
         op = req.get("op")
         if op == "exec":
-            write_message(resp_fd, _exec_cell(ns, str(req["label"]), str(req["source"])))
+            unit = CodeUnit(int(req.get("index", 0)), str(req["label"]), str(req["source"]),
+                            bool(req.get("whole", True)))
+            write_message(resp_fd, _exec_unit(ns, unit))
         elif op == "call":
             reply, outs = _call(ns, str(req["function"]), req["spec"], arrays)
             write_message(resp_fd, reply, outs)

@@ -38,12 +38,21 @@ import ast
 import contextlib
 import io
 import json
-import linecache
 import os
+import re
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from labkit.cells import (
+    MAX_DEPTH,
+    CodeUnit,
+    assignments,
+    graded_code,
+    new_module,
+    read_notebook_json,
+    run_units,
+)
 from labkit.errors import StubFunctionError, StudentCodeError
 
 __all__ = [
@@ -141,8 +150,18 @@ def find_notebook(name: str, near: Path | str | None = None) -> Path:
     for path in looked:
         if path.is_file():
             return path
+    home = graded_notebooks()
+    known = sorted(set(home.values()) | {name})
+    searched = [(bases[0], MAX_DEPTH)] if env else []
+    searched += [(bases[-1], 1), (bases[-1].parent, 1)]
+    for root, depth in searched:  # renamed on upload, or handed in a folder deeper down
+        if root.is_dir():
+            found, _ = assignments(root, home, known, max_depth=depth)
+            if name in found:
+                return found[name]
     where = ", ".join(str(p) for p in dict.fromkeys(looked))
-    msg = f"cannot find notebook {name}: looked for {where}"
+    msg = (f"cannot find notebook {name}: looked for {where}, and for a notebook of that "
+           f"assignment under {', '.join(str(r) for r, _ in searched)}")  # fmt: skip
     raise StudentCodeError(msg)
 
 
@@ -276,60 +295,21 @@ def _is_stub(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
     return isinstance(target, ast.Name) and target.id == "NotImplementedError"
 
 
-def _defined_names(tree: ast.Module) -> tuple[list[str], set[str]]:
-    """Top-level names a cell binds, and those that are stub functions."""
-    names: list[str] = []
+def _stub_names(units: tuple[CodeUnit, ...]) -> set[str]:
+    """Functions whose last definition in the solution cells is still the stub."""
     stubs: set[str] = set()
-    for node in tree.body:
-        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
-            names.append(node.name)
-            if _is_stub(node):
-                stubs.add(node.name)
-            else:
-                stubs.discard(node.name)
-        elif isinstance(node, ast.ClassDef):
-            names.append(node.name)
-        elif isinstance(node, ast.Assign | ast.AnnAssign):
-            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
-            names += [t.id for t in targets if isinstance(t, ast.Name)]
-    return names, stubs
-
-
-def _cell_source(cell: Mapping[str, object]) -> str:
-    source = cell.get("source", "")
-    text = "".join(source) if isinstance(source, list) else str(source)
-    # IPython magics and shell escapes are not Python: leave them out
-    return "\n".join("" if line.lstrip().startswith(("%", "!")) else line
-                     for line in text.splitlines())  # fmt: skip
-
-
-def _code_cells(path: Path) -> list[tuple[str, str, bool]]:
-    """``(cell id, source, is solution)`` of the setup and solution cells, in order."""
-    try:
-        nb = json.loads(path.read_text(encoding="utf-8"))
-        cells = nb["cells"]
-    except (OSError, UnicodeError, ValueError, KeyError, TypeError) as err:
-        msg = f"{path}: not a readable notebook: {err}"
-        raise StudentCodeError(msg) from err
-    out = []
-    for i, cell in enumerate(cells):
-        if not isinstance(cell, dict) or cell.get("cell_type") != "code":
+    for unit in units:
+        try:
+            tree = ast.parse(unit.source)
+        except SyntaxError:
             continue
-        meta = (cell.get("metadata") or {}).get("nbgrader") or {}
-        grade_id = str(meta.get("grade_id", f"cell {i + 1}"))
-        if grade_id == "setup" or meta.get("solution") is True:
-            out.append((grade_id, _cell_source(cell), grade_id != "setup"))
-    if not any(solution for _, _, solution in out):
-        msg = f"{path}: no solution cells (nbgrader 'solution: true') found in this notebook"
-        raise StudentCodeError(msg)
-    return out
-
-
-def _one_line(err: BaseException) -> str:
-    if isinstance(err, SyntaxError):
-        return f"SyntaxError: {err.msg} (line {err.lineno})"
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[0] if text else ''}".rstrip(": ")
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                if _is_stub(node):
+                    stubs.add(node.name)
+                else:
+                    stubs.discard(node.name)
+    return stubs
 
 
 def load_notebook(path: Path | str) -> StudentFunctions:
@@ -380,44 +360,44 @@ def load_notebook(path: Path | str) -> StudentFunctions:
 
 
 def _run_cells(nb_path: Path) -> StudentFunctions:
-    namespace: dict[str, object] = {"__name__": f"student_{nb_path.stem}", "__file__": str(nb_path)}
-    entries: dict[str, _Entry] = {}
+    """Run the notebook's graded code (:mod:`labkit.cells`) in a fresh module."""
+    code = graded_code(read_notebook_json(nb_path))
+    solutions = tuple(u for u in code.units if u.solution)
+    own = solutions or code.units  # a notebook without nbgrader metadata: every definition
+    module = new_module(f"student_{re.sub(r'[^0-9A-Za-z_]', '_', nb_path.stem)}", str(nb_path))
+    namespace = module.__dict__
+    with contextlib.chdir(nb_path.parent), contextlib.redirect_stdout(io.StringIO()):
+        errors = run_units(namespace, code.units)
+    for err in errors:
+        if err.label == "setup":
+            msg = f"{nb_path.name}: its setup cell raised {err.error_type}: {err.message}"
+            raise StudentCodeError(msg.rstrip(": "))
+    stubs = _stub_names(code.units)
+    entries = {name: _Entry(value, nb_path, name in stubs)
+               for name in dict.fromkeys(n for u in own for n in _top_level_names(u.source))
+               if callable(value := namespace.get(name))}  # fmt: skip
+    if not entries and not solutions:
+        msg = (f"{nb_path}: no solution cells (nbgrader 'solution: true') and no functions "
+               "found in this notebook")  # fmt: skip
+        raise StudentCodeError(msg)
     broken: dict[str, str] = {}
-    sink = io.StringIO()
-    with contextlib.chdir(nb_path.parent), contextlib.redirect_stdout(sink):
-        for grade_id, source, solution in _code_cells(nb_path):
-            filename = f"{nb_path}#{grade_id}"
-            lines = source.splitlines(keepends=True)
-            linecache.cache[filename] = (len(source), None, lines, filename)
-            try:
-                tree = ast.parse(source, filename=filename)
-            except SyntaxError as err:
-                if not solution:
-                    msg = f"{nb_path.name}: its setup cell does not parse: {_one_line(err)}"
-                    raise StudentCodeError(msg) from err
-                broken[grade_id] = f"{nb_path.name}, cell {grade_id}: {_one_line(err)}"
-                continue
-            names, stubs = _defined_names(tree)
-            try:
-                exec(compile(tree, filename, "exec"), namespace)  # noqa: S102 - the student's own code
-            except Exception as err:
-                if not solution:
-                    msg = f"{nb_path.name}: its setup cell raised {_one_line(err)}"
-                    raise StudentCodeError(msg) from err
-                problem = f"{nb_path.name}, cell {grade_id}: {_one_line(err)}"
-                for name in [grade_id, *names]:
-                    broken[name] = problem
-                continue
-            if not solution:
-                continue
-            for name in names:
-                value = namespace.get(name)
-                if callable(value):
-                    entries[name] = _Entry(value, nb_path, name in stubs)
-    for name, entry in entries.items():
-        if not entry.stub:
-            broken.pop(name, None)
+    for err in errors:
+        problem = f"{nb_path.name}, {err.text()}"
+        broken.setdefault(err.label, problem)
+        unit = next(u for u in code.units if u.label == err.label)
+        for name in _top_level_names(unit.source):
+            if name not in entries:
+                broken.setdefault(name, problem)
     return StudentFunctions(entries, broken)
+
+
+def _top_level_names(source: str) -> list[str]:
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return []
+    return [n.name for n in tree.body
+            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)]
 
 
 def load_functions(*notebooks: str, near: Path | str | None = None) -> StudentFunctions:

@@ -8,7 +8,6 @@ the xdist workers share.
 
 from __future__ import annotations
 
-import ast
 import functools
 from pathlib import Path
 from typing import Any
@@ -16,8 +15,8 @@ from typing import Any
 import pytest
 
 from autograder.contract import load_contract
-from autograder.notebook import read_notebook
 from autograder.zoo import score_in_process
+from labkit.student import load_notebook
 
 pytestmark = pytest.mark.slow
 
@@ -27,33 +26,12 @@ N_SEEDS = 200
 N_BLOCKS = 4
 
 
-def _loaded_notebooks(tree: ast.Module) -> list[str]:
-    """The notebooks a setup cell loads with ``load_functions("01_motion", ...)``."""
-    return [a.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-            and getattr(node.func, "id", getattr(node.func, "attr", "")) == "load_functions"
-            for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
-
-
 def _solution_functions(notebook: str) -> dict[str, Any]:
-    """The instructor's solution cells of one notebook, run here (trusted code).
+    """The instructor's solution notebook's functions, loaded the way the grader runs its code.
 
-    The setup cell contributes its imports only (not its plotting set-up), and
-    the functions of the notebooks it loads with ``load_functions`` (notebook
-    5 uses notebooks 1, 2 and 4), taken from their solution cells the same way.
+    (``labkit.student.load_notebook``: the graded code of ``labkit.cells``, trusted here.)
     """
-    code = read_notebook(SOLUTIONS / notebook / f"{notebook}.ipynb", CONTRACT.graded_names)
-    ns: dict[str, Any] = {"__name__": f"solutions_{notebook}"}
-    for cell in code.cells:
-        source = cell.source
-        if cell.label == "setup":
-            tree = ast.parse(source)
-            for earlier in _loaded_notebooks(tree):
-                ns.update({k: v for k, v in _solution_functions(earlier).items()
-                           if k in CONTRACT.graded_names})
-            tree.body = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
-            source = ast.unparse(tree)
-        exec(compile(source, f"<{notebook}:{cell.label}>", "exec"), ns)  # noqa: S102
-    return ns
+    return dict(load_notebook(SOLUTIONS / notebook / f"{notebook}.ipynb"))
 
 
 def _has_rng(value: Any) -> bool:
