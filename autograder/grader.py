@@ -34,8 +34,10 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import tempfile
 import time
+import zipfile
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -47,7 +49,14 @@ from autograder.errors import GraderError
 from autograder.feedback import render_feedback
 from autograder.pool import run_pool
 from autograder.scoring import FunctionResult, failed
-from labkit.cells import NotebookFormatError, assignments, graded_code, read_notebook_json
+from labkit.cells import (
+    MAX_NOTEBOOK_BYTES,
+    NotebookFormatError,
+    assignments,
+    find_notebooks,
+    graded_code,
+    read_notebook_json,
+)
 
 __all__ = ["Unit", "discover", "grade_batch", "grade_unit", "write_reports"]
 
@@ -90,16 +99,79 @@ def _student_dirs(root: Path) -> list[Path]:
     return sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
 
 
-def discover(root: Path, contract: Contract) -> tuple[list[Unit], dict[str, list[str]]]:
+#: Bounds on a zip a student hands in: members, bytes unpacked in all.
+ZIP_MEMBERS = 200
+ZIP_BYTES = 4 * MAX_NOTEBOOK_BYTES
+
+
+def unpack_zips(sdir: Path, dest: Path) -> tuple[Path, list[str]]:
+    """The folder to grade for student folder ``sdir``: itself, or ``dest`` if it holds zips.
+
+    The notebooks of every ``.zip`` directly in ``sdir`` (a zip of loose
+    notebooks, as an LMS takes uploads) are unpacked into ``dest``, beside
+    copies of the notebooks ``sdir`` holds unzipped; nothing but ``.ipynb``
+    files is taken, no member path may leave ``dest``, and a zip over
+    :data:`ZIP_MEMBERS` members or :data:`ZIP_BYTES` unpacked is refused
+    with a note (the rest of the batch goes on).
+    """
+    zips = sorted(p for p in sdir.glob("*.zip") if p.is_file() and not p.is_symlink())
+    if not zips:
+        return sdir, []
+    notes: list[str] = []
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    for path in find_notebooks(sdir):
+        if path.resolve().is_relative_to(sdir.resolve()):
+            target = dest / path.relative_to(sdir)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(path, target)
+    for zpath in zips:
+        try:
+            with zipfile.ZipFile(zpath) as zf:
+                members = [m for m in zf.infolist() if not m.is_dir()]
+                if len(members) > ZIP_MEMBERS or sum(m.file_size for m in members) > ZIP_BYTES:
+                    notes.append(f"{zpath.name}: more than {ZIP_MEMBERS} files or "
+                                 f"{ZIP_BYTES // 2**20} MB unpacked, not unpacked")  # fmt: skip
+                    continue
+                for m in members:
+                    rel = Path(m.filename)
+                    if rel.suffix != ".ipynb" or rel.is_absolute() or ".." in rel.parts or \
+                            rel.parts[0] == "__MACOSX":  # fmt: skip
+                        continue
+                    target = dest / zpath.stem / rel
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    with zf.open(m) as src, target.open("wb") as dst:
+                        shutil.copyfileobj(src, dst)
+        except (OSError, zipfile.BadZipFile, ValueError, NotImplementedError) as err:
+            notes.append(f"{zpath.name}: not a readable zip ({type(err).__name__}), not unpacked")
+    return dest, notes
+
+
+def discover(root: Path, contract: Contract, unpack_to: Path | None = None,
+             ) -> tuple[list[Unit], dict[str, list[str]]]:  # fmt: skip
     """Every (student, assignment) unit under ``root``, and notes per student.
 
     Which file is which assignment is :func:`labkit.cells.assignments`, the
-    rule notebook 5's loader uses inside the sandbox too.
+    rule notebook 5's loader uses inside the sandbox too. With ``unpack_to``,
+    a student folder holding zips is graded from its unpacked copy there
+    (:func:`unpack_zips`).
     """
     by_function = {f.name: f.notebook for f in contract.functions}
     units: list[Unit] = []
     notes: dict[str, list[str]] = {}
     for sdir in _student_dirs(root):
+        if unpack_to is not None:
+            sdir_notes: list[str]
+            graded_dir, sdir_notes = unpack_zips(sdir, unpack_to / sdir.name)
+            notes.setdefault(sdir.name, []).extend(sdir_notes)
+            if graded_dir != sdir:
+                found, ignored = assignments(graded_dir, by_function, contract.notebooks)
+                notes[sdir.name].extend(ignored)
+                units += [Unit(sdir.name, nb, str(found[nb]) if nb in found else None,
+                               str(graded_dir)) for nb in contract.notebooks]
+                continue
+            if not notes[sdir.name]:
+                del notes[sdir.name]
         found, ignored = assignments(sdir, by_function, contract.notebooks)
         if ignored:
             notes.setdefault(sdir.name, []).extend(ignored)
@@ -308,7 +380,7 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
     if cfg.sandboxed:
         sandbox.check()
     sandbox.runtime()  # built once, before the pool's processes need it
-    units, notes = discover(submissions, contract)
+    units, notes = discover(submissions, contract, unpack_to=out / "unpacked")
     version = fixtures_version()
     todo = [u for u in units if force or not _is_done(out, u, version, cfg.sandboxed)]
     cfg_dict = asdict(cfg)

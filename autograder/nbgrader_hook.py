@@ -26,7 +26,8 @@ solution notebook in their own kernel, where ``autograder`` is importable)
 verdicts on stdout only and returns the points as a plain ``float``.
 
 This module is copied into the sandbox, so it imports only the standard
-library, numpy and :mod:`labkit.checks.spec` at module level.
+library, numpy and the student edition's labkit (:mod:`labkit.checks.spec`,
+:mod:`labkit.student`) at module level.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labkit.checks.spec import run_call
+from labkit.errors import StudentCodeError
+from labkit.student import find_notebook, graded_notebooks, load_notebook
 
 __all__ = [
     "INPUTS_ENV",
@@ -299,7 +302,7 @@ def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
     folder = os.environ.get(INPUTS_ENV)
     if not folder:
         return _grade_here(name, namespace, points, seconds)
-    func = namespace.get(name)
+    func = graded_function(name, namespace)
     try:
         checks, limit = read_inputs(Path(folder), name)
     except (OSError, ValueError, KeyError):
@@ -312,6 +315,26 @@ def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
         return HiddenTestOutputs({"function": name, "checks": [], "zero": zero}, [], 0)
     header, arrays, printed = run_checks(name, func, checks, float(seconds or limit))
     return HiddenTestOutputs(header, arrays, printed)
+
+
+def graded_function(name: str, namespace: Mapping[str, Any]) -> Any:
+    """``name`` as the batch grader sees it: from the saved notebook's graded code.
+
+    The kernel ran every cell of the notebook; the grader runs only its graded
+    code (:mod:`labkit.cells`), loaded here from the submitted notebook
+    (``$LABKIT_STUDENT_DIR``) with :func:`labkit.student.load_notebook`, so
+    that both paths grade the same function. The kernel's ``namespace`` is
+    used only when that notebook cannot be found or loaded.
+    """
+    notebook = graded_notebooks().get(name)
+    if notebook is not None:
+        try:
+            functions = load_notebook(find_notebook(notebook))
+        except StudentCodeError:
+            return namespace.get(name)
+        if name in functions:
+            return functions[name]
+    return namespace.get(name)
 
 
 def _grade_here(name: str, namespace: Mapping[str, Any], points: float | None,

@@ -17,6 +17,7 @@ submission points, never the batch):
 * a worker that exits or crashes (``os._exit``, a signal, the memory limit)
   fails the request it was serving, with its exit status;
 * output on stdout/stderr beyond ``output_bytes`` kills the worker ("flooded");
+  the budget is per graded function (the cells' output counts towards the first);
 * after losing a worker the supervisor starts a fresh one, runs the cells
   again (without the cell that killed the last one) and goes on with the
   next check; a function that loses two workers is not tried further;
@@ -28,6 +29,7 @@ from __future__ import annotations
 import ast
 import json
 import os
+import re
 import select
 import signal
 import subprocess
@@ -299,6 +301,7 @@ class Session:
     output: bytearray = field(default_factory=bytearray)
     started: int = 0
     internal: list[str] = field(default_factory=list)
+    undefined: dict[str, set[str]] = field(default_factory=dict)
 
     def left(self) -> float:
         """Seconds left in the notebook's budget."""
@@ -385,7 +388,16 @@ class Session:
             return outs[0]
         if reply.get("ok") is True:
             return CallFailed("BadReply", "the worker returned no array")
-        return CallFailed.from_header(reply)
+        failure = CallFailed.from_header(reply)
+        found = _UNDEFINED.fullmatch(failure.message) if failure.error_type == "NameError" else None
+        if found is not None:
+            self.undefined.setdefault(found.group(1), set()).add(function)
+        return failure
+
+    def new_output_budget(self) -> None:
+        """Start a function's own ``output_bytes`` (one function's prints never cost another)."""
+        if self.worker is not None:
+            self.worker.output_total = 0
 
     def close(self) -> None:
         """Retire the worker."""
@@ -405,6 +417,7 @@ def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
                     cases: dict[tuple[str, str], CaseImpl],
                     fixtures: dict[tuple[str, str], list[NDArray[Any]]]) -> FunctionResult:
     result = FunctionResult(spec.name, spec.points)
+    session.new_output_budget()
     losses = 0
     for check in spec.checks:
         impl = cases[(spec.name, check.id)]
@@ -489,6 +502,17 @@ class NotebookGrade:
     internal_errors: list[str]
 
 
+_UNDEFINED = re.compile(r"name '([A-Za-z_][A-Za-z0-9_]{0,99})' is not defined")
+
+
+def _undefined_note(name: str, users: list[str], code: GradedCode) -> str:
+    """Cause and fix of a NameError: where the notebook sets ``name``, and what the grader runs."""
+    return (f"{', '.join(users)} raised NameError: `{name}` is not defined in the code the grader "
+            f"runs: {code.where_defined(name)}. The grader runs the setup cell, the solution "
+            f"cells and the def, class, import and constant lines of your other cells "
+            f"(notebook header, 'What is graded'): define `{name}` in one of those.")
+
+
 def grade_code(code: GradedCode, notebook: str, config: GradeConfig,
                fixtures: dict[tuple[str, str], list[NDArray[Any]]], *,
                folder: str | None = None, path: str | None = None) -> NotebookGrade:
@@ -523,6 +547,8 @@ def grade_code(code: GradedCode, notebook: str, config: GradeConfig,
         session.close()
     notes = list(code.notes) + [session.cell_errors[k] for k in sorted(session.cell_errors)]
     notes += session.notes
+    notes += [_undefined_note(name, sorted(users), code)
+              for name, users in sorted(session.undefined.items())]
     text = bytes(session.output).decode("utf-8", errors="replace")
     return NotebookGrade(results, notes, text, list(session.internal))
 

@@ -28,8 +28,8 @@ cells) are never run. IPython line magics and shell escapes (``%timeit``,
 ``!ls``) become ``pass``; a cell magic runs its body when it is Python
 (``%%time``, ``%%timeit``, ``%%capture``) and skips the cell otherwise
 (``%%bash``). A notebook without nbgrader metadata (another editor, cells
-copied into a new notebook) has no setup or solution cells: all its cells
-are read by rule 2.
+copied into a new notebook) has no setup or solution cells: its first code
+cell is run whole as its setup, and the others are read by rule 2.
 
 Why definitions and not whole cells: a helper, an import or a constant in a
 new cell is part of the student's solution (refusing it cost 17 points for
@@ -79,6 +79,7 @@ __all__ = [
     "new_module",
     "read_notebook_json",
     "run_units",
+    "top_level_names",
 ]
 
 #: A notebook larger than this is refused unread.
@@ -124,10 +125,9 @@ class CodeUnit:
     whole: bool
     solution: bool = False
 
-    @property
-    def filename(self) -> str:
-        """The file name tracebacks show for this unit."""
-        return f"<cell {self.label}>"
+    def filename(self, origin: str = "") -> str:
+        """The file name tracebacks show: ``<notebook path>#<label>``, or ``<cell <label>>``."""
+        return f"{origin}#{self.label}" if origin else f"<cell {self.label}>"
 
 
 @dataclass(frozen=True)
@@ -335,6 +335,15 @@ def _bound_names(node: ast.stmt) -> set[str]:
     return names
 
 
+def top_level_names(source: str) -> list[str]:
+    """Names a unit's source binds at top level, in order (none if it does not parse)."""
+    tree = _parse(source)
+    if tree is None:
+        return []
+    return list(dict.fromkeys(n for node in tree.body for n in sorted(_bound_names(node))
+                              if n != "*"))  # fmt: skip
+
+
 def _definitions_only(source: str) -> str:
     """The cell with every line outside its top-level definitions blanked."""
     tree = _parse(source)
@@ -361,6 +370,10 @@ def graded_code(notebook: Mapping[str, object]) -> GradedCode:
     grade_ids = tuple(str(_nbgrader(c).get("grade_id") or "") for _, c in code)
     units: list[CodeUnit] = []
     notes: list[str] = []
+    first = code[0][0] if code and not any(_nbgrader(c) for _, c in code) else -1
+    if first >= 0:
+        notes.append("no nbgrader metadata (another editor?): ran the first code cell and the "
+                     "definitions of the others")  # fmt: skip
     for i, cell in code:
         meta = _nbgrader(cell)
         grade_id = str(meta.get("grade_id") or "")
@@ -369,7 +382,7 @@ def graded_code(notebook: Mapping[str, object]) -> GradedCode:
         if why:
             notes.append(f"cell {i} was not run: {why}")
             continue
-        if grade_id == "setup" or meta.get("solution") is True:
+        if grade_id == "setup" or meta.get("solution") is True or i == first:
             units.append(CodeUnit(i, label, source, True, solution=grade_id != "setup"))
             continue
         if meta.get("locked") is True or meta.get("grade") is True:
@@ -414,13 +427,13 @@ def _no_ipython() -> None:
     """``get_ipython()`` outside a kernel: there is none."""
 
 
-def _error(unit: CodeUnit, err: BaseException) -> UnitError:
+def _error(unit: CodeUnit, filename: str, err: BaseException) -> UnitError:
     line = 0
-    if isinstance(err, SyntaxError) and err.filename == unit.filename:
+    if isinstance(err, SyntaxError) and err.filename == filename:
         line = err.lineno or 0
     tb = err.__traceback__
     while tb is not None:
-        if tb.tb_frame.f_code.co_filename == unit.filename:
+        if tb.tb_frame.f_code.co_filename == filename:
             line = tb.tb_lineno
         tb = tb.tb_next
     try:
@@ -439,29 +452,32 @@ def _compile(tree: ast.Module, filename: str) -> types.CodeType:
 
 
 def run_units(namespace: dict[str, object], units: Iterable[CodeUnit], *,
-              catch: type[BaseException] = Exception) -> list[UnitError]:  # fmt: skip
+              catch: type[BaseException] = Exception, origin: str = "") -> list[UnitError]:
     """Run graded code in ``namespace`` (a module's ``__dict__``); return what raised.
 
     A whole unit stops at its first error and keeps what it bound before
     it; a definitions unit runs each statement on its own. Errors of type
     ``catch`` are returned (the grader's worker passes ``BaseException``,
-    so that ``SystemExit`` is one more error); others propagate.
+    so that ``SystemExit`` is one more error); others propagate. Code is
+    compiled under :meth:`CodeUnit.filename` of ``origin`` (the notebook's
+    path, so that a traceback names the notebook a function came from).
     """
     errors: list[UnitError] = []
     for unit in units:
-        linecache.cache[unit.filename] = (len(unit.source), None,
-                                          unit.source.splitlines(True), unit.filename)
+        filename = unit.filename(origin)
+        linecache.cache[filename] = (len(unit.source), None, unit.source.splitlines(True),
+                                     filename)  # fmt: skip
         try:
-            tree = ast.parse(unit.source, unit.filename)
+            tree = ast.parse(unit.source, filename)
         except SyntaxError as err:
-            errors.append(_error(unit, err))
+            errors.append(_error(unit, filename, err))
             continue
         blocks = [tree] if unit.whole else [ast.Module([s], []) for s in tree.body]
         for block in blocks:
             try:
-                exec(_compile(block, unit.filename), namespace)  # noqa: S102 - the student's code
+                exec(_compile(block, filename), namespace)  # noqa: S102 - the student's code
             except catch as err:
-                errors.append(_error(unit, err))
+                errors.append(_error(unit, filename, err))
                 if unit.whole:
                     break
     return errors

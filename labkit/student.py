@@ -40,6 +40,7 @@ import io
 import json
 import os
 import re
+import types
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,9 +50,11 @@ from labkit.cells import (
     CodeUnit,
     assignments,
     graded_code,
+    missing_names,
     new_module,
     read_notebook_json,
     run_units,
+    top_level_names,
 )
 from labkit.errors import StubFunctionError, StudentCodeError
 
@@ -61,6 +64,7 @@ __all__ = [
     "default_student_dir",
     "find_notebook",
     "graded_notebooks",
+    "grader_view",
     "load_functions",
     "load_notebook",
 ]
@@ -189,9 +193,16 @@ class StudentFunctions(Mapping[str, StudentFunction]):
     """
 
     def __init__(self, entries: Mapping[str, _Entry] | None = None,
-                 broken: Mapping[str, str] | None = None) -> None:  # fmt: skip
+                 broken: Mapping[str, str] | None = None,
+                 namespace: Mapping[str, object] | None = None) -> None:  # fmt: skip
         self._entries: dict[str, _Entry] = dict(entries or {})
         self._broken: dict[str, str] = dict(broken or {})
+        self._namespace: Mapping[str, object] = types.MappingProxyType(dict(namespace or {}))
+
+    @property
+    def namespace(self) -> Mapping[str, object]:
+        """Everything the graded code bound at top level (helpers and constants too), read-only."""
+        return self._namespace
 
     def __getitem__(self, name: str) -> StudentFunction:
         return self._entries[name].func
@@ -367,14 +378,14 @@ def _run_cells(nb_path: Path) -> StudentFunctions:
     module = new_module(f"student_{re.sub(r'[^0-9A-Za-z_]', '_', nb_path.stem)}", str(nb_path))
     namespace = module.__dict__
     with contextlib.chdir(nb_path.parent), contextlib.redirect_stdout(io.StringIO()):
-        errors = run_units(namespace, code.units)
+        errors = run_units(namespace, code.units, origin=str(nb_path))
     for err in errors:
         if err.label == "setup":
             msg = f"{nb_path.name}: its setup cell raised {err.error_type}: {err.message}"
             raise StudentCodeError(msg.rstrip(": "))
     stubs = _stub_names(code.units)
     entries = {name: _Entry(value, nb_path, name in stubs)
-               for name in dict.fromkeys(n for u in own for n in _top_level_names(u.source))
+               for name in dict.fromkeys(n for u in own for n in top_level_names(u.source))
                if callable(value := namespace.get(name))}  # fmt: skip
     if not entries and not solutions:
         msg = (f"{nb_path}: no solution cells (nbgrader 'solution: true') and no functions "
@@ -385,19 +396,10 @@ def _run_cells(nb_path: Path) -> StudentFunctions:
         problem = f"{nb_path.name}, {err.text()}"
         broken.setdefault(err.label, problem)
         unit = next(u for u in code.units if u.label == err.label)
-        for name in _top_level_names(unit.source):
+        for name in top_level_names(unit.source):
             if name not in entries:
                 broken.setdefault(name, problem)
-    return StudentFunctions(entries, broken)
-
-
-def _top_level_names(source: str) -> list[str]:
-    try:
-        tree = ast.parse(source)
-    except SyntaxError:
-        return []
-    return [n.name for n in tree.body
-            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)]
+    return StudentFunctions(entries, broken, namespace)
 
 
 def load_functions(*notebooks: str, near: Path | str | None = None) -> StudentFunctions:
@@ -427,3 +429,71 @@ def load_functions(*notebooks: str, near: Path | str | None = None) -> StudentFu
     for name in notebooks:
         out = out.merged(load_notebook(find_notebook(name, near)))
     return out
+
+
+# -- what the grader will see -----------------------------------------------------------------
+def _own_notebook(name: str, env: Mapping[str, object]) -> Path | None:
+    """The saved notebook a kernel's function ``name`` belongs to, or None when unknown."""
+    for value in (env.get("__session__"), env.get("__vsc_ipynb_file__"),
+                  os.environ.get("JPY_SESSION_NAME")):  # fmt: skip
+        if isinstance(value, str) and value.endswith(".ipynb"):
+            for path in (Path(value), Path.cwd() / Path(value).name):
+                if path.is_file():
+                    return path
+    mine = [p for p in Path.cwd().glob("*.ipynb") if name in _solution_labels(p)]
+    return max(mine, key=lambda p: p.stat().st_mtime_ns) if mine else None
+
+
+def _solution_labels(path: Path) -> set[str]:
+    try:
+        return {u.label for u in graded_code(read_notebook_json(path)).units if u.solution}
+    except StudentCodeError:
+        return set()
+
+
+def grader_view(name: str, func: Callable[..., object]) -> tuple[list[str], list[str]]:
+    """What the grader will see of ``func``, checked from a notebook's ``check`` cell.
+
+    The grader runs the *saved* notebook's graded code (:mod:`labkit.cells`),
+    not the kernel's state. For a function defined in a kernel (``__name__ ==
+    "__main__"``) whose saved notebook is found, this loads that code as the
+    grader does and compares.
+
+    Returns
+    -------
+    problems : list of str
+        Why the grader would fail where the kernel passes: a name ``func``
+        (or a helper it calls) reads that the graded code does not define,
+        with where it is defined and what to do. Empty when none.
+    notes : list of str
+        Things to know that cost nothing yet (the saved function differs
+        from the one in the kernel: save the notebook).
+    """
+    env = getattr(func, "__globals__", None)
+    if not isinstance(env, dict) or env.get("__name__") != "__main__":
+        return [], []
+    path = _own_notebook(name, env)
+    if path is None:
+        return [], []
+    try:
+        graded = load_notebook(path).namespace
+    except StudentCodeError as err:
+        return [f"the saved notebook does not load as the grader loads it: {err}"], []
+    problems = []
+    code = graded_code(read_notebook_json(path))
+    for missing in missing_names(func, graded):
+        where = code.where_defined(missing)
+        save = " (if you just wrote it, save the notebook: the grader grades the saved file)" \
+            if where.startswith("no cell") else ""
+        problems.append(
+            f"{name} uses `{missing}`, which the grader will not have: {where}{save}. The "
+            f"grader runs the setup cell, the solution cells, and the def, class, import and "
+            f"constant lines of your other cells: define `{missing}` in one of those.")
+    notes = []
+    saved = graded.get(name)
+    mine, theirs = getattr(func, "__code__", None), getattr(saved, "__code__", None)
+    if isinstance(mine, types.CodeType) and (not isinstance(theirs, types.CodeType) or (
+            mine.co_code, mine.co_consts) != (theirs.co_code, theirs.co_consts)):  # fmt: skip
+        notes.append(f"the saved notebook's {name} is not the one checked here: save the "
+                     f"notebook (Ctrl+S), the grader grades the saved file ({path.name})")
+    return problems, notes

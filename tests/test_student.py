@@ -141,10 +141,12 @@ def test_a_broken_cell_does_not_stop_the_others(tmp_path: Path) -> None:
     fns = load_notebook(path)
     assert fns["to_trinary"](3) == 3
     with pytest.raises(StudentCodeError, match=r"logit does not load: 03_mapping.ipynb, cell "
-                       r"logit: SyntaxError: invalid syntax \(line 2\)"):  # fmt: skip
+                       r"'logit', line 2: SyntaxError: invalid syntax$"):  # fmt: skip
         fns.require("logit")
-    with pytest.raises(StudentCodeError, match=r"ValueError: oops$"):
-        fns.require("bresenham")
+    # a try-out line after the def raises: the function stays, as in the kernel (and the grader)
+    fns.require("bresenham")
+    assert fns["bresenham"](2) == 2
+    assert fns.broken["bresenham"].endswith("cell 'bresenham', line 3: ValueError: oops")
 
 
 @pytest.mark.usefixtures("no_env")

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from labkit.checks._compare import Verdict, compare_close, compare_equal, describe_values
 from labkit.checks.spec import CallError, decode, plain_output
+from labkit.student import grader_view
 
 __all__ = ["CaseResult", "available", "check", "run_cases", "todo"]
 
@@ -173,8 +174,15 @@ def check(name: str, func: Callable[..., Any]) -> None:
             n_failed += 1
             print(f"[FAIL] {name}: {case['description']}\n      {detail}\n"
                   f"      hint: {case['hint']}")
-    if n_failed:
+    problems, notes = grader_view(name, func)  # what the grader will run: the saved notebook
+    for problem in problems:
+        print(f"[FAIL] {problem}")
+    for note in notes:
+        print(f"[note] {note}")
+    if n_failed or problems:
         msg = f"{n_failed} of {len(cases)} visible checks of {name} failed (see above)"
+        if problems:
+            msg = problems[0] if not n_failed else f"{msg}; {problems[0]}"
         raise _message_only(AssertionError(msg), msg) from None
     print(f"all {len(cases)} visible checks of {name} passed")
 
