@@ -17,10 +17,11 @@ The graded code of a notebook is, in notebook order:
    notebook's own demo cells) its top-level *definitions*, each run on its
    own: ``def``, ``class``, ``import``, ``from ... import``, and constants,
    i.e. an assignment to plain names of a value written out with literals,
-   names and operators, where the only calls are numpy's and math's functions
-   on literals (``EPS = 1e-9``, ``K = np.array([1.0, 2.0])``, ``TWO_PI = 2 *
-   np.pi``, ``rng = np.random.default_rng(0)``); a ``try`` or ``if`` made only
-   of such statements counts as one. Everything else (plots, prints, loops, calls of
+   operators and names the graded code above binds, where the only calls are
+   numpy's and math's functions on literals (``EPS = 1e-9``,
+   ``K = np.array([1.0, 2.0])``, ``TWO_PI = 2 * np.pi``,
+   ``rng = np.random.default_rng(0)``); a ``try`` or ``if`` made only of such
+   statements counts as one. Everything else (plots, prints, loops, calls of
    your functions, ``x = read_bag(path)``) is demo code and is not run.
 
 Cells nbgrader locks besides the setup cell (the check and hidden-test
@@ -160,12 +161,15 @@ class GradedCode:
         What the student should know: cells that do not parse, skipped cell magics.
     cells : tuple of (int, str)
         Every code cell's index and source (for explaining a missing name).
+    bound : frozenset of str
+        The names the graded code binds at top level, as far as the source tells.
     """
 
     units: tuple[CodeUnit, ...]
     grade_ids: tuple[str, ...]
     notes: tuple[str, ...]
     cells: tuple[tuple[int, str], ...] = ()
+    bound: frozenset[str] = frozenset()
 
     def where_defined(self, name: str) -> str:
         """Why ``name`` is not in the graded code although the notebook mentions it.
@@ -178,7 +182,7 @@ class GradedCode:
             if tree is None:
                 continue
             for node in tree.body:
-                if name in _bound_names(node) and not _is_definition(node):
+                if name in _bound_names(node) and not _is_definition(node, set(self.bound)):
                     line = ast.get_source_segment(_python_lines(source)[0], node) or ""
                     line = line.splitlines()[0][:80] if line else ""
                     return (f"`{name}` is set in cell {index} by `{line}`, which does more than "
@@ -281,9 +285,11 @@ def _root(node: ast.expr) -> str:
     return node.id if isinstance(node, ast.Name) else ""
 
 
-def _is_constant_value(node: ast.expr) -> bool:
-    """A value written out: literals, names, operators, and numpy / math calls on literals."""
+def _is_constant_value(node: ast.expr, bound: set[str]) -> bool:
+    """A value written out: literals, names ``bound`` before, operators, numpy/math on literals."""
     for sub in ast.walk(node):
+        if isinstance(sub, ast.Name) and sub.id not in bound and not hasattr(builtins, sub.id):
+            return False
         if isinstance(sub, ast.Await | ast.Yield | ast.YieldFrom | ast.NamedExpr
                       | ast.ListComp | ast.SetComp | ast.DictComp | ast.GeneratorExp):
             return False
@@ -297,24 +303,25 @@ def _is_constant_value(node: ast.expr) -> bool:
     return True
 
 
-def _is_definition(node: ast.stmt) -> bool:
+def _is_definition(node: ast.stmt, bound: set[str]) -> bool:
+    """Whether a top-level statement is a definition (given the names ``bound`` before it)."""
     if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
                   | ast.Import | ast.ImportFrom):
         return True
     if isinstance(node, ast.Assign):
         return all(isinstance(t, ast.Name | ast.Tuple) and all(
             isinstance(e, ast.Name) for e in (t.elts if isinstance(t, ast.Tuple) else [t]))
-            for t in node.targets) and _is_constant_value(node.value)
+            for t in node.targets) and _is_constant_value(node.value, bound)
     if isinstance(node, ast.AnnAssign):
         return isinstance(node.target, ast.Name) and (
-            node.value is None or _is_constant_value(node.value))
+            node.value is None or _is_constant_value(node.value, bound))
     if isinstance(node, ast.Try):
         body = [*node.body, *node.orelse, *node.finalbody,
                 *(s for h in node.handlers for s in h.body)]
-        return all(_is_definition(s) or isinstance(s, ast.Pass) for s in body)
+        return all(_is_definition(s, bound) or isinstance(s, ast.Pass) for s in body)
     if isinstance(node, ast.If):
-        return _is_constant_value(node.test) and all(
-            _is_definition(s) or isinstance(s, ast.Pass) for s in [*node.body, *node.orelse])
+        return _is_constant_value(node.test, bound) and all(
+            _is_definition(s, bound) or isinstance(s, ast.Pass) for s in [*node.body, *node.orelse])
     return False
 
 
@@ -344,16 +351,17 @@ def top_level_names(source: str) -> list[str]:
                               if n != "*"))  # fmt: skip
 
 
-def _definitions_only(source: str) -> str:
-    """The cell with every line outside its top-level definitions blanked."""
+def _definitions_only(source: str, bound: set[str]) -> str:
+    """The cell with every line outside its top-level definitions blanked; ``bound`` grows."""
     tree = _parse(source)
     if tree is None:
         return ""
     lines = source.splitlines()
     keep = [False] * len(lines)
     for node in tree.body:
-        if not _is_definition(node):
+        if not _is_definition(node, bound):
             continue
+        bound |= _bound_names(node)
         start = min([node.lineno, *(d.lineno for d in getattr(node, "decorator_list", []))])
         for i in range(start - 1, (node.end_lineno or node.lineno)):
             keep[i] = True
@@ -371,6 +379,7 @@ def graded_code(notebook: Mapping[str, object]) -> GradedCode:
     units: list[CodeUnit] = []
     notes: list[str] = []
     first = code[0][0] if code and not any(_nbgrader(c) for _, c in code) else -1
+    bound: set[str] = set()  # names the graded code binds so far: a constant may use only those
     if first >= 0:
         notes.append("no nbgrader metadata (another editor?): ran the first code cell and the "
                      "definitions of the others")  # fmt: skip
@@ -383,7 +392,9 @@ def graded_code(notebook: Mapping[str, object]) -> GradedCode:
             notes.append(f"cell {i} was not run: {why}")
             continue
         if grade_id == "setup" or meta.get("solution") is True or i == first:
-            units.append(CodeUnit(i, label, source, True, solution=grade_id != "setup"))
+            units.append(CodeUnit(i, label, source, True,
+                                  solution=grade_id != "setup" and i != first))
+            bound |= set(top_level_names(source))
             continue
         if meta.get("locked") is True or meta.get("grade") is True:
             continue  # the notebook's own check and hidden-test cells
@@ -392,13 +403,13 @@ def graded_code(notebook: Mapping[str, object]) -> GradedCode:
                 notes.append(f"cell {i} does not parse as Python, so nothing it defines is "
                              "graded")  # fmt: skip
             continue
-        kept = _definitions_only(source)
+        kept = _definitions_only(source, bound)
         if kept:
             units.append(CodeUnit(i, label, kept, False))
     if not code:
         notes.append("the notebook has no code")
     return GradedCode(tuple(units), grade_ids, tuple(notes),
-                      tuple((i, _text(c)) for i, c in code))
+                      tuple((i, _text(c)) for i, c in code), frozenset(bound))
 
 
 # --------------------------------------------------------------------------- running

@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import signal
 import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from labkit.cells import graded_code, identify, read_notebook_json
 from labkit.checks import available, run_cases
 from labkit.errors import StudentCodeError
 from labkit.student import (
@@ -34,6 +36,8 @@ from labkit.student import (
 )
 
 __all__ = ["FUNCTION_SECONDS", "FunctionReport", "check_notebooks", "format_reports"]
+
+_UNDEFINED = re.compile(r"raised NameError: name '([A-Za-z_][A-Za-z0-9_]*)' is not defined")
 
 #: Wall-clock seconds the public cases of one function may take.
 FUNCTION_SECONDS = 30.0
@@ -121,9 +125,11 @@ def _check_function(path: Path, name: str, fns: StudentFunctions) -> FunctionRep
     if failed:
         first = failed[0]
         failure = f"{first.description}: {first.detail}"
-        if "raised NameError" in first.detail:
-            failure += ("\n      (only the setup and solution cells are loaded: define helpers "
-                        "in the function's own cell)")  # fmt: skip
+        undefined = _UNDEFINED.search(first.detail)
+        if undefined is not None:
+            where = graded_code(read_notebook_json(path)).where_defined(undefined.group(1))
+            failure += (f"\n      ({where}; the grader runs the setup cell, the solution cells "
+                        "and the def, class, import and constant lines of your other cells)")
         if first.hint:
             failure += f"\n      hint: {first.hint}"
     return FunctionReport(path, name, len(results) - len(failed), len(results), failure)
@@ -169,7 +175,9 @@ def check_notebooks(notebooks: Sequence[str] = (), folder: Path | str | None = N
                    "(python -m autograder grade)")  # fmt: skip
             raise StudentCodeError(msg)
         fns = load_notebook(path)
-        graded = [f for f, nb in home.items() if nb == path.stem]
+        assignment = arg if arg in home.values() else identify(
+            path, graded_code(read_notebook_json(path)).grade_ids, home, set(home.values()))
+        graded = [f for f, nb in home.items() if nb == assignment]
         if not graded:
             known = ", ".join(sorted(set(home.values())))
             msg = f"{path}: not a notebook with graded functions (those are {known})"

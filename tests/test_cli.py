@@ -237,20 +237,29 @@ def test_jupyter_setup_makes_jupyterlab_save_widget_state(tmp_path: Path) -> Non
 
 
 def test_check_says_where_helpers_go(tmp_path: Path) -> None:
-    """Does a function calling a helper defined outside the solution cells get a hint?"""
+    """Is a helper in a cell of the student's own loaded, and one made by demo code explained?"""
     from labkit.checking import check_notebooks, format_reports
 
     repo = Path(__file__).resolve().parents[1]
-    nb = json.loads((repo / "notebooks" / "04_resampling" / "04_resampling.ipynb").read_text())
+    nb = json.loads((repo / "solutions" / "04_resampling" / "04_resampling.ipynb").read_text())
     for cell in nb["cells"]:
         if (cell.get("metadata", {}).get("nbgrader") or {}).get("grade_id") == "log_sum_exp":
+            solution = "".join(cell["source"])
             cell["source"] = "def log_sum_exp(log_w):\n    return my_helper(log_w)\n"
+    helper = solution.replace("def log_sum_exp(", "def my_helper(", 1)
     nb["cells"].append({"cell_type": "code", "metadata": {}, "outputs": [],
-                        "execution_count": None, "source": "def my_helper(x):\n    return 0.0\n"})
+                        "execution_count": None, "source": helper})
+    (tmp_path / "04_resampling.ipynb").write_text(json.dumps(nb))
+    reports = {r.function: r for r in check_notebooks([str(tmp_path / "04_resampling.ipynb")])}
+    assert reports["log_sum_exp"].ok, reports["log_sum_exp"].failure
+    # the same helper, but bound by demo code (a call): not graded, and the table says why
+    nb["cells"][-1]["source"] = helper.replace("def my_helper(", "def _impl(", 1) + \
+        "\nmy_helper = dict(f=_impl)['f']\n"
     (tmp_path / "04_resampling.ipynb").write_text(json.dumps(nb))
     out = format_reports(check_notebooks([str(tmp_path / "04_resampling.ipynb")]))
-    assert "NameError" in out
-    assert "define helpers in the function's own cell" in out
+    assert "raised NameError: name 'my_helper' is not defined" in out
+    assert "`my_helper` is set in cell" in out
+    assert "the grader runs the setup cell, the solution cells" in out
 
 
 def test_check_stops_an_endless_loop(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
