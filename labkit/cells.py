@@ -15,7 +15,9 @@ The graded code of a notebook is, in notebook order:
    a ``def`` costs nothing but a note);
 2. from **every other code cell** (cells the student added with "+", the
    notebook's own demo cells) its top-level *definitions*, each run on its
-   own: ``def``, ``class``, ``import``, ``from ... import``, and constants,
+   own: ``def`` and ``class`` (whose decorators, defaults and annotations use
+   only names the graded code above binds), ``import``, ``from ... import``,
+   and constants,
    i.e. an assignment to plain names of a value written out with literals,
    operators and names the graded code above binds, where the only calls are
    numpy's and math's functions on literals (``EPS = 1e-9``,
@@ -303,11 +305,31 @@ def _is_constant_value(node: ast.expr, bound: set[str]) -> bool:
     return True
 
 
+def _uses_only(node: ast.expr, bound: set[str]) -> bool:
+    """Whether every name ``node`` reads is ``bound`` (or a builtin)."""
+    return all(sub.id in bound or hasattr(builtins, sub.id) for sub in ast.walk(node)
+               if isinstance(sub, ast.Name))  # fmt: skip
+
+
+def _evaluated_at_definition(node: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef,
+                             ) -> list[ast.expr]:  # fmt: skip
+    """What a ``def`` or ``class`` statement evaluates when it runs: decorators, defaults, ..."""
+    out = list(node.decorator_list)
+    if isinstance(node, ast.ClassDef):
+        return out + list(node.bases) + [k.value for k in node.keywords]
+    args = node.args
+    out += [*args.defaults, *(d for d in args.kw_defaults if d is not None)]
+    every = [*args.posonlyargs, *args.args, *args.kwonlyargs, args.vararg, args.kwarg]
+    out += [a.annotation for a in every if a is not None and a.annotation is not None]
+    return out + ([node.returns] if node.returns is not None else [])
+
+
 def _is_definition(node: ast.stmt, bound: set[str]) -> bool:
     """Whether a top-level statement is a definition (given the names ``bound`` before it)."""
-    if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
-                  | ast.Import | ast.ImportFrom):
+    if isinstance(node, ast.Import | ast.ImportFrom):
         return True
+    if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+        return all(_uses_only(e, bound) for e in _evaluated_at_definition(node))
     if isinstance(node, ast.Assign):
         return all(isinstance(t, ast.Name | ast.Tuple) and all(
             isinstance(e, ast.Name) for e in (t.elts if isinstance(t, ast.Tuple) else [t]))
