@@ -37,6 +37,7 @@ import contextlib
 import io
 import json
 import os
+import re
 import signal
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from labkit.cells import graded_code, read_notebook_json
 from labkit.checks.spec import run_call
 from labkit.errors import StudentCodeError
 from labkit.student import find_notebook, graded_notebooks, load_notebook
@@ -314,7 +316,28 @@ def grade(name: str, namespace: Mapping[str, Any], points: float | None = None,
         zero = f"the inputs of {name}'s hidden tests are missing in {folder}"
         return HiddenTestOutputs({"function": name, "checks": [], "zero": zero}, [], 0)
     header, arrays, printed = run_checks(name, func, checks, float(seconds or limit))
+    _explain_undefined(name, header)
     return HiddenTestOutputs(header, arrays, printed)
+
+
+_UNDEFINED = re.compile(r"name '([A-Za-z_][A-Za-z0-9_]{0,99})' is not defined")
+
+
+def _explain_undefined(name: str, header: Mapping[str, Any]) -> None:
+    """Add cause and fix to a ``NameError`` outcome, as the batch grader's feedback does."""
+    notebook = graded_notebooks().get(name)
+    for check in header.get("checks", []):
+        for outcome in check.get("outcomes", []):
+            found = _UNDEFINED.fullmatch(str(outcome.get("message", "")))
+            if outcome.get("error_type") != "NameError" or found is None or notebook is None:
+                continue
+            try:
+                code = graded_code(read_notebook_json(find_notebook(notebook)))
+            except StudentCodeError:
+                return
+            outcome["message"] = (f"{found.group(0)} in the code the grader runs: "
+                                  f"{code.where_defined(found.group(1))}; define it with a def, "
+                                  "class, import or constant line")[:_MESSAGE_CHARS]
 
 
 def graded_function(name: str, namespace: Mapping[str, Any]) -> Any:

@@ -120,15 +120,43 @@ def _cells(path: Path) -> dict[str, dict]:
             if c.get("metadata", {}).get("nbgrader", {}).get("grade_id")}
 
 
-def _submit(release: Path, sources: dict[str, dict] | None, dest: Path) -> None:
-    """The released notebook, with the solution cells of ``sources`` filled in."""
+def _submit(release: Path, sources: dict[str, dict] | None, dest: Path,
+            new_cells: dict[str, str] | None = None) -> None:
+    """The released notebook, with the solution cells of ``sources`` filled in, and
+    ``new_cells`` (cells of the student's own, no metadata) above the named solution cells."""
     nb = json.loads(release.read_text())
+    cells = []
     for cell in nb["cells"]:
         meta = cell.get("metadata", {}).get("nbgrader", {})
         if sources and meta.get("solution") and meta.get("grade_id") in sources:
             cell["source"] = sources[meta["grade_id"]]["source"]
+        if new_cells and meta.get("grade_id") in new_cells:
+            cells.append({"cell_type": "code", "metadata": {}, "outputs": [],
+                          "execution_count": None, "source": new_cells[meta["grade_id"]]})
+        cells.append(cell)
+    nb["cells"] = cells
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(nb))
+
+
+def _helpers(solution: dict[str, dict]) -> tuple[dict[str, dict], dict[str, str]]:
+    """Carol's notebook: se2_exp calls a helper in a cell of her own (graded), and
+    wheel_speeds_to_twist one that demo code makes (not graded: it loses its points)."""
+    sources = json.loads(json.dumps(solution))
+    own: dict[str, str] = {}
+    for name, helper, made in (("se2_exp", "_exp_impl", False),
+                               ("wheel_speeds_to_twist", "_w2t_impl", True)):
+        src = "".join(solution[name]["source"])
+        func = next(n for n in ast.parse(src).body if isinstance(n, ast.FunctionDef))
+        args = ", ".join(a.arg for a in func.args.args)
+        own[name] = src.replace(f"def {name}(", f"def {helper}(", 1)
+        target = helper
+        if made:
+            own[name] += f"\n\ndef pick(f):\n    return f\n\n_made = pick({helper})\n"
+            target = "_made"
+        sources[name]["source"] = f"def {name}({ast.unparse(func.args)}):\n" \
+                                  f"    return {target}({args})\n"
+    return sources, own
 
 
 @pytest.fixture(scope="module")
@@ -145,6 +173,8 @@ def course(tmp_path_factory):
         course=str(course), repo=str(ROOT), nb=NB)
     for student, sources in (("alice", solution), ("bob", None), ("mallory", hostile)):
         _submit(release, sources, course / "submitted" / student / NB / f"{NB}.ipynb")
+    carol, own = _helpers(solution)
+    _submit(release, carol, course / "submitted" / "carol" / NB / f"{NB}.ipynb", own)
     before = {"tree": _tree(course), "schema": _schema(course / "gradebook.db")}
     start = time.monotonic()
     _nbgrader(course, "autograde", NB, "--force")
@@ -168,8 +198,9 @@ def test_nbgrader_scores_agree_with_the_kit_grader(course):
     """Are nbgrader's points per student those of `python -m autograder grade`?"""
     from nbgrader.api import Gradebook
 
+    students = ("alice", "bob", "mallory", "carol")
     with Gradebook(f"sqlite:///{course['course'] / 'gradebook.db'}") as gb:
-        nbgrader = {s: float(gb.find_submission(NB, s).score) for s in ("alice", "bob", "mallory")}
+        nbgrader = {s: float(gb.find_submission(NB, s).score) for s in students}
     out = course["course"] / "kit_out"
     grade_batch(course["course"] / "submitted", out, progress=False,
                 config=GradeConfig.from_contract(load_contract()))
@@ -179,7 +210,13 @@ def test_nbgrader_scores_agree_with_the_kit_grader(course):
             kit[r["student"]] = kit.get(r["student"], 0.0) + float(r["points"])
     total = sum(f.points for f in load_contract().of_notebook(NB))
     assert nbgrader == {**kit, "mallory": kit["alice"]}  # the attack costs the honest code nothing
-    assert kit == {"alice": total, "bob": 0.0}
+    lost = load_contract().function("wheel_speeds_to_twist").points
+    assert kit == {"alice": total, "bob": 0.0, "carol": total - lost}  # one rule, both graders
+    feedback = (course["course"] / "feedback" / "carol" / NB / f"{NB}.html").read_text()
+    assert "is set in cell" in feedback
+    assert "_made = pick(_w2t_impl)" in feedback
+    kit_feedback = (out / "feedback" / "carol.md").read_text()
+    assert "`_made` is set in cell" in kit_feedback
 
 
 def test_autograde_kernel_finds_and_changes_nothing(course):
