@@ -275,7 +275,8 @@ def test_the_rule_reads_definitions_not_demo_code() -> None:
         new_cell("import math\nEPS = 1e-9\nK = np.array([1.0, 2.0])\nTWO = 2 * np.pi\n"
                  "data = read_bag(dataset_path('x'))\nplot(EPS)\nfor i in range(3):\n    pass\n"
                  "try:\n    import numba\nexcept ImportError:\n    numba = None\n"
-                 "@decorate\ndef helper(x):\n    return x\n"),
+                 "@math.cache\ndef helper(x):\n    return x\n"
+                 "def demo(q=data.q):\n    return q\n"),
         {"cell_type": "code", "metadata": {"nbgrader": {"grade_id": "f", "solution": True}},
          "source": "def f(x):\n    return helper(x)\nf(1)\n"},
         {"cell_type": "code", "metadata": {"nbgrader": {"grade_id": "check_f", "locked": True}},
@@ -288,7 +289,7 @@ def test_the_rule_reads_definitions_not_demo_code() -> None:
     kept = [line for line in code.units[1].source.splitlines() if line]
     assert kept == ["import math", "EPS = 1e-9", "K = np.array([1.0, 2.0])", "TWO = 2 * np.pi",
                     "try:", "    import numba", "except ImportError:", "    numba = None",
-                    "@decorate", "def helper(x):", "    return x"]
+                    "@math.cache", "def helper(x):", "    return x"]  # not demo(q=data.q)
     assert code.units[1].source.count("\n") == _source(nb["cells"][1]).count("\n")  # same lines
     assert "is set in cell 1 by `data = read_bag(dataset_path('x'))`" in \
         code.where_defined("data")
