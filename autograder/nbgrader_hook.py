@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from labkit.checks.spec import run_call
+from labkit.checks.spec import InputModified, run_call
 
 __all__ = [
     "INPUTS_ENV",
@@ -155,8 +155,11 @@ def _error(err: BaseException) -> dict[str, Any]:
         message = str(err)[:_MESSAGE_CHARS]
     except BaseException:  # noqa: BLE001 - a student's __str__ may raise anything
         message = ""
-    return {"ok": False, "error_type": type(err).__name__, "message": message,
-            "mro": [c.__name__ for c in type(err).__mro__]}
+    reply = {"ok": False, "error_type": type(err).__name__, "message": message,
+             "mro": [c.__name__ for c in type(err).__mro__]}
+    if isinstance(err, InputModified):  # as the worker's reply: the argument it changed
+        reply["argument"] = str(err.argument)[:100]
+    return reply
 
 
 def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInputs],

@@ -28,6 +28,8 @@ from autograder.cases import CaseImpl, Context
 from autograder.contract import CheckSpec, FunctionSpec
 from autograder.feedback import quote
 from labkit.checks._compare import Verdict, compare_close, compare_equal, finite_verdict
+from labkit.checks.spec import modified_message
+from labkit.errors import InputModified
 
 __all__ = [
     "CallFailed",
@@ -41,6 +43,7 @@ __all__ = [
 ]
 
 _NAME = re.compile(r"[^A-Za-z0-9_.]")
+_ARGUMENT_K = re.compile(r"argument [0-9]{1,3}")
 
 
 class Status(StrEnum):
@@ -72,11 +75,23 @@ class CallFailed:
     message: str
     mro: tuple[str, ...] = ()
     where: str = ""
+    argument: str = ""
 
     @property
     def not_implemented(self) -> bool:
         """The call raised NotImplementedError (the function is still the stub)."""
         return self.error_type == "NotImplementedError" or "NotImplementedError" in self.mro
+
+    @property
+    def modified_input(self) -> bool:
+        """The call returned but changed an array it was given (:class:`InputModified`)."""
+        return self.error_type == "InputModified" and "CallError" in self.mro
+
+    def modified_text(self) -> str:
+        """The message of a call that changed its argument, as the visible check words it."""
+        arg = self.argument
+        shown = arg if arg.isidentifier() or _ARGUMENT_K.fullmatch(arg) else "?"
+        return modified_message(shown)
 
     def text(self) -> str:
         """One line for feedback: ``raised Name: `message` (`where`)``."""
@@ -93,7 +108,16 @@ class CallFailed:
             message=str(h.get("message", ""))[:500],
             mro=tuple(str(m)[:100] for m in mro[:50]) if isinstance(mro, list) else (),
             where=str(h.get("where", ""))[:200],
+            argument=str(h.get("argument", ""))[:100],
         )
+
+    @classmethod
+    def from_exception(cls, err: BaseException) -> CallFailed:
+        """From an exception raised in this process (trusted code only: the zoo's own tests)."""
+        return cls(type(err).__name__, str(err)[:300],
+                   tuple(c.__name__ for c in type(err).__mro__),
+                   argument=str(getattr(err, "argument", "")) if isinstance(err, InputModified)
+                   else "")
 
 
 Outcome = NDArray[Any] | CallFailed
@@ -213,6 +237,9 @@ def score_check(
     """
     prefix = f"{function.name} [{check.id}] {check.description}"
     errors = [o for o in outcomes if isinstance(o, CallFailed)]
+    changed = next((e for e in errors if e.modified_input), None)
+    if changed is not None:  # whatever it returned or raised elsewhere: it changed its input
+        return failed(check, f"{prefix}: it {changed.modified_text()}")
     stub = Status.NOT_IMPLEMENTED if any(e.not_implemented for e in errors) else Status.RAISED
     if impl.expect_error is not None:
         if errors and all(impl.expect_error in e.mro or e.error_type == impl.expect_error

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from autograder.protocol import ProtocolError, read_message, write_message
-from labkit.checks.spec import run_call
+from labkit.checks.spec import InputModified, run_call
 
 # Modules imported before a notebook's cells run (so that no worker pays for them): the
 # standard library (but not the modules below) and these third-party packages.
@@ -211,6 +211,8 @@ def _call(ns: dict[str, Any], name: str, spec: Any,
                 "mro": ["NameError"], "where": ""}, []
     try:
         out = run_call(func, spec, arrays)
+    except InputModified as err:  # right or not, it changed its caller's array
+        return {**_error_reply(err), "argument": str(err.argument)[:100]}, []
     except BaseException as err:  # noqa: BLE001 - student code may raise anything
         return _error_reply(err), []
     return {"ok": True}, [out]

@@ -15,6 +15,7 @@ __all__ = [
     "CallError",
     "DatasetError",
     "InputError",
+    "InputModified",
     "LabkitError",
     "LogFormatError",
     "MapFormatError",
@@ -72,6 +73,18 @@ class BundleError(LabkitError):
 
 class CallError(LabkitError):
     """A graded function's return value is not a plain numeric array."""
+
+
+class InputModified(CallError):
+    """A graded function changed an array it was given (the caller's data).
+
+    ``argument`` names the argument (its parameter name, or ``"argument k"``);
+    the message says what to do (:func:`labkit.checks.spec.modified_message`).
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        super().__init__(message)
+        self.argument = argument
 
 
 class StudentCodeError(LabkitError):

@@ -10,6 +10,7 @@ import pytest
 from labkit.checks import available, check, todo
 from labkit.checks._compare import compare_close, compare_equal
 from labkit.checks.spec import CallError, decode, encode, grid, plain_output, rng, run_call
+from labkit.errors import InputModified
 from labkit.geometry import se2_compose, se2_exp
 from labkit.grid import OccupancyGrid
 
@@ -222,7 +223,8 @@ def test_decoded_arrays_are_copies():
         return x
 
     data, arrays = encode({"args": [np.ones(3)]})
-    run_call(scribble, data, arrays)
+    with pytest.raises(InputModified, match="modified its argument `x`"):
+        run_call(scribble, data, arrays)
     np.testing.assert_array_equal(arrays[0], np.ones(3))
 
 

@@ -220,8 +220,7 @@ def score_in_process(name: str, func: Any, *, seed_offset: int = 0,
             try:
                 outcomes.append(run_call(func, data, arrays))
             except Exception as err:  # noqa: BLE001 - the point is to record it
-                outcomes.append(CallFailed(type(err).__name__, str(err)[:300],
-                                           tuple(c.__name__ for c in type(err).__mro__)))
+                outcomes.append(CallFailed.from_exception(err))
         result.checks.append(score_check(spec, check, impl, outcomes,
                                          fixtures.get((name, check.id), [])))
     return result

@@ -8,7 +8,10 @@ runs the *public* cases of ``se2_exp`` (a few simple inputs whose expected
 outputs are in ``public_cases.json`` next to this module), prints one line per
 case, with what was expected and what came back and a hint when a case
 fails, and raises ``AssertionError`` at the end if any case failed, so the
-cell shows red. These cases are not the ones used for grading: passing them
+cell shows red. Each case is called through
+:func:`labkit.checks.spec.run_call`, as the grader calls every hidden check,
+so a function that changes the arrays it is given fails here with the
+grader's message (which argument, and to copy it first). These cases are not the ones used for grading: passing them
 is a good sign, not a guarantee. In a notebook the error is shown as its one
 line of message, without the traceback through this module (IPython draws an
 exception with a ``_render_traceback_`` method by calling it).
@@ -35,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labkit.checks._compare import Verdict, compare_close, compare_equal, describe_values
-from labkit.checks.spec import CallError, decode, plain_output
+from labkit.checks.spec import CallError, decode, run_call
 
 __all__ = ["CaseResult", "available", "check", "run_cases", "todo"]
 
@@ -99,12 +102,9 @@ def _judge(case: dict[str, Any], out: NDArray[Any], arrays: list[NDArray[Any]]) 
 
 def _run_case(func: Callable[..., Any], case: dict[str, Any],
               arrays: list[NDArray[Any]]) -> tuple[bool, str]:
-    spec = case["call"]
-    args = decode(spec.get("args", []), arrays)
-    kwargs = decode(spec.get("kwargs", {}), arrays)
     cmp = case["compare"]
     try:
-        out = plain_output(func(*args, **kwargs))
+        out = run_call(func, case["call"], arrays)  # the grader's call: inputs compared after it
     except NotImplementedError:
         raise
     except CallError as err:

@@ -22,21 +22,46 @@ dicts above, written with the small constructors :func:`rng`, :func:`grid`,
 ...) into ``(json_value, arrays)``; :func:`decode` rebuilds the arguments;
 :func:`run_call` calls a function on them and turns what it returns into one
 plain numeric ndarray (never an object that could run code later).
+
+Inputs modified by the call. :func:`run_call` is the one place every call of
+a graded function goes through (the grader's sandboxed worker, the nbgrader
+hook in the sandboxed kernel, the students' visible ``check``, the known
+outputs built from the reference), so it is where a function that returns
+the right values but overwrites its caller's arrays is caught, and a
+student's check cell says what the grader says. Before the call it copies
+every array it passes (top-level arguments, and arrays inside lists, tuples
+and dicts, with those containers' lengths and keys); after the call it
+compares each argument with its copy, bitwise (shape, dtype and bytes; any
+NaN equals any NaN, so a NaN's payload does not matter). The copies are
+taken before the call, never from the arguments afterwards, since the
+function may keep a reference to them. A changed argument raises
+:class:`~labkit.errors.InputModified` (a :class:`~labkit.errors.CallError`)
+naming the parameter (from the function's signature, else ``argument k``)
+and saying what to do (:func:`modified_message`). Generators (``{"$rng"}``),
+whose state a call legitimately changes, and the small labkit objects
+(grids, raycasters, parameters) are not compared: no graded function's
+contract lets it change an array it is given, and only arrays and containers
+of arrays are compared. The worker carries the verdict out of the sandbox as
+the error reply of the call, with the argument's name (``"argument"``);
+:mod:`autograder.scoring` turns it into the lost check's message with the
+same :func:`modified_message`.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from labkit.errors import CallError
+from labkit.errors import CallError, InputModified
 
 __all__ = [
     "CallError",
+    "InputModified",
     "beam_params",
     "decode",
     "encode",
@@ -45,6 +70,7 @@ __all__ = [
     "ism",
     "lf_params",
     "mcl_params",
+    "modified_message",
     "plain_output",
     "raycaster",
     "rng",
@@ -248,8 +274,112 @@ def plain_output(result: Any) -> NDArray[Any]:
     return np.ascontiguousarray(arr)
 
 
+def modified_message(argument: str) -> str:
+    """What the feedback says about a call that changed its argument ``argument``.
+
+    Parameters
+    ----------
+    argument : str
+        The parameter's name (an identifier) or ``"argument k"``.
+
+    Examples
+    --------
+    >>> modified_message("x").split(":")[0]
+    "modified its argument `x` (the caller's array)"
+    """
+    name = argument if argument.isidentifier() else "x"
+    return (f"modified its argument `{argument}` (the caller's array): a function must leave "
+            f"its inputs as they were; copy it first, e.g. `{name} = np.array({name}, "
+            f"dtype=float)`, and change the copy")
+
+
+class _Opaque:
+    """Marks an argument that is not compared (a generator, a labkit object)."""
+
+
+_OPAQUE = _Opaque()
+
+
+def _snapshot(value: Any) -> Any:
+    """A copy of the arrays in ``value`` (and of its containers' structure), taken before a call."""
+    if isinstance(value, np.ndarray):
+        return np.array(value, copy=True)
+    if isinstance(value, list | tuple):
+        return (type(value), [_snapshot(v) for v in value], list(value))
+    if isinstance(value, dict):
+        return (dict, {k: _snapshot(v) for k, v in value.items()}, dict(value))
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    return _OPAQUE
+
+
+def _same_array(before: NDArray[Any], after: NDArray[Any]) -> bool:
+    """Bitwise equal (shape, dtype, bytes), any NaN equal to any NaN."""
+    if after.shape != before.shape or after.dtype != before.dtype:
+        return False
+    if before.dtype.kind in "fc":
+        nan_b, nan_a = np.isnan(before), np.isnan(after)
+        if not np.array_equal(nan_b, nan_a):
+            return False
+        before, after = np.where(nan_b, 0, before), np.where(nan_a, 0, after)
+    return bool(before.tobytes() == after.tobytes())
+
+
+def _unchanged(before: Any, after: Any) -> bool:
+    """Whether ``after`` (an argument after the call) still equals its snapshot ``before``."""
+    if before is _OPAQUE:
+        return True
+    if isinstance(before, np.ndarray):
+        return isinstance(after, np.ndarray) and _same_array(before, after)
+    if isinstance(before, tuple) and len(before) == 3 and isinstance(before[0], type):
+        kind, snaps, items = before
+        if kind is dict:
+            if not isinstance(after, dict) or list(after) != list(snaps):
+                return False
+            return all(after[k] is items[k] and _unchanged(snaps[k], after[k]) for k in snaps)
+        if not isinstance(after, list | tuple) or len(after) != len(snaps):
+            return False
+        return all(a is b and _unchanged(s, a) for s, a, b in zip(snaps, after, items,
+                                                                   strict=True))
+    return True  # a scalar or string: immutable
+
+
+def _parameter_names(func: Callable[..., Any], n_args: int) -> list[str]:
+    """The names of the first ``n_args`` positional parameters of ``func`` (``argument k`` else)."""
+    names = [f"argument {k + 1}" for k in range(n_args)]
+    try:
+        params = list(inspect.signature(func).parameters.values())
+    except Exception:  # noqa: BLE001 - a builtin or an odd callable: numbered names
+        return names
+    for k, p in enumerate(params[:n_args]):
+        if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD):
+            names[k] = p.name
+        else:
+            break
+    return names
+
+
 def run_call(func: Callable[..., Any], spec: Any, arrays: list[NDArray[Any]]) -> NDArray[Any]:
-    """Decode ``spec`` (``{"args", "kwargs"}``), call ``func``, return a plain array."""
+    """Decode ``spec`` (``{"args", "kwargs"}``), call ``func``, return a plain array.
+
+    Raises
+    ------
+    InputModified
+        If the call changed an array it was given (see the module docstring).
+    CallError
+        If the result is not a plain numeric array (:func:`plain_output`).
+    """
     args = decode(spec.get("args", []), arrays)
     kwargs = decode(spec.get("kwargs", {}), arrays)
-    return plain_output(func(*args, **kwargs))
+    before_args = [_snapshot(a) for a in args]
+    before_kwargs = {k: _snapshot(v) for k, v in kwargs.items()}
+    result = func(*args, **kwargs)
+    names = None
+    for k, (snap, arg) in enumerate(zip(before_args, args, strict=True)):
+        if not _unchanged(snap, arg):
+            names = names or _parameter_names(func, len(args))
+            raise InputModified(names[k], modified_message(names[k]))
+    for key, snap in before_kwargs.items():
+        if not _unchanged(snap, kwargs[key]):
+            raise InputModified(key, modified_message(key))
+    return plain_output(result)
