@@ -12,6 +12,21 @@ its own score function gets finite outputs only. Every result carries a
 typed :class:`Status`, and every text that came from the submission (an
 exception's type, message and place) is quoted with
 :func:`autograder.feedback.quote` where it enters a message.
+
+Hidden checks do not give their answers away: a comparison with known
+outputs says which property failed (shape, dtype kind, NaN or inf where a
+number was expected, how many values are off) and how badly, in orders of
+magnitude of the tolerance, never a signed difference or an index into a
+hidden case (``public=False`` of :mod:`labkit.checks._compare`; the
+students' visible ``check`` keeps the detail, its expected values are shown
+anyway).
+
+A call that changed an array it was given (:class:`labkit.errors.InputModified`,
+raised by :func:`labkit.checks.spec.run_call` in the sandbox and carried out
+as the call's error reply with the argument's name) loses its check,
+whatever it returned, with the message the visible check gives
+(:func:`labkit.checks.spec.modified_message`); the argument's name is
+reduced to an identifier (or ``argument k``) before it is shown.
 """
 
 from __future__ import annotations
@@ -232,8 +247,10 @@ def score_check(
     """Points of one check from the outcomes of its calls.
 
     The message of a lost check names the function, the check and what was
-    wrong (size and place of the largest difference, or the exception), and
-    never the expected values.
+    wrong: for known outputs, which property failed and how badly in orders
+    of magnitude of the tolerance (never a difference, never an index: see
+    :mod:`labkit.checks._compare`), or the exception, or the argument the call
+    changed; never the expected values.
     """
     prefix = f"{function.name} [{check.id}] {check.description}"
     errors = [o for o in outcomes if isinstance(o, CallFailed)]

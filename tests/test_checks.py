@@ -124,9 +124,12 @@ def test_compare_close_wraps_angles():
     exp = np.array([[0.0, 0.0, -np.pi]])
     assert compare_close(got, exp, atol=1e-12, rtol=0, angles=(2,)).ok
     assert not compare_close(got, exp, atol=1e-12, rtol=0).ok
-    v = compare_close(np.array([2 * np.pi]), np.array([0.0]), atol=1e-9, rtol=0)
+    v = compare_close(np.array([2 * np.pi]), np.array([0.0]), atol=1e-9, rtol=0, public=True)
     assert not v.ok
     assert "largest difference 6.28" in v.detail
+    hidden = compare_close(np.array([2 * np.pi]), np.array([0.0]), atol=1e-9, rtol=0)
+    assert "about 10^9 times the tolerance" in hidden.detail
+    assert "6.28" not in hidden.detail
 
 
 def test_compare_close_nan_and_shape():
@@ -148,12 +151,12 @@ def test_compare_close_nan_and_shape():
     (np.array([np.inf, 1.0]), np.array([1e308, 1.0]), "infinite"),
     (np.array([-np.inf]), np.array([np.inf]), "infinite"),
     (np.array([np.nan]), np.array([np.inf]), "NaN where"),
-    (np.array([1e308]), np.array([-1e308]), "largest difference"),  # the difference overflows
+    (np.array([1e308]), np.array([-1e308]), "more than 10^300 times"),  # it overflows
 ])
 def test_compare_close_is_strict(got, expected, symptom):
     """Do shape, dtype kind and non-finite values have to match exactly, whatever the tolerance?"""
     v = compare_close(got, expected, atol=1e300, rtol=1e300)
-    if symptom == "largest difference":
+    if symptom == "more than 10^300 times":
         v = compare_close(got, expected, atol=1.0, rtol=0.0)
     assert not v.ok
     assert symptom in v.detail
@@ -177,12 +180,18 @@ def test_finite_verdict_names_the_non_finite_values():
 
 
 def test_compare_close_does_not_print_expected_values():
-    """Does a failed comparison name the size of the difference but not the expected value?"""
-    v = compare_close(np.array([1.0, 2.0]), np.array([1.0, 7.123456]), atol=1e-9, rtol=0)
+    """Does a public comparison name the difference and its place, a hidden one neither?"""
+    got, exp = np.array([1.0, 2.0]), np.array([1.0, 7.123456])
+    v = compare_close(got, exp, atol=1e-9, rtol=0, public=True)
     assert not v.ok
     assert "7.12" not in v.detail
     assert "5.12" in v.detail
     assert "index [1]" in v.detail
+    hidden = compare_close(got, exp, atol=1e-9, rtol=0)
+    assert not hidden.ok
+    assert "1 of 2 value(s) off; largest difference about 10^9 times the tolerance" in hidden.detail
+    assert "5.12" not in hidden.detail
+    assert "index" not in hidden.detail
 
 
 def test_compare_equal_dtype_and_values():
@@ -190,9 +199,11 @@ def test_compare_equal_dtype_and_values():
     assert not compare_equal(np.array([1.0, 2.0]), np.array([1, 2])).ok
     assert not compare_equal(np.array([[1, 2]]), np.array([1, 2])).ok
     assert compare_equal(np.array([1, 2], dtype=np.uint8), np.array([1, 2])).ok
-    v = compare_equal(np.array([[1, 2], [3, 5]]), np.array([[1, 2], [3, 4]]))
+    v = compare_equal(np.array([[1, 2], [3, 5]]), np.array([[1, 2], [3, 4]]), public=True)
     assert not v.ok
     assert "index [1, 1]" in v.detail
+    hidden = compare_equal(np.array([[1, 2], [3, 5]]), np.array([[1, 2], [3, 4]]))
+    assert hidden.detail == "1 of 4 value(s) differ"
 
 
 # --------------------------------------------------------------------------- call specs

@@ -479,10 +479,11 @@ def _em_likelihood_score(ctx: Context) -> Verdict:
             return Verdict(False, "internal: the known output is not a parameter set")
         gain = _em_loglik(call, best) - before
         got = _em_loglik(call, new) - before
-        if not got >= 0.5 * gain:
-            return Verdict(False, f"case {k + 1}: the log-likelihood of the data went from "
-                                  f"{before:.6g} to {before + got:.6g}; one EM step gains "
-                                  f"{gain:.4g} (EM never lowers it)")
+        if not got >= 0.5 * gain:  # the reference's gain is a hidden value: not shown
+            how = "lowered" if not got >= 0 else \
+                "raised by less than half of what one EM step gains"
+            return Verdict(False, f"case {k + 1}: the log-likelihood of the data was {how} "
+                                  "(EM never lowers it)")
     return Verdict(True)
 
 

@@ -502,8 +502,8 @@ def _dda_walk_score(ctx: Context) -> Verdict:
         else:
             z = max_range
         if abs(z - z_exact) > res + 1e-9:
-            return Verdict(False, f"{where}: the walk gives a range of {z:.3f} m, the exact "
-                                  f"traversal {z_exact:.3f} m (more than a cell apart)")
+            return Verdict(False, f"{where}: the range the walk gives is more than a cell "
+                                  "from the exact traversal's")  # never the hidden range
     return Verdict(True)
 
 

@@ -16,7 +16,7 @@ from autograder.cases._util import (
     wrap,
 )
 from autograder.cases.beam import room_grid
-from labkit.checks._compare import Verdict
+from labkit.checks._compare import Verdict, tolerance_units
 from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng
 
 # ------------------------------------------------------------------ initialize_particles_uniform
@@ -436,10 +436,11 @@ def _weighted_score(ctx: Context) -> Verdict:
                                   f"log-weights in the last column), got {out.shape}")
         d = np.abs(out[:, :3] - exp[:, :3])
         d[:, 2] = np.abs(wrap(out[:, 2] - exp[:, 2]))
-        if np.max(d) > 1e-5:
-            return Verdict(False, f"{where}particles differ from the expected ones by up to "
-                                  f"{np.max(d):.3g} (predict every particle; resample only when "
-                                  f"the ESS is below the threshold)")
+        if np.max(d) > 1e-5:  # a hidden case: how badly, never by how much
+            return Verdict(False, f"{where}particles differ from the expected ones by "
+                                  f"{tolerance_units(float(np.max(d)) / 1e-5)} (1e-05; predict "
+                                  f"every particle; resample only when the ESS is below the "
+                                  f"threshold)")
         w, w_exp = np.exp(out[:, 3]), np.exp(exp[:, 3])
         if abs(w.sum() - 1.0) > 1e-9:
             return Verdict(False, f"{where}exp(log-weights) sum to {w.sum():.6g}, not one "
@@ -448,10 +449,12 @@ def _weighted_score(ctx: Context) -> Verdict:
         group = group.ravel()
         got_g = np.bincount(group, weights=w)
         exp_g = np.bincount(group, weights=w_exp)
-        if np.any(np.abs(got_g - exp_g) > 0.02 * exp_g + 1e-4):
-            return Verdict(False, f"{where}weights differ from the expected ones by up to "
-                                  f"{np.max(np.abs(got_g - exp_g)):.3g} per group of identical "
-                                  f"particles (add the scan's log-likelihood to the previous "
+        off = np.abs(got_g - exp_g) / (0.02 * exp_g + 1e-4)
+        if not np.all(off <= 1):
+            worst = float(np.max(np.where(np.isnan(off), np.inf, off)))
+            return Verdict(False, f"{where}weights per group of identical particles differ "
+                                  f"from the expected ones by {tolerance_units(worst)} (2 % + "
+                                  f"1e-4; add the scan's log-likelihood to the previous "
                                   f"log-weights)")
     return Verdict(True)
 

@@ -19,7 +19,7 @@ from autograder.cases._util import (
     uses_its_rng,
     wrap,
 )
-from labkit.checks._compare import Verdict
+from labkit.checks._compare import Verdict, tolerance_units
 from labkit.checks.spec import rng
 
 # --------------------------------------------------------------------------- helpers
@@ -46,8 +46,9 @@ def _wrapped_verdict(ctx: Context) -> Verdict:
         if out.shape != exp.shape:
             return Verdict(False, f"returned shape {out.shape}, expected shape {exp.shape}")
         err = pose_error(out, exp)
-        if not err <= 1e-6:
-            return Verdict(False, f"poses are off by {err:.3g} (headings compared modulo 2 pi)")
+        if not err <= 1e-6:  # a hidden case: how badly, never by how much
+            return Verdict(False, f"poses are off by {tolerance_units(err / 1e-6)} (tolerance "
+                                  f"1e-06, headings compared modulo 2 pi)")
     theta = np.concatenate([o[..., 2].ravel() for o in ctx.outputs])
     bad = ~((theta >= -np.pi - 1e-12) & (theta <= np.pi + 1e-12))
     if not np.any(bad):

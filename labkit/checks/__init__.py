@@ -11,8 +11,9 @@ fails, and raises ``AssertionError`` at the end if any case failed, so the
 cell shows red. Each case is called through
 :func:`labkit.checks.spec.run_call`, as the grader calls every hidden check,
 so a function that changes the arrays it is given fails here with the
-grader's message (which argument, and to copy it first). These cases are not the ones used for grading: passing them
-is a good sign, not a guarantee. In a notebook the error is shown as its one
+grader's message (which argument, and to copy it first). These cases are
+not the ones used for grading: passing them is a good sign, not a
+guarantee. In a notebook the error is shown as its one
 line of message, without the traceback through this module (IPython draws an
 exception with a ``_render_traceback_`` method by calling it).
 
@@ -86,7 +87,7 @@ def _judge(case: dict[str, Any], out: NDArray[Any], arrays: list[NDArray[Any]]) 
     cmp = case["compare"]
     expected = np.asarray(decode(case["expected"], arrays))
     if cmp["kind"] == "equal":
-        return compare_equal(out, expected, integer=expected.dtype.kind in "biu")
+        return compare_equal(out, expected, integer=expected.dtype.kind in "biu", public=True)
     if cmp["kind"] == "within":
         low, high = expected
         if out.ndim != 2 or out.shape[1] != low.shape[0]:
@@ -97,7 +98,7 @@ def _judge(case: dict[str, Any], out: NDArray[Any], arrays: list[NDArray[Any]]) 
         return Verdict(True)
     return compare_close(out, expected, atol=float(cmp.get("atol", 1e-9)),
                          rtol=float(cmp.get("rtol", 1e-7)),
-                         angles=tuple(int(a) for a in cmp.get("angles", ())))
+                         angles=tuple(int(a) for a in cmp.get("angles", ())), public=True)
 
 
 def _run_case(func: Callable[..., Any], case: dict[str, Any],

@@ -2,9 +2,20 @@
 
 Shared by the visible checks (:func:`labkit.checks.check`) and the hidden
 autograder, so a student sees the same verdict in both places. Each
-comparison returns a :class:`Verdict`; its ``detail`` names the size and the
-place of the largest difference but never prints the expected values
-(:func:`describe_values` does, for the *public* cases only).
+comparison returns a :class:`Verdict` whose ``detail`` never prints the
+expected values (:func:`describe_values` does, for the *public* cases only).
+
+What a failed comparison says depends on whether its case is public:
+
+* ``public=True`` (the visible checks, whose expected values are shown
+  anyway): the size of the largest difference and its index, or the index
+  of the first differing value;
+* ``public=False`` (the default: the hidden checks): which property failed
+  (shape, dtype kind, NaN or inf where a number was expected, how many
+  values are off) and how badly, in orders of magnitude of the tolerance
+  (:func:`tolerance_units`), never a difference and never an index: with
+  the student's own value at a named index, a difference gives the hidden
+  answer away one resubmission at a time.
 
 Comparisons are strict: the shape must be the expected shape exactly (no
 broadcasting, no ``(1,)`` for a scalar) and the dtype of the same kind
@@ -22,7 +33,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Verdict", "compare_close", "compare_equal", "describe_values", "finite_verdict"]
+__all__ = ["Verdict", "compare_close", "compare_equal", "describe_values", "finite_verdict",
+           "tolerance_units"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +76,23 @@ def _where(index: tuple[int, ...]) -> str:
     return f" at index {list(index)}" if index else ""
 
 
+def tolerance_units(ratio: float) -> str:
+    """How far off, in orders of magnitude of the tolerance (``ratio`` = error / tolerance > 1).
+
+    Examples
+    --------
+    >>> tolerance_units(3.0)
+    'less than 10 times the tolerance'
+    >>> tolerance_units(2.5e3)
+    'about 10^3 times the tolerance'
+    """
+    if not ratio < 10.0:
+        if not np.isfinite(ratio) or ratio >= 1e300:
+            return "more than 10^300 times the tolerance"
+        return f"about 10^{int(np.floor(np.log10(ratio)))} times the tolerance"
+    return "less than 10 times the tolerance"
+
+
 def compare_close(
     got: NDArray[Any],
     expected: NDArray[Any],
@@ -72,6 +101,7 @@ def compare_close(
     rtol: float,
     angles: tuple[int, ...] = (),
     whole_angles: bool = False,
+    public: bool = False,
 ) -> Verdict:
     """Compare floats with ``|got - expected| <= atol + rtol |expected|``.
 
@@ -86,6 +116,10 @@ def compare_close(
         wrapped to ``[-pi, pi)`` before it is compared.
     whole_angles : bool
         Every element is an angle.
+    public : bool
+        The case is public: name the largest difference and its index.
+        Otherwise (hidden cases) only how many values are off and the worst
+        in orders of magnitude of the tolerance.
 
     Returns
     -------
@@ -126,17 +160,25 @@ def compare_close(
         excess = np.abs(diff) - (atol + rtol * np.abs(np.where(finite, e, 0.0)))
     if np.all(excess <= 0):
         return Verdict(True)
+    n_bad = int(np.sum(excess > 0))
+    tolerance = f"(tolerance {atol:.0e} + {rtol:.0e}*|expected|)"
+    if not public:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            ratio = np.abs(diff) / (atol + rtol * np.abs(np.where(finite, e, 0.0)))
+        worst_ratio = float(np.max(np.where(excess > 0, ratio, 0.0)))
+        return Verdict(False, f"{n_bad} of {diff.size} value(s) off; largest difference "
+                              f"{tolerance_units(worst_ratio)} {tolerance}")
     worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(excess)), diff.shape))
     size = float(np.abs(diff[worst]))
-    n_bad = int(np.sum(excess > 0))
     return Verdict(
         False,
         f"{n_bad} of {diff.size} value(s) off; largest difference {size:.3g}{_where(worst)} "
-        f"(tolerance {atol:.0e} + {rtol:.0e}*|expected|)",
+        f"{tolerance}",
     )
 
 
-def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = True) -> Verdict:
+def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = True,
+                  public: bool = False) -> Verdict:
     """Compare exactly, e.g. cell indices or particle indices.
 
     Parameters
@@ -145,6 +187,9 @@ def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = 
         Same shape and dtype kind.
     integer : bool
         Also require an integer (or boolean) dtype in ``got``.
+    public : bool
+        The case is public: name the first differing index (hidden cases:
+        only how many values differ).
 
     Returns
     -------
@@ -158,6 +203,8 @@ def compare_equal(got: NDArray[Any], expected: NDArray[Any], *, integer: bool = 
     wrong = got != expected
     if not np.any(wrong):
         return Verdict(True)
+    if not public:
+        return Verdict(False, f"{int(np.sum(wrong))} of {wrong.size} value(s) differ")
     first = tuple(int(i) for i in np.argwhere(wrong)[0]) if wrong.ndim else ()
     return Verdict(
         False, f"{int(np.sum(wrong))} of {wrong.size} value(s) differ, first{_where(first)}"
