@@ -4,8 +4,25 @@ A submission controls some of the text that ends up in its feedback: the
 messages of the exceptions it raises, the names of its exception classes,
 where they were raised, its cells' labels. That text is never trusted:
 
+* :func:`visible` makes every character that would not show, or would
+  change how the text around it shows, visible as an escape (``\u2060``,
+  ``\U000e0041``): it is chosen by Unicode category
+  (:func:`unicodedata.category`), not from a list, so a character added to a
+  category by a later Unicode version is covered too: control characters
+  (``Cc``, but for line feed and tab, which :func:`one_line` makes a space),
+  format characters (``Cf``: the bidirectional embeddings, overrides and
+  isolates, the Arabic letter mark U+061C, the word joiner and the invisible
+  operators U+2060-2064, the Mongolian vowel separator U+180E, the soft
+  hyphen U+00AD, the zero-width space and joiners, the byte order mark, the
+  tag characters U+E0001-E007F), private use (``Co``), lone surrogates
+  (``Cs``, which could not even be written as UTF-8), line and paragraph
+  separators (``Zl``, ``Zp``) and unassigned code points (``Cn``). Every
+  line of the feedback goes through it (:func:`one_line`, hence
+  :func:`quote` and :func:`safe_line`), and so does the nbgrader judge's
+  report.
 * :func:`quote` puts a submission's text in a code span, on one line
-  (every line break and control character becomes one space), with
+  (after :func:`visible`, every run of line feeds, tabs and spaces becomes
+  one space), with
   backticks replaced so that the span cannot be closed early, ``<`` and
   ``>`` replaced by ``‹`` and ``›`` (no HTML, whatever renders the file) and
   the length capped. :mod:`autograder.scoring` quotes every such text where
@@ -28,30 +45,53 @@ one to fix first.
 from __future__ import annotations
 
 import re
+import unicodedata
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from autograder.contract import Contract, load_contract
 
-__all__ = ["LINE_LIMIT", "QUOTE_LIMIT", "dependency_notes", "quote", "render_feedback",
-           "safe_line"]
+__all__ = ["HIDDEN_CATEGORIES", "LINE_LIMIT", "QUOTE_LIMIT", "dependency_notes", "escape",
+           "one_line", "quote", "render_feedback", "safe_line", "visible"]
 
 #: Characters of a submission's text kept in one quote.
 QUOTE_LIMIT = 200
 #: Characters of one rendered feedback line (message or note).
 LINE_LIMIT = 1200
 
-# Every line break Python's str.splitlines() knows, other control and format characters.
-_BREAKS = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\u200b-\u200f\u202a-\u202e\u2066-\u2069"
-                     r"\ufeff\s]+")
+#: Unicode categories whose characters :func:`visible` escapes (line feed and tab excepted).
+HIDDEN_CATEGORIES = frozenset({"Cc", "Cf", "Co", "Cs", "Zl", "Zp", "Cn"})
+_KEPT = frozenset("\n\t")
+# What is left to make one space once visible() has run: line feed, tab and the spaces (Zs).
+_SPACES = re.compile(r"\s+")
 _OUTSIDE_ESCAPES = {"\\": "\\\\", "*": "\\*", "[": "\\[", "]": "\\]", "$": "\\$", "~": "\\~",
                     "&": "&amp;", "<": "&lt;", ">": "&gt;"}
 _UNDERSCORE = re.compile(r"(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])")
 
 
+def escape(ch: str) -> str:
+    r"""The visible escape of one character: ``\uXXXX``, or ``\UXXXXXXXX`` beyond the BMP."""
+    cp = ord(ch)
+    return f"\\u{cp:04x}" if cp <= 0xFFFF else f"\\U{cp:08x}"
+
+
+def visible(text: str) -> str:
+    r"""``text`` with every character of :data:`HIDDEN_CATEGORIES` (but ``\n``, ``\t``) escaped.
+
+    Examples
+    --------
+    >>> visible("a\u2060b\u202ec")
+    'a\\u2060b\\u202ec'
+    """
+    if text.isprintable():  # no Cc, Cf, Co, Cs, Cn, Zl, Zp (nor Zs but the space): nothing to do
+        return text
+    return "".join(escape(ch) if ch not in _KEPT and unicodedata.category(ch)
+                   in HIDDEN_CATEGORIES else ch for ch in text)
+
+
 def one_line(text: str) -> str:
-    """``text`` with every run of line breaks, control characters and spaces made one space."""
-    return _BREAKS.sub(" ", text).strip()
+    """``text`` made :func:`visible`, every run of line feeds, tabs and spaces made one space."""
+    return _SPACES.sub(" ", visible(text)).strip()
 
 
 def _inside(text: str) -> str:
