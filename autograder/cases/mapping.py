@@ -371,6 +371,21 @@ def _march_rotated() -> list[Call]:
                   0.05))]
 
 
+@case("ray_march", "beyond_max_range")
+def _march_beyond() -> list[Call]:
+    data = np.zeros((16, 16), dtype=np.int8)
+    data[:, 12] = 100  # a wall at x in [1.5, 1.625) m
+    g = grid(data, 0.125)
+    # from x = 0.3 the wall is 1.2 m away; max_range 1.1 with steps of 0.25 samples up to
+    # 1.0 (floor(4.4) = 4 steps): a fifth sample, at 1.25 m, lies beyond max_range and in the
+    # wall. Steps of 0.3 up to 1.0 (3 steps: 0.9 m), a fourth at 1.2 m in the wall; and a
+    # max_range that is a multiple of the step (1.25 = 5 steps) reaches the wall.
+    poses = np.array([[0.3, 1.0, 0.0], [0.3, 0.55, 0.0], [0.35, 1.8, 0.02]])
+    return [Call((g, poses, np.array([0.0, 0.01, -0.01]), 1.1, 0.25)),
+            Call((g, poses, np.array([0.0]), 1.0, 0.3)),
+            Call((g, poses, np.array([0.0, 0.005]), 1.25, 0.25))]
+
+
 def _march_vs_oracle(ctx: Context) -> Verdict:
     for k, (call, got, exact) in enumerate(zip(ctx.calls, ctx.outputs, ctx.expected,
                                                 strict=True)):
@@ -428,6 +443,21 @@ def _dda_grid_lines() -> list[Call]:
                       [1.375, 0.25, 0.0]])
     return [Call((g, pose, a, 1.5)) for pose in poses
             for a in (np.pi / 2, -np.pi / 2, 0.0, np.pi)]
+
+
+@case("dda_traverse", "negative_tiny")
+def _dda_negative_tiny() -> list[Call]:
+    # rays along cell boundaries whose tiny component is negative: cos(3 pi / 2) = -1.8e-16,
+    # sin(-pi) = -1.2e-16, and headings of pi with beams of -+pi/2 (cos(pi / 2 + pi) < 0):
+    # below 1e-12 it counts as 0, so the walk stays in the column (row) that starts at the
+    # sensor, instead of stepping back into the one before at t = 0
+    data = np.zeros((12, 12), dtype=np.int8)
+    data[7, 4] = data[2, 9] = data[9, 1] = data[1, 4] = 100
+    g = grid(data, 0.125)
+    poses = np.array([[0.5, 0.25, 0.0], [0.625, 1.125, 0.0], [0.125, 0.875, 0.0],
+                      [1.125, 0.25, 0.0], [0.5, 0.625, np.pi], [0.25, 1.0, np.pi]])
+    return [Call((g, pose, a, 1.5)) for pose in poses
+            for a in (3 * np.pi / 2, -np.pi, np.pi / 2, -np.pi / 2)]
 
 
 @case("dda_traverse", "corners")

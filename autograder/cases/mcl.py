@@ -17,7 +17,7 @@ from autograder.cases._util import (
 )
 from autograder.cases.beam import room_grid
 from labkit.checks._compare import Verdict, tolerance_units
-from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng
+from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng, rng_global
 
 # ------------------------------------------------------------------ initialize_particles_uniform
 
@@ -399,6 +399,73 @@ def _mcl_seeded() -> list[Call]:
     return rng_calls((p, _TWIST, _DT, _one_beam_scan(), _ANGLES, _rc(), params), seed=19)
 
 
+# Resampling with rng and nothing else. Same seed, other global states (and, for a generator
+# of the student's own, other OS entropy): correct code gives the same particles bit for bit,
+# always, so that part cannot raise a false alarm. A generator of its own (default_rng())
+# gives the same systematic resampling in all six repeats only when six fresh comb offsets
+# fall in the same one of the 1000 intervals between the fractional parts of N C_i (the
+# chance is the sum of their lengths to the 6th power: 5e-13 for these weights, 1000
+# distinct particles, nine beams, sigma_hit 0.5, ESS about 370); numpy's global state,
+# seeded 1 to 6, resamples differently in each. Other seeds: a fixed seed for the
+# resampling gives the same copies for every seed; correct systematic resampling does so
+# for seven seeds with a chance of the sum of those lengths to the 7th power, 2e-15 (both
+# bounds: tests/test_autograder_checks_added.py), multinomial resampling far less often.
+_N_RNG, _SAME, _OTHER = 1000, 6, 6
+
+
+def _rng_particles() -> np.ndarray:
+    return _TRUE + gen(1301).uniform(-1.0, 1.0, (_N_RNG, 3)) * np.array([0.25, 0.25, 0.3])
+
+
+def _rng_scan() -> np.ndarray:
+    """Every fourth beam of the true scan (the others NaN, skipped): weights spread out."""
+    z = np.full(_ANGLES.shape, np.nan)
+    z[::4] = _true_scan(_TRUE, np.zeros(3))[::4]
+    return z
+
+
+def _parents(out: np.ndarray) -> np.ndarray | None:
+    """Which particle each output is a copy of (after the noise-free motion), None if unclear."""
+    from labkit.motion import propagate
+
+    moved = propagate(_rng_particles(), _TWIST, _DT)
+    d = np.abs(out[:, None, :] - moved[None, :, :])
+    d[..., 2] = np.abs(wrap(d[..., 2]))
+    dist = d.max(axis=2)
+    near = np.argmin(dist, axis=1)
+    return near if np.all(dist[np.arange(len(out)), near] < 1e-4) else None
+
+
+def _resampled_by_rng_score(ctx: Context) -> Verdict:
+    outs = ctx.outputs
+    for k, out in enumerate(outs):
+        if out.shape != (_N_RNG, 3):
+            return Verdict(False, f"call {k + 1}: expected shape ({_N_RNG}, 3), got {out.shape}")
+    differ = sum(not np.array_equal(outs[0], o) for o in outs[1:_SAME])
+    if differ:
+        return Verdict(False, f"generators of the same seed gave different particles in "
+                              f"{differ} of {_SAME - 1} repeats (numpy's global state seeded "
+                              f"differently each time): resample with rng, not np.random, "
+                              f"np.random.default_rng() or a generator of your own")
+    copies = [_parents(o) for o in (outs[0], *outs[_SAME:])]
+    if any(c is None for c in copies):
+        return Verdict(False, "particles are not where the motion model (almost no noise) "
+                              "puts them")
+    if all(np.array_equal(copies[0], c) for c in copies[1:]):
+        return Verdict(False, f"generators of {_OTHER + 1} different seeds resampled the same "
+                              f"particles: the resampling ignores rng (a fixed seed or a "
+                              f"generator of your own): pass rng to resample")
+    return Verdict(True)
+
+
+@case("mcl_step", "resampled_by_rng", store=False, score=_resampled_by_rng_score)
+def _mcl_resampled_by_rng() -> list[Call]:
+    params = mcl_params(_TINY, beam_params(sigma_hit=0.5), np.zeros(3))
+    base = (_rng_particles(), _TWIST, _DT, _rng_scan(), _ANGLES, _rc(), params)
+    return ([Call((*base, rng_global(1302, g))) for g in range(1, _SAME + 1)]
+            + [Call((*base, rng_global(1303 + k, 1))) for k in range(_OTHER)])
+
+
 @case("mcl_step", "invalid_scan", score=_cluster_score, expect=_cluster_expect)
 def _mcl_invalid() -> list[Call]:
     p = _cluster_particles([1000, 500, 300, 200])
@@ -568,6 +635,15 @@ def _count_values() -> list[Call]:
             Call((50, -10.0, -9.0)), Call((7, 0.4, 0.4 - float(np.log(4.0))))]
 
 
+@case("random_particle_count", "not_whole")
+def _count_not_whole() -> list[Call]:
+    # n (1 - w_fast / w_slow) with a fractional part well above one half (6.7, 13.6, 299.8,
+    # 0.9) and below (2.2): rounded to the nearest integer, not truncated by int()
+    cases = [(10, -1.0, 0.33), (20, -4.0, 0.32), (1000, -2.5, 0.7002), (3, 0.0, 0.7),
+             (11, -7.0, 0.8)]
+    return [Call((n, slow, slow + float(np.log(ratio)))) for n, slow, ratio in cases]
+
+
 @case("random_particle_count", "underflow_and_start")
 def _count_edges() -> list[Call]:
     return [Call((200, -6000.0, -6000.0 + float(np.log(0.1)))),  # both w underflow to 0
@@ -635,6 +711,13 @@ def _inject_slots_score(ctx: Context) -> Verdict:
                               f"replaced, expected about {k // _BINS} (pick the indices with "
                               f"rng.choice(N, k, replace=False))")
     return Verdict(True)
+
+
+@case("inject_random_particles", "rounded_count", store=False, score=_inject_count_score)
+def _inject_rounded() -> list[Call]:
+    # fraction N not whole, its fractional part above one half: round() and int() differ
+    return [_inject_call(10, 0.37, 37), _inject_call(20, 0.68, 38), _inject_call(7, 0.95, 39),
+            _inject_call(30, 0.09, 40)]
 
 
 @case("inject_random_particles", "uniform_pick", store=False, score=_inject_slots_score)

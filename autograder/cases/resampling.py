@@ -147,6 +147,18 @@ def _mr_single() -> list[Call]:
             Call((np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.5, 0.99])))]  # all on the last
 
 
+@case("multinomial_resample", "cumsum_below_one")
+def _mr_cumsum_below_one() -> list[Call]:
+    # ten weights of 0.1: their cumulative sum ends at 1 - 1.1e-16; a sum of 1 - 5e-9 (valid
+    # within labkit's 1e-8); the last weight zero. Uniforms up to the largest float below 1:
+    # the search must end on the last particle of non-zero weight, never past the end, never
+    # on a zero-weight particle
+    top = float(np.nextafter(1.0, 0.0))
+    return [Call((np.full(10, 0.1), np.array([top, 0.99999999999999994, 0.95, 0.0]))),
+            Call((np.array([0.2, 0.3, 0.5 - 5e-9]), np.array([top, 0.999999999, 0.5, 0.2]))),
+            Call((np.array([0.25, 0.75 - 5e-9, 0.0, 0.0]), np.array([0.9999999999, top, 0.3])))]
+
+
 # --------------------------------------------------------------------------- systematic_resample
 
 
