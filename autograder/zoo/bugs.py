@@ -29,7 +29,7 @@ from autograder.contract import load_contract
 from autograder.submission import SETUP, write_submission
 from autograder.zoo import Entry
 
-__all__ = ["BUGS", "KINDS", "bug", "grade_own_notebooks", "notebooks_of"]
+__all__ = ["BUGS", "KINDS", "KINDS_15", "MODIFIES", "bug", "grade_own_notebooks", "notebooks_of"]
 
 
 def bug(name: str, function: str, source: str, symptom: str) -> Entry:
@@ -1592,7 +1592,182 @@ def p_hit(z, z_star, sigma_hit, z_max):
 """, "[tails]"),
 ]
 
-BUGS: list[Entry] = [*MOTION, *BEAM, *MAPPING, *RESAMPLING, *MCL, *KINDS]
+# ------------------------------------------------------------- inputs modified by the call
+# Right values, but the caller's array is overwritten (issue 15, section 4): each loses its
+# function's checks, with the message the visible check gives (labkit.checks.spec.run_call).
+
+MODIFIES = [
+    bug("compose_wraps_a_in_place", "se2_compose", """
+        import numpy as np
+
+        def se2_compose(a, b):
+            a, b = np.asarray(a), np.asarray(b, dtype=float)  # no copy of a float array
+            a[..., 2] = (a[..., 2] + np.pi) % (2 * np.pi) - np.pi  # the caller's heading wrapped
+            c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+            x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+            y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+            theta = (a[..., 2] + b[..., 2] + np.pi) % (2 * np.pi) - np.pi
+            return np.stack(np.broadcast_arrays(x, y, theta), axis=-1)
+        """, "modified its argument `a`"),
+    bug("normalize_shifts_in_place", "normalize_log_weights", """
+        import numpy as np
+
+        def normalize_log_weights(log_w):
+            log_w = np.asarray(log_w)
+            top = np.max(log_w)
+            if top == -np.inf:
+                raise ValueError("all weights are zero")
+            log_w -= top  # in place: the caller's log-weights are shifted
+            w = np.exp(log_w)
+            return w / np.sum(w)
+        """, "modified its argument `log_w`"),
+    bug("update_log_odds_in_place", "update_log_odds", """
+        import numpy as np
+
+        def update_log_odds(l_prev, l_ism, l0, l_min=-10.0, l_max=10.0):
+            if not isinstance(l_prev, np.ndarray):
+                return np.clip(l_prev + np.asarray(l_ism, float) - l0, l_min, l_max)
+            l_prev += l_ism - l0  # the map updated in place, as a filter loop might
+            np.clip(l_prev, l_min, l_max, out=l_prev)
+            return l_prev
+        """, "modified its argument `l_prev`"),
+    bug("mcl_predicts_in_place", "mcl_step", _STEP_HEAD.replace(
+        "    predicted = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, "
+        "rng)\n",
+        "    particles[:] = sample_motion_model_velocity(particles, twist, dt, params.motion_cov,"
+        " rng)\n    predicted = particles  # the caller's particles overwritten\n") + """
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+    return predicted[resample(w, rng)]
+""", "modified its argument `particles`"),
+]
+
+# --------------------------------------------------- kinds still missed by held-out mutants
+# (issue 15, section 4), each caught by the check its symptom names.
+
+_STEP_WEIGHTS = _STEP_HEAD + """
+    z_star = raycaster.cast(_sensor_poses(predicted, params.sensor_offset), angles)
+    w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+"""
+
+KINDS_15 = [
+    bug("march_samples_past_max_range", "ray_march", """
+        import math
+        import numpy as np
+
+        def ray_march(grid, sensor_poses, angles, max_range, step):
+            poses = np.atleast_2d(np.asarray(sensor_poses, dtype=float))
+            angles = np.asarray(angles, dtype=float)
+            x0, y0, yaw = (float(a) for a in grid.origin)
+            c, s = math.cos(yaw), math.sin(yaw)
+            out = np.full((len(poses), len(angles)), float(max_range))
+            rows, cols = grid.shape
+            n_steps = int(math.ceil(max_range / step))  # the last sample beyond max_range
+            for i, (px, py, th) in enumerate(poses):
+                for k, a in enumerate(angles):
+                    for n in range(n_steps + 1):
+                        t = n * step
+                        x, y = px + t * math.cos(th + a), py + t * math.sin(th + a)
+                        u = (c * (x - x0) + s * (y - y0)) / grid.resolution
+                        v = (-s * (x - x0) + c * (y - y0)) / grid.resolution
+                        col, row = math.floor(u), math.floor(v)
+                        if not (0 <= col < cols and 0 <= row < rows):
+                            break
+                        if grid.occupied[row, col]:
+                            out[i, k] = t
+                            break
+            return out
+        """, "[beyond_max_range]"),
+    bug("dda_negative_tiny_not_snapped", "dda_traverse", """
+        import math
+        import numpy as np
+
+        def dda_traverse(grid, pose, angle, max_range):
+            x0, y0, yaw = (float(a) for a in grid.origin)
+            c, s = math.cos(yaw), math.sin(yaw)
+            px, py = float(pose[0]) - x0, float(pose[1]) - y0
+            u, v = (c * px + s * py) / grid.resolution, (-s * px + c * py) / grid.resolution
+            col, row = math.floor(u), math.floor(v)
+            rows, cols = grid.shape
+            if not (0 <= col < cols and 0 <= row < rows):
+                return np.zeros((0, 2), dtype=np.int64)
+            phi = float(pose[2]) - yaw + float(angle)
+            du, dv = math.cos(phi), math.sin(phi)
+            if 0 < du < 1e-12:  # a tiny component snapped to 0 only when it is positive
+                du = 0.0
+            if 0 < dv < 1e-12:
+                dv = 0.0
+            step_c, step_r = (1 if du > 0 else -1), (1 if dv > 0 else -1)
+            next_c = ((col + (du > 0)) - u) / du if du != 0.0 else math.inf
+            next_r = ((row + (dv > 0)) - v) / dv if dv != 0.0 else math.inf
+            delta_c = abs(1.0 / du) if du != 0.0 else math.inf
+            delta_r = abs(1.0 / dv) if dv != 0.0 else math.inf
+            t_end = max_range / grid.resolution
+            cells = []
+            while True:
+                cells.append((row, col))
+                if grid.occupied[row, col]:
+                    break
+                if next_c <= next_r:
+                    t, col, next_c = next_c, col + step_c, next_c + delta_c
+                else:
+                    t, row, next_r = next_r, row + step_r, next_r + delta_r
+                if t >= t_end or not (0 <= col < cols and 0 <= row < rows):
+                    break
+            return np.array(cells, dtype=np.int64).reshape(-1, 2)
+        """, "[negative_tiny]"),
+    bug("particle_count_truncated", "random_particle_count", """
+        import numpy as np
+
+        def random_particle_count(n, log_w_slow, log_w_fast):
+            if log_w_slow == -np.inf:
+                return 0
+            ratio = np.exp(log_w_fast - log_w_slow)
+            return int(n * max(0.0, 1.0 - ratio) + 1e-9)  # int() truncates; round() is asked
+        """, "[not_whole]"),
+    bug("inject_count_truncated", "inject_random_particles", """
+        import numpy as np
+
+        def inject_random_particles(particles, fraction, grid, rng):
+            out = np.array(particles, dtype=float)
+            k = int(fraction * len(out) + 1e-9)  # int() truncates; round(fraction N) is asked
+            if k:
+                idx = rng.choice(len(out), size=k, replace=False)
+                free = np.argwhere(grid.free)
+                cells = free[rng.integers(0, len(free), k)]
+                xy = grid.to_world(cells + rng.random((k, 2)) - 0.5)
+                out[idx] = np.column_stack([xy, rng.uniform(-np.pi, np.pi, k)])
+            return out
+        """, "[rounded_count]"),
+    bug("multinomial_cumsum_past_the_end", "multinomial_resample", """
+        import numpy as np
+
+        def multinomial_resample(w, u):
+            c = np.cumsum(np.asarray(w, dtype=float))  # may end just below 1
+            return np.searchsorted(c, np.asarray(u, dtype=float), side="right")  # index N
+        """, "[cumsum_below_one]"),
+    bug("multinomial_cumsum_clamped_to_last", "multinomial_resample", """
+        import numpy as np
+
+        def multinomial_resample(w, u):
+            w = np.asarray(w, dtype=float)
+            idx = np.searchsorted(np.cumsum(w), np.asarray(u, dtype=float), side="right")
+            return np.minimum(idx, len(w) - 1)  # the last particle, even of weight zero
+        """, "[cumsum_below_one]"),
+    bug("mcl_resample_fresh_generator", "mcl_step", _STEP_WEIGHTS + """
+    return predicted[resample(w, np.random.default_rng())]  # not rng: OS entropy
+""", "[resampled_by_rng]"),
+    bug("mcl_resample_global_state", "mcl_step", _STEP_WEIGHTS + """
+    n = len(w)
+    u = (np.random.random() + np.arange(n)) / n  # numpy's global state, not rng
+    return predicted[np.minimum(np.searchsorted(np.cumsum(w), u, side="right"), n - 1)]
+""", "[resampled_by_rng]"),
+    bug("mcl_resample_fixed_seed", "mcl_step", _STEP_WEIGHTS + """
+    return predicted[resample(w, np.random.default_rng(0))]  # motion from rng, not resampling
+""", "[resampled_by_rng]"),
+]
+
+BUGS: list[Entry] = [*MOTION, *BEAM, *MAPPING, *RESAMPLING, *MCL, *KINDS, *MODIFIES, *KINDS_15]
 
 
 def notebooks_of(entry: Entry) -> tuple[str, ...]:
