@@ -52,6 +52,7 @@ from __future__ import annotations
 import importlib
 import inspect
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -293,24 +294,32 @@ def modified_message(argument: str) -> str:
             f"dtype=float)`, and change the copy")
 
 
-class _Opaque:
-    """Marks an argument that is not compared (a generator, a labkit object)."""
+@dataclass(frozen=True)
+class _Before:
+    """An argument as it was before a call: an array's copy, or a container's elements.
+
+    ``array`` is the copy of an array argument. A list, tuple or dict keeps its
+    ``keys`` (dicts; ``None`` for a sequence), its ``items`` themselves (an
+    element replaced by another object is a change) and ``inner``, the
+    :class:`_Before` of each element (``None`` where nothing is compared).
+    """
+
+    array: NDArray[Any] | None = None
+    keys: tuple[Any, ...] | None = None
+    items: tuple[Any, ...] = ()
+    inner: tuple[_Before | None, ...] = ()
 
 
-_OPAQUE = _Opaque()
-
-
-def _snapshot(value: Any) -> Any:
-    """A copy of the arrays in ``value`` (and of its containers' structure), taken before a call."""
+def _before(value: Any) -> _Before | None:
+    """What to compare ``value`` with after the call; ``None`` for scalars, strings, objects."""
     if isinstance(value, np.ndarray):
-        return np.array(value, copy=True)
+        return _Before(array=np.array(value, copy=True))
     if isinstance(value, list | tuple):
-        return (type(value), [_snapshot(v) for v in value], list(value))
+        return _Before(items=tuple(value), inner=tuple(_before(v) for v in value))
     if isinstance(value, dict):
-        return (dict, {k: _snapshot(v) for k, v in value.items()}, dict(value))
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    return _OPAQUE
+        return _Before(keys=tuple(value), items=tuple(value.values()),
+                       inner=tuple(_before(v) for v in value.values()))
+    return None  # immutable (None, numbers, strings), a generator or a labkit object
 
 
 def _same_array(before: NDArray[Any], after: NDArray[Any]) -> bool:
@@ -325,23 +334,23 @@ def _same_array(before: NDArray[Any], after: NDArray[Any]) -> bool:
     return bool(before.tobytes() == after.tobytes())
 
 
-def _unchanged(before: Any, after: Any) -> bool:
-    """Whether ``after`` (an argument after the call) still equals its snapshot ``before``."""
-    if before is _OPAQUE:
+def _unchanged(before: _Before | None, after: Any) -> bool:
+    """Whether ``after`` (an argument after the call) is still what ``before`` recorded."""
+    if before is None:
         return True
-    if isinstance(before, np.ndarray):
-        return isinstance(after, np.ndarray) and _same_array(before, after)
-    if isinstance(before, tuple) and len(before) == 3 and isinstance(before[0], type):
-        kind, snaps, items = before
-        if kind is dict:
-            if not isinstance(after, dict) or list(after) != list(snaps):
-                return False
-            return all(after[k] is items[k] and _unchanged(snaps[k], after[k]) for k in snaps)
-        if not isinstance(after, list | tuple) or len(after) != len(snaps):
+    if before.array is not None:
+        return isinstance(after, np.ndarray) and _same_array(before.array, after)
+    if before.keys is not None:
+        if not isinstance(after, dict) or tuple(after) != before.keys:
             return False
-        return all(a is b and _unchanged(s, a) for s, a, b in zip(snaps, after, items,
-                                                                   strict=True))
-    return True  # a scalar or string: immutable
+        now = tuple(after.values())
+    elif isinstance(after, list | tuple):
+        now = tuple(after)
+    else:
+        return False
+    return len(now) == len(before.items) and all(
+        a is b and _unchanged(inner, a)
+        for a, b, inner in zip(now, before.items, before.inner, strict=True))
 
 
 def _parameter_names(func: Callable[..., Any], n_args: int) -> list[str]:
@@ -371,15 +380,14 @@ def run_call(func: Callable[..., Any], spec: Any, arrays: list[NDArray[Any]]) ->
     """
     args = decode(spec.get("args", []), arrays)
     kwargs = decode(spec.get("kwargs", {}), arrays)
-    before_args = [_snapshot(a) for a in args]
-    before_kwargs = {k: _snapshot(v) for k, v in kwargs.items()}
+    before_args = [_before(a) for a in args]  # copies taken before: func may keep its inputs
+    before_kwargs = {k: _before(v) for k, v in kwargs.items()}
     result = func(*args, **kwargs)
-    names = None
-    for k, (snap, arg) in enumerate(zip(before_args, args, strict=True)):
-        if not _unchanged(snap, arg):
-            names = names or _parameter_names(func, len(args))
-            raise InputModified(names[k], modified_message(names[k]))
-    for key, snap in before_kwargs.items():
-        if not _unchanged(snap, kwargs[key]):
+    for k, (before, arg) in enumerate(zip(before_args, args, strict=True)):
+        if not _unchanged(before, arg):
+            name = _parameter_names(func, len(args))[k]
+            raise InputModified(name, modified_message(name))
+    for key, before in before_kwargs.items():
+        if not _unchanged(before, kwargs[key]):
             raise InputModified(key, modified_message(key))
     return plain_output(result)
