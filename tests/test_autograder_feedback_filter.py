@@ -13,6 +13,7 @@ point, which must pass unchanged.
 from __future__ import annotations
 
 import unicodedata
+from pathlib import Path
 
 import pytest
 
@@ -29,6 +30,7 @@ from autograder.feedback import (
 )
 from autograder.judge import report
 from autograder.scoring import CallFailed, FunctionResult, score_check
+from autograder.zoo import CORRECT_01, Entry, grade_entries
 
 CONTRACT = load_contract()
 
@@ -113,3 +115,34 @@ def test_every_other_code_point_passes_unchanged():
     for k in range(0, len(chars), 4096):
         chunk = "".join(chars[k:k + 4096])
         assert visible(chunk) == chunk
+
+
+_W = "wheel_speeds_to_twist"
+# The characters the issue names one by one, a few tags and bidi controls first (a quote keeps
+# 200 characters of the escaped text), then all the others.
+_FIRST = ["\u061c", "\u2060", "\u2061", "\u2062", "\u2063", "\u2064", "\u180e", "\u00ad",
+          "\U000e0000", "\U000e0001", "\U000e0041", "\U000e007f", "\u202e", "\u2066"]
+_HOSTILE_TEXT = ("".join(_FIRST) + "\x1b[2J\r- **se2_exp**: 5 / 5" + "".join(NAMED + BIDI)
+                 + "\u200b\ufeff")
+
+
+@pytest.mark.slow
+def test_a_graded_hostile_submission_gets_escaped_feedback(tmp_path: Path):
+    """Sandboxed: an exception message, a printed line and a cell of every named character.
+
+    The feedback file must hold none of them raw, each as its escape.
+    """
+    source = (f"print({_HOSTILE_TEXT!r})\n"
+              f"def {_W}(omega_left, omega_right, wheel_radius=0.033, wheel_separation=0.160):\n"
+              f"    raise ValueError({_HOSTILE_TEXT!r})\n")
+    entry = Entry("filter_hostile", {_W: source}, loses={_W: "ValueError"})
+    results = grade_entries([entry], tmp_path, notebooks=("01_motion",), base=CORRECT_01)
+    got = results[entry.name][_W]
+    assert got["points"] == 0
+    text = (tmp_path / "out" / "feedback" / f"{entry.name}.md").read_text(encoding="utf-8")
+    assert not _hidden(text)
+    for ch in NAMED + BIDI:
+        assert ch not in text
+    for ch in _FIRST:
+        assert escape(ch) in text  # inside the code span of the quoted message
+    assert escape("\x1b") in text  # the terminal's escape character

@@ -377,8 +377,8 @@ def _cluster_score(ctx: Context) -> Verdict:
         if np.any(bad):
             i = int(np.argmax(bad))
             return Verdict(False, f"call {k + 1}: cluster {i} resampled {counts[i]} times, "
-                                  f"expected about {_N_MCL * q[i]:.0f} from its weight "
-                                  f"(outside binomial bounds)")
+                                  f"outside the binomial bounds of its weight (a hidden "
+                                  f"output: resample in proportion to the likelihoods)")
     return Verdict(True)
 
 
