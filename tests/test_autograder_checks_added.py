@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from autograder.cases import load_all
+from autograder.cases.mcl import _parents
 from autograder.contract import load_contract
 from autograder.fixtures import reference
 from autograder.zoo import score_in_process
@@ -75,6 +76,10 @@ def test_resampled_by_rng_bounds():
         moved = sample_motion_model_velocity(particles, twist, dt, params.motion_cov, gen)
         z_star = caster.cast(se2_compose(moved, params.sensor_offset), angles)
         w = normalize_log_weights(scan_log_likelihood(z, z_star, params.beam))
+        idx = resample(w, gen)
+        parents = _parents(moved[idx])  # the check recovers which particles were copied
+        assert parents is not None
+        np.testing.assert_array_equal(parents, idx)
         lengths = _systematic_intervals(w)
         assert np.isclose(lengths.sum(), 1.0)
         assert float(np.sum(lengths ** 7)) < 1e-12

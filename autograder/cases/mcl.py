@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -424,16 +425,30 @@ def _rng_scan() -> np.ndarray:
     return z
 
 
-def _parents(out: np.ndarray) -> np.ndarray | None:
-    """Which particle each output is a copy of (after the noise-free motion), None if unclear."""
+@functools.cache
+def _rng_moved() -> tuple[np.ndarray, np.ndarray]:
+    """The particles after the noise-free motion, and their order by x."""
     from labkit.motion import propagate
 
-    moved = propagate(_rng_particles(), _TWIST, _DT)
-    d = np.abs(out[:, None, :] - moved[None, :, :])
+    moved = np.asarray(propagate(_rng_particles(), _TWIST, _DT))
+    return moved, np.argsort(moved[:, 0], kind="stable")
+
+
+def _parents(out: np.ndarray) -> np.ndarray | None:
+    """Which particle each output is a copy of (after the noise-free motion), None if unclear.
+
+    The outputs are within about 1e-7 of their parents; a parent is looked for among the
+    four particles nearest in x (sorted), and must be within 1e-4 in x, y and heading.
+    """
+    moved, order = _rng_moved()
+    pos = np.searchsorted(moved[order, 0], out[:, 0])
+    cand = order[np.clip(pos[:, None] + np.arange(-2, 2), 0, len(order) - 1)]  # (M, 4)
+    d = np.abs(out[:, None, :] - moved[cand])
     d[..., 2] = np.abs(wrap(d[..., 2]))
     dist = d.max(axis=2)
-    near = np.argmin(dist, axis=1)
-    return near if np.all(dist[np.arange(len(out)), near] < 1e-4) else None
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(len(out))
+    return cand[rows, best] if np.all(dist[rows, best] < 1e-4) else None
 
 
 def _resampled_by_rng_score(ctx: Context) -> Verdict:
