@@ -653,7 +653,8 @@ def _count_values() -> list[Call]:
 @case("random_particle_count", "not_whole")
 def _count_not_whole() -> list[Call]:
     # n (1 - w_fast / w_slow) with a fractional part well above one half (6.7, 13.6, 299.8,
-    # 0.9) and below (2.2): rounded to the nearest integer, not truncated by int()
+    # 0.9) and below (2.2): rounded to the nearest integer, not truncated by int() (the
+    # description does not list them: they would give the answers away)
     cases = [(10, -1.0, 0.33), (20, -4.0, 0.32), (1000, -2.5, 0.7002), (3, 0.0, 0.7),
              (11, -7.0, 0.8)]
     return [Call((n, slow, slow + float(np.log(ratio)))) for n, slow, ratio in cases]
