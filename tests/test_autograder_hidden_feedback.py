@@ -91,10 +91,10 @@ def test_hidden_feedback_hides_the_difference_and_the_values(name):
     for c in lost:
         assert "times the tolerance" in c.message or "shape" in c.message \
             or "returned" in c.message, c.message
-    assert "index" not in text
     for c in lost:  # what follows the (public) description, as the feedback file renders it
         detail = c.message.split(f"{_description(name, c.id)}: ", 1)[-1]
         assert safe_line(detail) in text
+        assert "index" not in detail
         for shown in (f"{OFFSET:.3g}", f"{OFFSET:.2g}", "0.0123", "123456"):
             assert shown not in detail, (name, c.id, shown, detail)
         assert not re.search(r"(?<![0-9e^])-[0-9]", detail), detail  # no signed number
@@ -110,8 +110,11 @@ def test_hidden_feedback_of_exact_checks_names_no_index(name):
     lost = [c for c in result.checks if c.id in _stored(name) and not c.passed]
     assert lost
     text = _feedback(result)
-    assert "index" not in text
-    assert ", first" not in text
+    for c in lost:  # what follows the (public) description
+        detail = c.message.split(f"{_description(name, c.id)}: ", 1)[-1]
+        assert safe_line(detail) in text
+        assert "index" not in detail
+        assert "first" not in detail
     assert any(re.search(r"[0-9]+ of [0-9]+ value\(s\) differ", c.message) for c in lost)
 
 
