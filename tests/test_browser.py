@@ -352,7 +352,14 @@ def _walk_through(lab: Lab, page: Any, timings: dict[str, float]) -> None:
         if name == "05_mcl":  # in the map the student's notebook 3 saved, with their functions
             log = "".join(o["text"] for c in cells for o in c["outputs"])
             assert "map: ../03_mapping/out/arena_built.yaml" in log, log
-            assert "within 0.2 m for good" in log, log
+            for origin in ("01_motion/01_motion.ipynb", "02_beam_model/02_beam_model.ipynb",
+                           "04_resampling/04_resampling.ipynb"):  # fmt: skip
+                assert f"from {origin} (written)" in log, log
+            found = re.search(r"final error ([0-9.]+) m, ([0-9.]+) deg; within 0.2 m for good",
+                              log)  # fmt: skip
+            assert found, log
+            assert float(found[1]) < 0.2
+            assert float(found[2]) < 10.0
         first_check = next(i for i, c in enumerate(cells) if c["grade_id"].startswith("check_"))
         _cell(page, first_check - 1).scroll_into_view_if_needed()
         _cell(page, first_check - 1).screenshot(path=str(SHOTS / f"{name}-2-typed-function.png"))

@@ -35,6 +35,10 @@ def _stdout(nb) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(Path("/usr/bin/chromium").exists(),
+                    reason="tests/test_browser.py runs every finished notebook in order in one "
+                           "folder, in JupyterLab; the hidden-test cells' points in an "
+                           "instructor's kernel are test_solutions_score_in_an_instructor_kernel")
 def test_notebooks_in_order_score_full_marks_and_5_converges_in_map_3(tmp_path: Path) -> None:
     """Run in order in one folder, does each solution notebook finish in < 90 s, pass every
     visible check and score every point, and notebook 5 converge in notebook 3's map?"""
@@ -57,3 +61,18 @@ def test_notebooks_in_order_score_full_marks_and_5_converges_in_map_3(tmp_path: 
     assert found, log
     assert float(found[1]) < 0.2
     assert float(found[2]) < 10.0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_solutions_score_in_an_instructor_kernel(name: str, capsys: pytest.CaptureFixture[str],
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Does every hidden-test cell of a solution notebook give its function's points when the
+    instructor runs it in a kernel of their own (the hook judging in-process)?"""
+    from autograder.nbgrader_hook import INPUTS_ENV, grade
+    from labkit.student import load_notebook
+
+    monkeypatch.delenv(INPUTS_ENV, raising=False)
+    functions = load_notebook(SOLUTIONS / name / f"{name}.ipynb")
+    for f in CONTRACT["functions"]:
+        if f["notebook"] == name:
+            assert grade(f["name"], dict(functions)) == float(f["points"]), capsys.readouterr().out
