@@ -25,9 +25,9 @@ from numpy.typing import NDArray
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
-from autograder.feedback import LINE_LIMIT, one_line
 from autograder.fixtures import load_fixtures
 from autograder.nbgrader_hook import MIME, CheckInputs, decode_record
+from autograder.safetext import LINE_LIMIT, one_line
 from autograder.scoring import (
     CallFailed,
     FunctionResult,

@@ -11,7 +11,7 @@ value in the same place (:mod:`labkit.checks._compare`); a check judged by
 its own score function gets finite outputs only. Every result carries a
 typed :class:`Status`, and every text that came from the submission (an
 exception's type, message and place) is quoted with
-:func:`autograder.feedback.quote` where it enters a message.
+:func:`autograder.safetext.quote` where it enters a message.
 
 Hidden checks do not give their answers away: a comparison with known
 outputs says which property failed (shape, dtype kind, NaN or inf where a
@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from autograder.cases import CaseImpl, Context
 from autograder.contract import CheckSpec, FunctionSpec
-from autograder.feedback import quote
+from autograder.safetext import quote
 from labkit.checks._compare import Verdict, compare_close, compare_equal, finite_verdict
 from labkit.checks.spec import modified_message
 from labkit.errors import InputModified

@@ -12,7 +12,8 @@ import re
 import pytest
 
 from autograder.contract import load_contract
-from autograder.feedback import dependency_notes, quote, render_feedback, safe_line
+from autograder.feedback import dependency_notes, render_feedback
+from autograder.safetext import quote, safe_line
 from autograder.scoring import (
     CallFailed,
     CheckResult,

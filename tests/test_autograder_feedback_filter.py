@@ -2,7 +2,7 @@
 
 Everything a submission controls that reaches a feedback line (exception
 messages, class names, where they were raised, cell labels, the student's
-folder name) goes through :func:`autograder.feedback.visible`, which escapes
+folder name) goes through :func:`autograder.safetext.visible`, which escapes
 every character of the Unicode categories Cc (but line feed and tab), Cf,
 Co, Cs, Zl, Zp and Cn as ``\\uXXXX`` / ``\\UXXXXXXXX``. The hostile test
 puts each character the issue names into every such place; the property test
@@ -19,16 +19,9 @@ import pytest
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
-from autograder.feedback import (
-    HIDDEN_CATEGORIES,
-    escape,
-    one_line,
-    quote,
-    render_feedback,
-    safe_line,
-    visible,
-)
+from autograder.feedback import render_feedback
 from autograder.judge import report
+from autograder.safetext import HIDDEN_CATEGORIES, escape, one_line, quote, safe_line, visible
 from autograder.scoring import CallFailed, FunctionResult, score_check
 from autograder.zoo import CORRECT_01, Entry, grade_entries
 

@@ -26,8 +26,9 @@ from numpy.typing import NDArray
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
-from autograder.feedback import render_feedback, safe_line
+from autograder.feedback import render_feedback
 from autograder.fixtures import load_fixtures, reference
+from autograder.safetext import safe_line
 from autograder.scoring import FunctionResult
 from autograder.zoo import score_in_process
 from labkit.checks import run_cases
