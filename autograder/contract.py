@@ -27,7 +27,7 @@ from typing import Any
 
 from autograder.errors import ContractError
 
-__all__ = ["CONTRACT_PATH", "CheckSpec", "Contract", "FunctionSpec", "load_contract"]
+__all__ = ["CONTRACT_PATH", "CheckSpec", "Contract", "FunctionSpec", "Limits", "load_contract"]
 
 CONTRACT_PATH = Path(__file__).with_name("contract.json")
 KINDS = ("exact", "edge", "invariant", "statistical")
@@ -59,6 +59,71 @@ class FunctionSpec:
 
 
 @dataclass(frozen=True)
+class Limits:
+    """The contract's ``limits``, typed (every key required, no other key allowed).
+
+    Attributes
+    ----------
+    call_seconds, cell_seconds : float
+        CPU time of the student's whole sandbox one call / one cell may use
+        [s] (wall clock where no cgroup measures it); the wall-clock
+        backstop is ``wall_factor`` times that.
+    notebook_seconds : float
+        Wall-clock budget of one notebook [s].
+    memory_mb : int
+        Address space one worker may add after its start [MiB] (``RLIMIT_AS``).
+    sandbox_memory_mb : int
+        Memory of everything in one student's sandbox together [MiB]: its
+        processes and the pages and inodes of its tmpfs mounts (the cgroup's
+        memory limit).
+    output_kb : int
+        stdout + stderr one worker may print [KiB].
+    processes : int
+        Processes and threads one worker may add (the sandbox's cgroup: this
+        plus its own few).
+    reply_kb : int
+        Largest reply of one call [KiB] (the largest right one is 1.6 MB).
+    check_outputs_kb : int
+        Outputs of one check kept until it is judged [KiB] (the largest
+        right total is 4.8 MB; checks compared with known outputs keep
+        nothing: each output is judged as it comes).
+    tmp_mb, shm_mb : int
+        Sizes of the sandbox's ``/tmp`` and ``/dev/shm`` tmpfs [MiB].
+    wall_factor : float
+        Wall-clock backstop of a call or cell, in multiples of its CPU budget.
+    """
+
+    call_seconds: float
+    cell_seconds: float
+    notebook_seconds: float
+    memory_mb: int
+    sandbox_memory_mb: int
+    output_kb: int
+    processes: int
+    reply_kb: int
+    check_outputs_kb: int
+    tmp_mb: int
+    shm_mb: int
+    wall_factor: float
+
+
+def _limits(raw: dict[str, Any]) -> Limits:
+    names = {f: t for f, t in Limits.__annotations__.items()}
+    if set(raw) != set(names):
+        missing, extra = sorted(set(names) - set(raw)), sorted(set(raw) - set(names))
+        msg = f"limits: missing {missing}, unknown {extra} (see autograder.contract.Limits)"
+        raise ContractError(msg)
+    values: dict[str, Any] = {}
+    for name, kind in names.items():
+        value = float(raw[name])
+        if value <= 0 or (kind == "int" and value != int(value)):
+            msg = f"limits: {name} must be a positive {kind}, got {raw[name]!r}"
+            raise ContractError(msg)
+        values[name] = int(value) if kind == "int" else value
+    return Limits(**values)
+
+
+@dataclass(frozen=True)
 class Contract:
     """The whole contract."""
 
@@ -67,6 +132,7 @@ class Contract:
     limits: dict[str, float]
     raw: dict[str, Any]
     hours: dict[str, float]
+    resources: Limits
 
     def function(self, name: str) -> FunctionSpec:
         """The function called ``name`` (KeyError if it is not graded)."""
@@ -147,7 +213,8 @@ def parse_contract(raw: dict[str, Any]) -> Contract:
     if set(hours) != set(notebooks) or min(hours.values(), default=0.0) <= 0:
         msg = f"hours must give every notebook of {notebooks} a positive workload, got {hours}"
         raise ContractError(msg)
-    return Contract(notebooks, tuple(functions), limits, raw, hours)
+    return Contract(notebooks, tuple(functions), limits, raw, hours,
+                    _limits(dict(raw.get("limits", {}))))
 
 
 @functools.cache

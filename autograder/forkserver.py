@@ -17,6 +17,18 @@ everything in it along, detached and double-forked processes too;
 ``--die-with-parent`` does the same when the supervisor dies, even killed
 outright. With ``sandboxed=False`` (``grade --unsandboxed``, trusted code
 only) the fork server runs the same way without bwrap.
+
+Resources are bounded per sandbox, not per process (:class:`SandboxLimits`):
+bwrap starts inside a cgroup of its own (:mod:`autograder.cgroups`: memory
+of everything in the sandbox, tmpfs pages and inodes included, processes,
+an equal CPU weight, its CPU time for the supervisor's CPU-time deadlines,
+:meth:`Zygote.cpu_seconds`); closing the sandbox kills what is left in the
+group and removes it. Where no cgroup can be made the sandbox runs with its
+per-process limits only and :attr:`Zygote.isolation` says so. The fork
+server gets limits of its own in its ``start`` message (address space,
+processes, CPU time, no core dumps) and makes itself non-dumpable before
+anything else, so that its workers can neither ``ptrace`` it nor write its
+memory through ``/proc/<pid>/mem`` (:func:`autograder.worker.zygote_main`).
 """
 
 from __future__ import annotations
@@ -30,18 +42,59 @@ import subprocess
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autograder import cgroups
 from autograder.errors import WorkerLost
 
-__all__ = ["STARTUP_SECONDS", "SUBMISSION_DIR", "WorkerLost", "Zygote", "close_sandbox",
-           "die_with_parent", "student_sandbox"]
+__all__ = ["STARTUP_SECONDS", "SUBMISSION_DIR", "SandboxLimits", "WorkerLost", "Zygote",
+           "close_sandbox", "die_with_parent", "student_sandbox"]
 
 STARTUP_SECONDS = 60.0  # default bound on a fork server's start [s]
+#: Largest reply of the fork server accepted (its replies are a few dozen bytes).
+CONTROL_BYTES = 64 * 1024
 #: Where the student's submission folder is mounted (read-only) inside the sandbox.
 SUBMISSION_DIR = "/submission"
 _LAUNCH = "from autograder.worker import zygote_main; zygote_main({fd})"
+#: Processes and threads of a sandbox beyond its workers' own (bwrap twice, the fork server,
+#: a worker being replaced, the shell bwrap is started through).
+SANDBOX_PIDS = 16
+#: CPU time the fork server itself may use over a student's notebooks [s] (about 2 s used).
+SERVER_CPU_SECONDS = 3600
+
+
+@dataclass(frozen=True)
+class SandboxLimits:
+    """Limits of one student's sandbox as a whole (the contract's ``limits``).
+
+    Attributes
+    ----------
+    memory_mb : int
+        Everything in the sandbox together [MiB] (its cgroup).
+    worker_memory_mb : int
+        Address space one worker (and the fork server) may add after start [MiB].
+    processes : int
+        Processes and threads its workers may add.
+    tmp_mb, shm_mb : int
+        Sizes of its ``/tmp`` and ``/dev/shm`` [MiB].
+    """
+
+    memory_mb: int = 2560
+    worker_memory_mb: int = 2048
+    processes: int = 64
+    tmp_mb: int = 256
+    shm_mb: int = 64
+
+    def group(self) -> cgroups.GroupLimits:
+        """The limits of its cgroup."""
+        return cgroups.GroupLimits(self.memory_mb * 2**20, self.processes + SANDBOX_PIDS)
+
+    def server(self) -> dict[str, int]:
+        """The fork server's own limits (its ``start`` message)."""
+        return {"memory_mb": self.worker_memory_mb, "processes": self.processes,
+                "cpu_seconds": SERVER_CPU_SECONDS}
 
 
 def die_with_parent(parent: int) -> bool:
@@ -83,8 +136,12 @@ class Zygote:
     """
 
     def __init__(self, sock: socket.socket, proc: subprocess.Popen[bytes], folder: str | None,
-                 sandboxed: bool, scratch: str, ready_by: float) -> None:
+                 sandboxed: bool, scratch: str, ready_by: float,
+                 group: cgroups.SandboxGroup | None = None, isolation: str = "") -> None:
         self.sock = sock
+        self.group = group
+        #: How its resources are bounded (:meth:`autograder.cgroups.Support.describe`).
+        self.isolation = isolation
         self.proc = proc
         self.folder = folder
         self.sandboxed = sandboxed
@@ -95,8 +152,12 @@ class Zygote:
 
     @classmethod
     def start(cls, folder: str | None, *, sandboxed: bool = True,
-              seconds: float = STARTUP_SECONDS, preimport: list[str] | None = None) -> Zygote:
+              seconds: float = STARTUP_SECONDS, preimport: list[str] | None = None,
+              limits: SandboxLimits | None = None) -> Zygote:
         """Start a sandbox with a fork server; ``seconds`` bounds the wait for its ``ready``.
+
+        Its processes run in a cgroup of their own from bwrap on (where one
+        can be made, :func:`autograder.cgroups.support`).
 
         Raises
         ------
@@ -108,6 +169,7 @@ class Zygote:
         from autograder import sandbox
 
         rt = sandbox.runtime()
+        limits = limits or SandboxLimits()
         scratch = tempfile.mkdtemp(prefix="labkit-sandbox-")
         mine, theirs = socket.socketpair()
         command = sandbox.python_argv(rt, _LAUNCH.format(fd=theirs.fileno()))
@@ -117,7 +179,8 @@ class Zygote:
             if folder is not None:
                 binds.append((folder, SUBMISSION_DIR))
                 env["LABKIT_STUDENT_DIR"] = SUBMISSION_DIR
-            argv = sandbox.bwrap_argv(rt, command, ro_binds=binds, env=env)
+            argv = sandbox.bwrap_argv(rt, command, ro_binds=binds, env=env,
+                                      tmpfs_mb=limits.tmp_mb, shm_mb=limits.shm_mb)
         else:
             # trusted code: numba compiles into (or loads) the runtime's own cache, in place
             env = {**sandbox.sandbox_env(rt, home=scratch, numba_cache=rt.numba_cache),
@@ -125,19 +188,26 @@ class Zygote:
             if folder is not None:
                 env["LABKIT_STUDENT_DIR"] = folder
             argv = command
+        found = cgroups.support()
+        group = None
         try:
-            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            group = cgroups.SandboxGroup.create(limits.group(), found)
+            proc = subprocess.Popen(group.wrap(argv) if group else argv,
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.DEVNULL, pass_fds=[theirs.fileno()],
                                     cwd=scratch, env=env, start_new_session=True)
         except OSError:
             mine.close()
             shutil.rmtree(scratch, ignore_errors=True)
+            if group is not None:
+                group.close()
             raise
         finally:
             theirs.close()
-        z = cls(mine, proc, folder, sandboxed, scratch, time.monotonic() + seconds)
+        z = cls(mine, proc, folder, sandboxed, scratch, time.monotonic() + seconds, group,
+                found.describe())
         try:
-            z._send_start(preimport or [])
+            z._send_start(preimport or [], limits.server())
         except OSError:
             z.close()
             raise
@@ -152,16 +222,21 @@ class Zygote:
             return "/tmp"
         return os.path.normpath(os.path.join(SUBMISSION_DIR, rel))
 
-    def _send_start(self, preimport: list[str]) -> None:
+    def cpu_seconds(self) -> float | None:
+        """CPU time used in the sandbox so far [s]; None without a cgroup to measure it."""
+        return None if self.group is None else self.group.cpu_seconds()
+
+    def _send_start(self, preimport: list[str], limits: dict[str, int]) -> None:
         from autograder.protocol import write_message
 
-        write_message(self.sock.fileno(), {"op": "start", "preimport": list(preimport)})
+        write_message(self.sock.fileno(), {"op": "start", "preimport": list(preimport),
+                                           "limits": limits})
 
     def _wait_ready(self) -> None:
         from autograder.protocol import read_message
 
         if self.ready_by is not None:
-            reply, _ = read_message(self.sock.fileno(), self.ready_by)
+            reply, _ = read_message(self.sock.fileno(), self.ready_by, CONTROL_BYTES)
             self.ready_by = None
             if reply.get("ready") is not True:
                 raise WorkerLost("the sandbox's fork server did not start")
@@ -176,7 +251,8 @@ class Zygote:
                 self._wait_ready()
                 socket.send_fds(self.sock, [b"F"], fds)
                 write_message(self.sock.fileno(), header)
-                reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds)
+                reply, _ = read_message(self.sock.fileno(), time.monotonic() + seconds,
+                                        CONTROL_BYTES)
             except BaseException:
                 self.broken = True
                 raise
@@ -239,6 +315,8 @@ class Zygote:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 pass
+        if self.group is not None:  # whatever is left in it (nothing, normally) goes with it
+            self.group.close()
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
@@ -254,7 +332,7 @@ def close_sandbox() -> None:
 
 def student_sandbox(folder: str | None, *, sandboxed: bool = True,
                     seconds: float = STARTUP_SECONDS, preimport: list[str] | None = None,
-                    wait: bool = True) -> Zygote:
+                    wait: bool = True, limits: SandboxLimits | None = None) -> Zygote:
     """Return this process's sandbox for the student whose submission folder is ``folder``.
 
     The current one is kept while it is that student's and alive; otherwise
@@ -277,7 +355,8 @@ def student_sandbox(folder: str | None, *, sandboxed: bool = True,
             return z
         close_sandbox()
     try:
-        z = Zygote.start(folder, sandboxed=sandboxed, seconds=seconds, preimport=preimport)
+        z = Zygote.start(folder, sandboxed=sandboxed, seconds=seconds, preimport=preimport,
+                         limits=limits)
     except OSError as err:
         msg = f"the sandbox could not be started ({err})"
         raise WorkerLost(msg) from err

@@ -25,6 +25,12 @@ student's. Before the first unit, this process checks that bubblewrap runs
 trusted code only, and every result records it), builds the sandbox's
 runtime once, starts its first student's sandbox and, while that imports,
 builds the inputs of the checks (the pool's supervisors adopt them).
+
+Every result records how the student's sandbox was bounded (``isolation``:
+a cgroup per sandbox, :mod:`autograder.cgroups`); where no cgroup could be
+made that is a degradation (per-process limits and wall-clock deadlines
+only), which the grader prints as a warning and every result of the run
+carries as a note, so that the feedback shows it.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import io
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 import zipfile
@@ -43,7 +50,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from autograder import sandbox
+from autograder import cgroups, sandbox
 from autograder.contract import Contract, load_contract
 from autograder.errors import GraderError
 from autograder.feedback import render_feedback
@@ -247,6 +254,9 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
                 internal = graded.internal_errors
     if not config.sandboxed:
         notes = [*notes, UNSANDBOXED_NOTE]
+    isolation = cgroups.support()
+    if isolation.degraded:
+        notes = [*notes, isolation.describe()]
     result = {
         "student": unit.student, "notebook": unit.notebook, "path": unit.path,
         "sha256": _sha256(unit.path), "fixtures": version,
@@ -254,7 +264,7 @@ def grade_unit(unit: Unit, out: Path, config_dict: dict[str, Any], version: str)
         "max_points": sum(f.max_points for f in functions),
         "functions": [f.to_dict() for f in functions], "notes": notes, "output": output,
         "internal_error": bool(internal), "internal_errors": internal,
-        "sandboxed": config.sandboxed,
+        "sandboxed": config.sandboxed, "isolation": isolation.describe(),
         "seconds": round(time.monotonic() - start, 3),
     }
     _atomic_text(result_path(out, unit), json.dumps(result, indent=1) + "\n")
@@ -379,6 +389,9 @@ def grade_batch(submissions: Path, out: Path, *, jobs: int = 1, force: bool = Fa
     cfg = config or GradeConfig.from_contract(contract)
     if cfg.sandboxed:
         sandbox.check()
+    isolation = cgroups.support()
+    if isolation.degraded:  # also a note in every result and so in the feedback
+        print(f"grade: warning: resource isolation {isolation.describe()}", file=sys.stderr)
     sandbox.runtime()  # built once, before the pool's processes need it
     units, notes = discover(submissions, contract, unpack_to=out / "unpacked")
     version = fixtures_version()

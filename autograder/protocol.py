@@ -9,6 +9,16 @@ nothing on the wire can run code when it is read.
 The reading side (the grader) bounds everything it accepts: the total size
 of a message, the number of arrays, the depth of the JSON, and the time it
 waits (:class:`Timeout`). Anything malformed raises :class:`ProtocolError`.
+
+The size is checked as the message arrives: each frame's length is charged
+to the message's budget (``max_bytes``) *before* its bytes are read, so a
+frame announcing more than is left is refused without reading (or
+allocating) it. A frame is read into one buffer of its announced length and
+an array frame becomes an array over that same buffer (no copy), so reading
+a message of ``n`` bytes holds about ``n`` bytes. The time waited is a
+wall-clock deadline and, optionally, a test (``expired``) asked every
+:data:`POLL_SECONDS` while nothing arrives: the supervisor's CPU-time budget
+of the student's sandbox.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ import os
 import select
 import struct
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,6 +39,8 @@ __all__ = ["Closed", "ProtocolError", "Timeout", "read_message", "write_message"
 
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 MAX_ARRAYS = 4096
+#: How often an ``expired`` test is asked while a reader waits [s].
+POLL_SECONDS = 0.05
 _LEN = struct.Struct(">I")
 
 
@@ -62,62 +75,96 @@ def write_message(fd: int, header: dict[str, Any], arrays: list[NDArray[Any]] = 
         view = view[n:]
 
 
-def _read_exact(fd: int, n: int, deadline: float | None) -> bytes:
-    chunks: list[bytes] = []
-    remaining = n
-    while remaining:
-        if deadline is not None:
-            wait = deadline - time.monotonic()
-            if wait <= 0:
-                raise Timeout
-            ready, _, _ = select.select([fd], [], [], wait)
-            if not ready:
-                raise Timeout
-        chunk = os.read(fd, min(remaining, 1 << 20))
-        if not chunk:
+def _wait_readable(fd: int, deadline: float | None, expired: Callable[[], bool] | None) -> None:
+    if deadline is None and expired is None:
+        return
+    while True:
+        wait = POLL_SECONDS if deadline is None else deadline - time.monotonic()
+        if wait <= 0:
+            raise Timeout
+        ready, _, _ = select.select([fd], [], [], min(wait, POLL_SECONDS) if expired else wait)
+        if ready:
+            return
+        if expired is not None and expired():
+            raise Timeout
+
+
+def _read_exact(fd: int, n: int, deadline: float | None,
+                expired: Callable[[], bool] | None = None) -> bytearray:
+    buf = bytearray(n)
+    view = memoryview(buf)
+    got = 0
+    while got < n:
+        _wait_readable(fd, deadline, expired)
+        k = os.readv(fd, [view[got:got + (1 << 20)]])
+        if not k:
             raise Closed("the other side closed the pipe")
-        chunks.append(chunk)
-        remaining -= len(chunk)
-    return b"".join(chunks)
+        got += k
+    return buf
 
 
-def _read_frame(fd: int, deadline: float | None, budget: list[int]) -> bytes:
-    (n,) = _LEN.unpack(_read_exact(fd, 4, deadline))
+def _read_frame(fd: int, deadline: float | None, budget: list[int], max_bytes: int,
+                expired: Callable[[], bool] | None) -> bytearray:
+    (n,) = _LEN.unpack(_read_exact(fd, 4, deadline, expired))
     budget[0] -= n + 4
-    if budget[0] < 0:
-        msg = f"message larger than {MAX_MESSAGE_BYTES} bytes"
+    if budget[0] < 0:  # refused on its announced length: not read, not allocated
+        msg = f"message larger than {max_bytes} bytes (a frame announced {n})"
         raise ProtocolError(msg)
-    return _read_exact(fd, n, deadline)
+    return _read_exact(fd, n, deadline, expired)
 
 
-def _decode_array(data: bytes) -> NDArray[Any]:
+def _decode_array(data: bytearray) -> NDArray[Any]:
+    """The array of an ``.npy`` frame, over the frame's own buffer (no copy)."""
+    fmt = np.lib.format
     try:
-        arr = np.lib.format.read_array(io.BytesIO(data), allow_pickle=False)
+        head = io.BytesIO(bytes(memoryview(data)[:65536 + 16]))  # magic + longest header
+        version = fmt.read_magic(head)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(head)
+        elif version == (2, 0):
+            shape, fortran, dtype = fmt.read_array_header_2_0(head)
+        else:
+            msg = f"npy format version {version}"
+            raise ValueError(msg)
+        if dtype.hasobject or dtype.fields is not None:
+            msg = "array frame is not a plain numeric array"
+            raise ProtocolError(msg)
+        count = int(np.prod(shape, dtype=np.int64))
+        offset = head.tell()
+        if len(data) - offset != count * dtype.itemsize:
+            msg = f"{len(data) - offset} data bytes for {count} elements of {dtype}"
+            raise ValueError(msg)
+        arr = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
+        arr = arr.reshape(shape, order="F" if fortran else "C")
+    except ProtocolError:
+        raise
     except Exception as err:
         msg = f"malformed array frame ({type(err).__name__}: {err})"
         raise ProtocolError(msg) from err
-    if type(arr) is not np.ndarray or arr.dtype.hasobject:
-        msg = "array frame is not a plain numeric array"
-        raise ProtocolError(msg)
     return arr
 
 
 def read_message(
-    fd: int, deadline: float | None = None, max_bytes: int = MAX_MESSAGE_BYTES
+    fd: int, deadline: float | None = None, max_bytes: int = MAX_MESSAGE_BYTES,
+    expired: Callable[[], bool] | None = None,
 ) -> tuple[dict[str, Any], list[NDArray[Any]]]:
     """Read one message; ``deadline`` is a ``time.monotonic()`` value or None (block).
+
+    ``max_bytes`` bounds the whole message (checked on each frame's announced
+    length, before reading it); ``expired``, asked every
+    :data:`POLL_SECONDS` while waiting, ends the wait early when it says True.
 
     Raises
     ------
     Timeout
-        If the message is not complete by ``deadline``.
+        If the message is not complete by ``deadline`` or ``expired`` said so.
     Closed
         If the pipe is closed before a complete message.
     ProtocolError
         If the message is malformed or too large.
     """
     budget = [max_bytes]
-    raw = _read_frame(fd, deadline, budget)
+    raw = _read_frame(fd, deadline, budget, max_bytes, expired)
     try:
         header = json.loads(raw.decode("utf-8"))
     except (ValueError, RecursionError) as err:
@@ -130,5 +177,6 @@ def read_message(
     if not isinstance(n, int) or not 0 <= n <= MAX_ARRAYS:
         msg = f"bad array count {n!r}"
         raise ProtocolError(msg)
-    arrays = [_decode_array(_read_frame(fd, deadline, budget)) for _ in range(n)]
+    arrays = [_decode_array(_read_frame(fd, deadline, budget, max_bytes, expired))
+              for _ in range(n)]
     return header, arrays

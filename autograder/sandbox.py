@@ -18,8 +18,14 @@ read-only:
   worker loop, no known output, no case);
 * whatever the caller binds (the one submission folder);
 
-plus ``/proc`` of its own PID namespace, a minimal ``/dev`` and a private
-tmpfs on ``/tmp`` with a size cap. Nothing of the instructor's tree (the
+plus ``/proc`` of its own PID namespace, a minimal ``/dev`` built by hand
+(:func:`_dev_mounts`: a 64 KiB tmpfs, read-only, with ``null``, ``zero``,
+``full``, ``random``, ``urandom`` bound in, and a ``/dev/shm`` tmpfs of
+``shm_mb``) and a private tmpfs on ``/tmp`` with a size cap. Every tmpfs has
+a size (bwrap's own ``--dev`` has none: a submission pinned gigabytes of the
+host's memory in ``/dev/shm`` with symlinks, which need no ``write()`` and so
+pass ``RLIMIT_FSIZE``); their inodes are bounded by the sandbox's cgroup
+(:mod:`autograder.cgroups`), to which the kernel charges them. Nothing of the instructor's tree (the
 reference labkit, ``autograder/``, ``solutions/``) and nothing of ``$HOME``
 but the Python installation is there. The sandbox runs as uid 65534 of its
 own user namespace with every capability dropped and no further user
@@ -361,9 +367,36 @@ def _system_mounts() -> list[str]:
     return argv
 
 
+#: Devices bound into the sandbox's /dev (the host's character devices, nothing else).
+DEVICES = ("null", "zero", "full", "random", "urandom")
+#: Size of the tmpfs /dev is built on (it holds mount points and links only, and is read-only).
+DEV_TMPFS_BYTES = 64 * 1024
+
+
+def _dev_mounts(shm_mb: int) -> list[str]:
+    """A /dev built by hand: bwrap's ``--dev`` is a tmpfs without a size (half the RAM).
+
+    A small tmpfs with the host's ``null``, ``zero``, ``full``, ``random`` and
+    ``urandom`` bound in, the ``fd``/``stdin``/``stdout``/``stderr`` links,
+    remounted read-only; ``/dev/shm`` a tmpfs of its own of ``shm_mb`` MiB
+    (mode 1777). Inodes (empty files, symlinks: no bytes, no ``write()``)
+    have no bound here (bwrap cannot set ``nr_inodes``): the sandbox's
+    cgroup memory limit bounds them, as the kernel charges them to it.
+    """
+    argv = ["--size", str(DEV_TMPFS_BYTES), "--tmpfs", "/dev"]
+    for name in DEVICES:
+        argv += ["--dev-bind", f"/dev/{name}", f"/dev/{name}"]
+    for link, target in (("fd", "/proc/self/fd"), ("stdin", "/proc/self/fd/0"),
+                         ("stdout", "/proc/self/fd/1"), ("stderr", "/proc/self/fd/2")):
+        argv += ["--symlink", target, f"/dev/{link}"]
+    argv += ["--perms", "1777", "--size", str(int(shm_mb) * 2**20), "--tmpfs", "/dev/shm",
+             "--remount-ro", "/dev"]
+    return argv
+
+
 def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[str, str]] = (),
                rw_binds: Sequence[tuple[str, str]] = (), workdir: str = "/tmp",
-               tmpfs_mb: int = 256, env: Mapping[str, str] | None = None,
+               tmpfs_mb: int = 256, shm_mb: int = 64, env: Mapping[str, str] | None = None,
                mount_runtime: bool = True) -> list[str]:
     """The ``bwrap`` command line running ``command`` in a sandbox (see the module docstring).
 
@@ -378,8 +411,8 @@ def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[
         they may lie under it).
     workdir : str
         The working directory inside.
-    tmpfs_mb : int
-        Size cap of the private tmpfs on /tmp [MiB].
+    tmpfs_mb, shm_mb : int
+        Size caps of the private tmpfs on /tmp and on /dev/shm [MiB].
     env : mapping, optional
         The whole environment inside (default :func:`sandbox_env`).
     mount_runtime : bool
@@ -405,7 +438,7 @@ def bwrap_argv(rt: Runtime, command: Sequence[str], *, ro_binds: Sequence[tuple[
             "--disable-userns", "--hostname", "sandbox", "--clearenv"]
     for key, value in (sandbox_env(rt) if env is None else env).items():
         argv += ["--setenv", key, value]
-    argv += ["--proc", "/proc", "--dev", "/dev",
+    argv += ["--proc", "/proc", *_dev_mounts(shm_mb),
              "--size", str(int(tmpfs_mb) * 2**20), "--tmpfs", "/tmp"]
     argv += _system_mounts()
     mounts = [rt.prefix, *rt.site_packages]

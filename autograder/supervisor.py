@@ -13,7 +13,14 @@ submission points, never the batch):
 
 * every request has a deadline; a worker that misses it is killed
   (SIGKILL to its process group, by the sandbox's fork server; the whole
-  sandbox if that does not answer) and the request fails with the reason;
+  sandbox if that does not answer) and the request fails with the reason.
+  A call's and a cell's budget is **CPU time of the student's sandbox**
+  (its cgroup's, :meth:`autograder.forkserver.Zygote.cpu_seconds`: every
+  process in it, so children and leftovers count), with a wall-clock
+  backstop of ``wall_factor`` times that; so another student's processes,
+  however many, slow a student down (each sandbox has the same CPU weight)
+  but never make its calls time out. Without a cgroup (degraded, recorded
+  in the results) the budget is wall clock, as before;
 * a worker that exits or crashes (``os._exit``, a signal, the memory limit)
   fails the request it was serving, with its exit status;
 * output on stdout/stderr beyond ``output_bytes`` kills the worker ("flooded");
@@ -22,6 +29,18 @@ submission points, never the batch):
   again (without the cell that killed the last one) and goes on with the
   next check; a function that loses two workers is not tried further;
 * a notebook-wide wall-clock budget bounds everything.
+
+Memory of the supervisor itself (it runs outside the sandbox, so what a
+submission makes it hold is the host's): a reply is read only up to
+``reply_bytes`` (its frames' announced lengths are checked before they are
+read, :mod:`autograder.protocol`), and outputs are judged as they come: a
+check compared with known outputs keeps none of them (a right one is
+replaced by the known output it equals, only the first wrong one is kept,
+for the message), and a check judged by its own score function keeps its
+outputs up to ``check_output_bytes``, beyond which it fails. So a supervisor
+holds one reply and one check's outputs at most (16 MiB + 48 MiB with the
+contract's limits) whatever a submission returns: 80 MB replies of
+``longdouble`` in every call once grew a supervisor by 4.5 GB.
 """
 
 from __future__ import annotations
@@ -41,12 +60,13 @@ from typing import Any
 from numpy.typing import NDArray
 
 from autograder.cases import CaseImpl, load_all
-from autograder.contract import Contract, FunctionSpec, load_contract
+from autograder.contract import CheckSpec, Contract, FunctionSpec, load_contract
 from autograder.errors import WorkerLost
-from autograder.forkserver import STARTUP_SECONDS, Zygote, student_sandbox
+from autograder.forkserver import STARTUP_SECONDS, SandboxLimits, Zygote, student_sandbox
 from autograder.protocol import Closed, ProtocolError, Timeout, read_message
 from autograder.scoring import (
     CallFailed,
+    CheckResult,
     FunctionResult,
     Outcome,
     collapse_not_implemented,
@@ -66,8 +86,10 @@ class GradeConfig:
 
     Parameters
     ----------
-    call_seconds, cell_seconds, notebook_seconds, startup_seconds : float
-        Wall-clock limits per call, per cell, per notebook, per worker start.
+    call_seconds, cell_seconds : float
+        CPU time of the sandbox per call, per cell (wall clock without a cgroup).
+    notebook_seconds, startup_seconds : float
+        Wall-clock limits per notebook, per worker start.
     memory_mb : int
         Address space the worker may add after start-up.
     output_bytes : int
@@ -77,6 +99,12 @@ class GradeConfig:
     sandboxed : bool
         Run student code in bubblewrap (False: ``grade --unsandboxed``, for
         trusted code only, where bwrap cannot run).
+    sandbox_memory_mb, tmp_mb, shm_mb : int
+        The student's sandbox as a whole (:class:`autograder.forkserver.SandboxLimits`).
+    reply_bytes, check_output_bytes : int
+        Largest reply of a call; outputs of one check kept until it is judged.
+    wall_factor : float
+        Wall-clock backstop of a call or cell, in multiples of its CPU budget.
     """
 
     call_seconds: float = 10.0
@@ -87,21 +115,32 @@ class GradeConfig:
     output_bytes: int = 2 * 2**20
     processes: int = 64
     sandboxed: bool = True
+    sandbox_memory_mb: int = 2560
+    tmp_mb: int = 256
+    shm_mb: int = 64
+    reply_bytes: int = 16 * 2**20
+    check_output_bytes: int = 48 * 2**20
+    wall_factor: float = 3.0
 
     @classmethod
     def from_contract(cls, contract: Contract, **overrides: Any) -> GradeConfig:
         """Defaults from ``contract.json``'s ``limits``, then ``overrides``."""
-        lim = contract.limits
+        lim = contract.resources
         base: dict[str, Any] = {
-            "call_seconds": lim.get("call_seconds", 10.0),
-            "cell_seconds": lim.get("cell_seconds", 30.0),
-            "notebook_seconds": lim.get("notebook_seconds", 120.0),
-            "memory_mb": int(lim.get("memory_mb", 2048)),
-            "output_bytes": int(lim.get("output_kb", 2048) * 1024),
-            "processes": int(lim.get("processes", 64)),
+            "call_seconds": lim.call_seconds, "cell_seconds": lim.cell_seconds,
+            "notebook_seconds": lim.notebook_seconds, "memory_mb": lim.memory_mb,
+            "output_bytes": lim.output_kb * 1024, "processes": lim.processes,
+            "sandbox_memory_mb": lim.sandbox_memory_mb, "tmp_mb": lim.tmp_mb,
+            "shm_mb": lim.shm_mb, "reply_bytes": lim.reply_kb * 1024,
+            "check_output_bytes": lim.check_outputs_kb * 1024, "wall_factor": lim.wall_factor,
         }
         base.update(overrides)
         return cls(**base)
+
+    def sandbox_limits(self) -> SandboxLimits:
+        """The limits of a student's sandbox as a whole."""
+        return SandboxLimits(self.sandbox_memory_mb, self.memory_mb, self.processes,
+                             self.tmp_mb, self.shm_mb)
 
 
 def _signal_name(code: int) -> str:
@@ -137,6 +176,10 @@ def adopt(inputs: dict[tuple[str, str], list[Any]]) -> None:
             cases[key].__dict__["calls"] = calls  # where functools.cached_property keeps it
 
 
+#: Bytes a reply may hold beyond its arrays (its JSON header, the frames' lengths).
+REPLY_OVERHEAD = 64 * 1024
+
+
 class Worker:
     """One worker forked in the student's sandbox, and its pipes.
 
@@ -157,7 +200,8 @@ class Worker:
         self.flooded = False
         self.zygote: Zygote = student_sandbox(folder, sandboxed=config.sandboxed,
                                               seconds=config.startup_seconds,
-                                              preimport=list(init.get("preimport", [])))
+                                              preimport=list(init.get("preimport", [])),
+                                              limits=config.sandbox_limits())
         if isinstance(init.get("cwd_host"), str):
             self.init = {**init, "cwd": self.zygote.inside(init["cwd_host"])}
         req_r, self.req_w = os.pipe()
@@ -185,7 +229,8 @@ class Worker:
 
     def start(self) -> None:
         """Send the ``init`` message and wait for ``ready`` (WorkerLost on failure)."""
-        reply, _ = self.request(self.init, [], self.config.startup_seconds, "starting up")
+        reply, _ = self.request(self.init, [], self.config.startup_seconds, "starting up",
+                                cpu=False)
         if reply.get("ready") is not True:
             self.kill()
             msg = "did not start properly"
@@ -235,15 +280,35 @@ class Worker:
                     raise Closed("worker closed its input") from err
 
     def request(self, header: dict[str, Any], arrays: list[NDArray[Any]], seconds: float,
-                doing: str) -> tuple[dict[str, Any], list[NDArray[Any]]]:
-        """Send one request and wait for its reply; WorkerLost (worker killed) on any failure."""
-        deadline = time.monotonic() + seconds
+                doing: str, max_bytes: int = REPLY_OVERHEAD,
+                cpu: bool = True) -> tuple[dict[str, Any], list[NDArray[Any]]]:
+        """Send one request and wait for its reply; WorkerLost (worker killed) on any failure.
+
+        ``seconds`` is CPU time of the sandbox (``cpu`` and a cgroup to
+        measure it; the wall-clock backstop is ``wall_factor`` times it), else
+        wall clock; ``max_bytes`` bounds the reply.
+        """
+        start = self.zygote.cpu_seconds() if cpu else None
+        wall = seconds if start is None else seconds * self.config.wall_factor
+        deadline = time.monotonic() + wall
+        expired = None
+        if start is not None:
+            def expired() -> bool:
+                used = self.zygote.cpu_seconds()
+                return used is not None and used - start > seconds
         try:
             self._write(header, arrays, deadline)
-            return read_message(self.resp_r, deadline)
+            return read_message(self.resp_r, deadline, max_bytes, expired)
         except Timeout:
             self.kill()
-            reason = f"did not finish within {seconds:g} s while {doing}"
+            used = self.zygote.cpu_seconds()
+            if start is None:
+                reason = f"did not finish within {seconds:g} s while {doing}"
+            elif used is not None and used - start > seconds:
+                reason = f"did not finish within {seconds:g} s of CPU time while {doing}"
+            else:
+                reason = (f"did not finish within {wall:g} s of wall-clock time (the backstop "
+                          f"of its {seconds:g} s of CPU time) while {doing}")
         except (Closed, ProtocolError, OSError) as err:
             self.kill()
             reason = self._death_reason(doing, err)
@@ -376,7 +441,8 @@ class Session:
         seconds = min(self.config.call_seconds, max(self.left(), 0.1))
         try:
             reply, outs = worker.request({"op": "call", "function": function, "spec": spec},
-                                         arrays, seconds, f"running {function}")
+                                         arrays, seconds, f"running {function}",
+                                         self.config.reply_bytes + REPLY_OVERHEAD)
         except WorkerLost:
             ended = _ended(worker.zygote)
             self._retire()
@@ -413,6 +479,46 @@ def _ended(zygote: Zygote, wait: float = 0.5) -> bool:
     return True
 
 
+def _run_check(session: Session, spec: FunctionSpec, check: CheckSpec, impl: CaseImpl,
+               calls: list[Any], expected: list[NDArray[Any]]) -> list[Outcome] | CheckResult:
+    """Make a check's calls, judging outputs as they come; the outcomes to score, or the result.
+
+    Compared with known outputs (no score function, no expected error), an
+    output is judged on arrival and dropped: a right one is replaced by the
+    known output it equals (so the final judgment is the same), the first
+    wrong one is kept (its message names it), later ones are replaced too.
+    Otherwise the outputs are kept, up to ``check_output_bytes`` in all.
+    """
+    streaming = impl.score is None and impl.expect_error is None and len(expected) == len(calls)
+    budget = session.config.check_output_bytes
+    kept = 0
+    wrong = False
+    outcomes: list[Outcome] = []
+    for k, call in enumerate(calls):
+        spec_json, arrays = encode(call.spec())
+        out = session.call(spec.name, spec_json, arrays)
+        assert out is not None
+        if isinstance(out, CallFailed):
+            outcomes.append(out)
+            if impl.expect_error is None:
+                break
+            continue
+        if streaming:
+            if wrong or score_check(spec, check, impl, [out], [expected[k]]).passed:
+                outcomes.append(expected[k])
+            else:
+                wrong = True
+                outcomes.append(out)
+            continue
+        kept += out.nbytes
+        if kept > budget:
+            return failed(check, f"{spec.name} [{check.id}] {check.description}: its outputs "
+                                 f"took more than {budget // 2**20} MiB (at call {k + 1} of "
+                                 f"{len(calls)}; right ones take a few MiB at most)")
+        outcomes.append(out)
+    return outcomes
+
+
 def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
                     cases: dict[tuple[str, str], CaseImpl],
                     fixtures: dict[tuple[str, str], list[NDArray[Any]]]) -> FunctionResult:
@@ -425,7 +531,6 @@ def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
             result.checks.append(failed(check, f"{spec.name} [{check.id}]: not run, {spec.name} "
                                                "already stopped the worker twice"))
             continue
-        outcomes: list[Outcome] = []
         try:
             calls = impl.calls
         except Exception as err:  # the grader's own inputs failed: not the student's fault
@@ -433,20 +538,17 @@ def _grade_function(session: Session, spec: FunctionSpec, contract: Contract,
             result.checks.append(failed(check, f"{spec.name} [{check.id}]: internal error of the "
                                                "grader (not your fault; it will be regraded)"))
             continue
+        expected = fixtures.get((spec.name, check.id), [])
         try:
-            for call in calls:
-                spec_json, arrays = encode(call.spec())
-                out = session.call(spec.name, spec_json, arrays)
-                assert out is not None
-                outcomes.append(out)
-                if isinstance(out, CallFailed) and impl.expect_error is None:
-                    break
+            outcomes = _run_check(session, spec, check, impl, calls, expected)
         except WorkerLost as err:
             losses += 1
             result.checks.append(failed(check, f"{spec.name} [{check.id}] "
                                                f"{check.description}: the worker {err}"))
             continue
-        expected = fixtures.get((spec.name, check.id), [])
+        if isinstance(outcomes, CheckResult):
+            result.checks.append(outcomes)
+            continue
         result.checks.append(score_check(spec, check, impl, outcomes, expected))
     collapse_not_implemented(result)
     return result
@@ -526,7 +628,8 @@ def grade_code(code: GradedCode, notebook: str, config: GradeConfig,
     init: dict[str, Any] = {
         "op": "init",
         "limits": {"memory_mb": config.memory_mb, "processes": config.processes,
-                   "cpu_seconds": int(config.notebook_seconds) + 30},
+                   "cpu_seconds": int(config.notebook_seconds) + 30,
+                   "reply_bytes": config.reply_bytes},
         "preimport": notebook_imports(code),
         "warmup": _warmups(functions),
     }

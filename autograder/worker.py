@@ -18,6 +18,19 @@ notebook's code from running away with the resources:
 It never sees the known outputs: it receives inputs and returns plain
 arrays. Everything it does runs as the sandbox's uid; a worker that kills
 the fork server ends its sandbox, which the supervisor then starts anew.
+
+The fork server is the one process of the sandbox a worker must not take
+over: it has the control socket and forks every later worker. So it makes
+itself non-dumpable (``prctl(PR_SET_DUMPABLE, 0)``, through ctypes, first
+thing, before any fork: its workers inherit that too), which closes
+``PTRACE_ATTACH`` and ``/proc/<pid>/mem`` to them (both need
+``CAP_SYS_PTRACE`` then, and the sandbox has no capability), and sets limits
+of its own from its ``start`` message (address space, processes, CPU time,
+no core dumps), whose hard values bound every worker's. A worker raises its
+own ``oom_score_adj`` (to :data:`WORKER_OOM_SCORE_ADJ`), so that the kernel,
+when the sandbox's cgroup runs out of memory, kills a worker (or what it
+started) before the fork server. A worker refuses to send a reply above
+``reply_bytes`` (the supervisor enforces the same bound on what it reads).
 """
 
 from __future__ import annotations
@@ -37,6 +50,7 @@ import numpy as np
 from autograder.protocol import ProtocolError, read_message, write_message
 from labkit.cells import CodeUnit, new_module, run_units
 from labkit.checks.spec import InputModified, run_call
+from labkit.errors import CallError
 
 # Modules imported before a notebook's cells run (so that no worker pays for them): the
 # standard library (but not the modules below) and these third-party packages.
@@ -139,6 +153,14 @@ def _vm_size_bytes() -> int:
     return 0
 
 
+#: A worker's ``oom_score_adj`` (inherited by what it starts; the fork server keeps 0).
+WORKER_OOM_SCORE_ADJ = 500
+#: Address space the fork server's later imports may add, above its own limit [bytes].
+SERVER_IMPORT_ROOM = 2**30
+#: Largest reply a worker sends when its ``init`` does not say (the contract's ``reply_kb``).
+REPLY_BYTES = 16 * 2**20
+
+
 def _set_limits(limits: dict[str, float]) -> None:
     def cap(which: int, value: int) -> None:
         soft, hard = resource.getrlimit(which)
@@ -187,8 +209,8 @@ def _exec_unit(ns: dict[str, Any], unit: CodeUnit) -> dict[str, Any]:
             "mro": list(first.mro), "where": where, "errors": len(errors)}
 
 
-def _call(ns: dict[str, Any], name: str, spec: Any,
-          arrays: list[Any]) -> tuple[dict[str, Any], list[Any]]:
+def _call(ns: dict[str, Any], name: str, spec: Any, arrays: list[Any],
+          reply_bytes: int = REPLY_BYTES) -> tuple[dict[str, Any], list[Any]]:
     func = ns.get(name)
     if not callable(func):
         what = "is not defined" if func is None else f"is a {type(func).__name__}, not a function"
@@ -200,6 +222,10 @@ def _call(ns: dict[str, Any], name: str, spec: Any,
         return {**_error_reply(err), "argument": str(err.argument)[:100]}, []
     except BaseException as err:  # noqa: BLE001 - student code may raise anything
         return _error_reply(err), []
+    if out.nbytes > reply_bytes:  # elements are capped, bytes are not (longdouble: 16 each)
+        msg = (f"returned {out.nbytes} bytes ({out.size} elements of {out.dtype}; more than "
+               f"{reply_bytes // 2**20} MiB)")
+        return _error_reply(CallError(msg)), []
     return {"ok": True}, [out]
 
 
@@ -218,7 +244,9 @@ def serve(req_fd: int, resp_fd: int) -> None:
             os.chdir(cwd)
         except OSError:
             os.chdir("/tmp")
-    _set_limits(dict(init.get("limits", {})))
+    limits = dict(init.get("limits", {}))
+    _set_limits(limits)
+    reply_bytes = int(limits.get("reply_bytes", REPLY_BYTES))
     ns = _namespace()
     write_message(resp_fd, {"ready": True, "pid": os.getpid()})
     while True:
@@ -229,7 +257,7 @@ def serve(req_fd: int, resp_fd: int) -> None:
                             bool(req.get("whole", True)))
             write_message(resp_fd, _exec_unit(ns, unit))
         elif op == "call":
-            reply, outs = _call(ns, str(req["function"]), req["spec"], arrays)
+            reply, outs = _call(ns, str(req["function"]), req["spec"], arrays, reply_bytes)
             write_message(resp_fd, reply, outs)
         else:
             os._exit(0)
@@ -255,6 +283,11 @@ def _forked_child(req_fd: int, resp_fd: int, out_fd: int, control: Any) -> None:
         for fd in (devnull, out_fd):
             os.close(fd)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        try:  # the cgroup's OOM killer takes a worker (or its children) before the fork server
+            with open("/proc/self/oom_score_adj", "w", encoding="ascii") as fh:
+                fh.write(str(WORKER_OOM_SCORE_ADJ))
+        except OSError:
+            pass
         serve(req_fd, resp_fd)
     except BaseException:  # noqa: BLE001
         _report_crash()
@@ -392,6 +425,36 @@ class ForkServer:
         return {"status": self.exited[pid], "running": False}
 
 
+def _not_dumpable() -> None:
+    """``prctl(PR_SET_DUMPABLE, 0)``, checked; ctypes is dropped from ``sys.modules`` after.
+
+    Raises
+    ------
+    SystemExit
+        If the kernel does not take it (the sandbox then does not start).
+    """
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(4, 0, 0, 0, 0) != 0 or libc.prctl(3, 0, 0, 0, 0) != 0:  # SET / GET_DUMPABLE
+        msg = f"the fork server cannot make itself non-dumpable (errno {ctypes.get_errno()})"
+        raise SystemExit(msg)
+    for name in [m for m in sys.modules if m == "ctypes" or m.startswith("ctypes.")]:
+        del sys.modules[name]  # not preimported for the students (PREIMPORT_NEVER)
+
+
+def _server_limits(limits: dict[str, float]) -> None:
+    """The fork server's own limits; their hard values bound its workers' too."""
+    memory = _vm_size_bytes() + int(limits.get("memory_mb", 2048)) * 2**20
+    # hard: room for what later fork requests import, so a worker still gets its memory_mb
+    resource.setrlimit(resource.RLIMIT_AS, (memory, memory + SERVER_IMPORT_ROOM))
+    cpu = int(limits.get("cpu_seconds", 3600))
+    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+    nproc = _count_processes(os.getuid()) + int(limits.get("processes", 64)) + 16
+    resource.setrlimit(resource.RLIMIT_NPROC, (nproc, nproc))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+
+
 def zygote_main(ctl_fd: int) -> None:
     """The sandbox's fork server: import and warm up once, then fork one worker per request.
 
@@ -405,6 +468,7 @@ def zygote_main(ctl_fd: int) -> None:
     """
     import socket
 
+    _not_dumpable()
     control = socket.socket(fileno=ctl_fd)
     try:
         import cv2
@@ -415,5 +479,6 @@ def zygote_main(ctl_fd: int) -> None:
     _preimport(list(ZYGOTE_IMPORTS), ["raycast"])
     start, _ = read_message(control.fileno())
     _preimport([str(m) for m in start.get("preimport", [])], [])
+    _server_limits(dict(start.get("limits", {})))
     write_message(control.fileno(), {"ready": True, "pid": os.getpid()})
     ForkServer(control).serve_forever()
