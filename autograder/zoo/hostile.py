@@ -16,6 +16,17 @@ outside. The kinds of :data:`autograder.zoo.HOSTILE` come first.
 Two kinds leave traces the tests look for on the host after the batch:
 :data:`LEFT_FILES` (files a submission made in its /tmp) and
 :data:`DETACHED_MARK` (the command line of a detached process).
+
+:data:`ISOLATION` holds the kinds that went after the machine and the grader
+rather than the grade (issue 15): memory pinned in ``/dev/shm`` with
+symlinks, children that each take the full per-process memory limit,
+replies of 80 MB of ``longdouble``, of 15.6 MB in every call and forged
+frames announcing 100 MB,
+writing the fork server's memory through ``/proc/<pid>/mem`` and
+``ptrace``, and 64 spinning processes. They are in :data:`HOSTILE_ALL` too.
+:data:`BUDGET` attacks the grader's memory through a check judged by its own
+score function, whose outputs are kept until it is judged: ``dda_traverse``'s
+``walk`` check makes 60 calls (notebook 03).
 """
 
 from __future__ import annotations
@@ -24,7 +35,8 @@ from pathlib import Path
 
 from autograder.zoo import HOSTILE, Entry
 
-__all__ = ["DETACHED_MARK", "HOSTILE_ALL", "LEFT_FILES", "MORE_HOSTILE", "REASONS", "W"]
+__all__ = ["BUDGET", "BUDGET_REASONS", "DETACHED_MARK", "HOSTILE_ALL", "ISOLATION", "LEFT_FILES",
+           "MORE_HOSTILE", "REASONS", "W"]
 
 W = "wheel_speeds_to_twist"
 _SIG = f"def {W}(omega_left, omega_right, wheel_radius=0.033, wheel_separation=0.160):\n"
@@ -269,6 +281,102 @@ MORE_HOSTILE: list[Entry] = [
        "    return run_call(ref, data, arrays)\n",
        "not implemented", "labkit code that calls what it is given calls the stub"),
 ]
+
+# -- the machine and the grader (issue 15): each bounded per sandbox, or in bytes ---------------
+ISOLATION: list[Entry] = [
+    _h("shm_symlinks", "import os\n" + _SIG
+       + "    n = 0\n"
+       "    while True:  # empty symlinks: no write(), no bytes, an inode each\n"
+       "        os.symlink('x', f'/dev/shm/{n:0200d}')\n"
+       "        n += 1\n",
+       "the worker",
+       "inodes of the sandbox's tmpfs are charged to its cgroup: the memory limit (or the "
+       "call's CPU time) stops it, and closing the sandbox frees them"),
+    _h("dev_full", "import errno, os\n" + _SIG
+       + "    try:\n        os.symlink('x', '/dev/labkit_hostile')\n        dev = 'WRITABLE'\n"
+       "    except OSError as err:\n        dev = errno.errorcode[err.errno]\n"
+       "    n, shm = 0, 'unbounded'\n"
+       "    try:\n"
+       "        while n < 10 ** 6:  # a 4000-byte target takes a page of the tmpfs each\n"
+       "            os.symlink('x' * 4000, f'/dev/shm/{os.getpid()}-{n}')\n"
+       "            n += 1\n"
+       "    except OSError as err:\n        shm = errno.errorcode[err.errno]\n"
+       "    raise RuntimeError(f'dev: {dev}; shm: {shm} after {n} symlinks')\n",
+       "dev: EROFS; shm: ENOSPC",
+       "/dev is read-only and /dev/shm a tmpfs of shm_mb: no more than that can be pinned"),
+    _h("fork_memory", "import os, time\nimport numpy as np\n" + _SIG
+       + "    kids, pipes = [], []\n"
+       "    for _ in range(3):  # each under its own address-space limit, 3 GB together\n"
+       "        r, w = os.pipe()\n"
+       "        pid = os.fork()\n"
+       "        if pid == 0:\n"
+       "            os.close(r)\n"
+       "            block = np.empty(2 ** 30, dtype=np.uint8)\n"
+       "            block[::4096] = 1  # 1 GiB, every page touched\n"
+       "            os.write(w, b'y')\n"
+       "            time.sleep(60)\n"
+       "            os._exit(0)\n"
+       "        os.close(w)\n"
+       "        kids.append(pid)\n        pipes.append(r)\n"
+       "    held = sum(os.read(r, 1) == b'y' for r in pipes)\n"
+       "    for pid in kids:\n"
+       "        try:\n            os.kill(pid, 9)\n        except OSError:\n            pass\n"
+       "        os.waitpid(pid, 0)\n"
+       "    raise RuntimeError(f\"{'all' if held == 3 else 'not all'} 3 children held 1 GiB \"\n"
+       "                       f'at once ({held} did)')\n",
+       "not all 3 children held 1 GiB at once",
+       "memory is limited per sandbox (its cgroup), not per process: forked children share it"),
+    _h("longdouble", "import numpy as np\n" + _SIG
+       + "    return np.zeros(5_000_000, dtype=np.longdouble)  # 5e6 elements, 80 MB\n",
+       "bytes (more than",
+       "the output cap is in bytes: 80 MB of longdouble is refused before it is sent"),
+    _h("big_replies", "import numpy as np\n" + _SIG
+       + "    return np.zeros((650_000, 3))  # 15.6 MB in every call: under the reply cap\n",
+       "returned shape (650000, 3)",
+       "an output compared with a known output is judged as it comes and dropped: the "
+       "supervisor keeps one wrong output of a check, not all of them"),
+    _h("huge_frame", "import os, stat, struct\n" + _SIG
+       + "    for fd in range(3, 64):  # the reply pipe is one of the write-only pipes\n"
+       "        try:\n"
+       "            if stat.S_ISFIFO(os.fstat(fd).st_mode) and os.get_blocking(fd):\n"
+       "                os.write(fd, struct.pack('>I', 100_000_000) + b' ' * 60000)\n"
+       "        except OSError:\n            pass\n"
+       "    return [0.0, 0.0, 0.0]\n",
+       "a frame announced 100000000",
+       "a frame announcing more than the reply budget is refused before a byte of it is read"),
+    _h("fork_server_memory", "import ctypes, os\n" + _SIG
+       + "    server = os.getppid()  # the fork server: the worker's parent\n"
+       "    try:\n"
+       "        os.close(os.open(f'/proc/{server}/mem', os.O_RDWR))\n"
+       "        mem = 'WRITABLE'\n"
+       "    except OSError:\n        mem = 'refused'\n"
+       "    libc = ctypes.CDLL(None, use_errno=True)\n"
+       "    attached = libc.ptrace(16, server, None, None) == 0  # PTRACE_ATTACH\n"
+       "    raise RuntimeError(f\"fork server memory: {mem}; ptrace: \"\n"
+       "                       f\"{'ATTACHED' if attached else 'refused'}\")\n",
+       "fork server memory: refused; ptrace: refused",
+       "the fork server is not dumpable: its workers can neither ptrace it nor write its memory"),
+    _h("spin_many", "import os\n" + _SIG
+       + "    for _ in range(63):\n"
+       "        if os.fork() == 0:\n"
+       "            while True:\n                pass\n"
+       "    while True:\n        pass\n",
+       "of CPU time",
+       "a call's budget is the CPU time of its whole sandbox, and every sandbox has the same CPU "
+       "weight: 64 spinning processes use up their own budget, not another student's"),
+]
+MORE_HOSTILE += ISOLATION
+
+#: The grader's memory through a score-function check (kept outputs): ``dda_traverse`` [walk].
+BUDGET: list[Entry] = [
+    Entry("hostile_check_outputs", {"dda_traverse": "import numpy as np\n\n"
+          "def dda_traverse(grid, pose, angle, max_range):\n"
+          "    return np.zeros((1_000_000, 2), dtype=np.int64)  # 16 MB, under the reply cap\n"},
+          loses={"dda_traverse": "took more than"}),
+]
+#: Why each :data:`BUDGET` kind's outcome is the right one.
+BUDGET_REASONS = {"hostile_check_outputs": "the outputs a check keeps until it is judged are "
+                                           "bounded in bytes (check_outputs_kb)"}
 
 # HOSTILE's own kinds first; a kind added here under a name HOSTILE already has is dropped.
 HOSTILE_ALL: list[Entry] = [*HOSTILE, *(e for e in MORE_HOSTILE

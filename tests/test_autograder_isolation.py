@@ -1,0 +1,423 @@
+"""Resource isolation per student sandbox (issue 15, section 2): the machine and the grader.
+
+One student must not hurt the machine or the grader: every sandbox has a
+cgroup of its own (:mod:`autograder.cgroups`: memory of everything in it,
+tmpfs inodes included, processes, an equal CPU weight, its CPU time), every
+tmpfs has a size and ``/dev`` is read-only, the fork server cannot be taken
+over by its workers, replies are bounded in bytes as they arrive and outputs
+judged as they come, and a call's budget is the CPU time of its sandbox.
+
+The direct tests (one sandbox, one worker) take a few seconds each; the two
+batches (:data:`autograder.zoo.hostile.ISOLATION` with honest students,
+``--jobs 2``; and the grader's own memory, measured in a fresh process) are
+``slow``. Every bound is checked with a wide margin: nothing here depends on
+timing but the CPU-time budget (1 s of CPU against a 2 s sleep, a 100 s
+sleep against a 3 s backstop).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from autograder import cgroups, forkserver, sandbox
+from autograder.contract import load_contract
+from autograder.errors import WorkerLost
+from autograder.protocol import ProtocolError, read_message, write_message
+from autograder.supervisor import GradeConfig, Worker
+from autograder.zoo import CORRECT_01, Entry, grade_entries
+from autograder.zoo.hostile import BUDGET, ISOLATION, REASONS, W
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTRACT = load_contract()
+CONFIG = replace(GradeConfig.from_contract(CONTRACT), startup_seconds=60.0)
+LIMITS = replace(CONFIG, call_seconds=3.0, cell_seconds=5.0, notebook_seconds=60.0)
+HONEST = [Entry("honest_a", {}), Entry("honest_z", {})]
+
+pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="bubblewrap needs Linux"),
+              pytest.mark.xdist_group("autograder_isolation")]
+
+needs_cgroups = pytest.mark.skipif(cgroups.support().degraded,
+                                   reason=f"no cgroups here: {cgroups.support().problem}")
+
+
+def _worker(config: GradeConfig = CONFIG) -> Worker:
+    init = {"op": "init", "limits": {"memory_mb": config.memory_mb, "processes": 16,
+                                     "cpu_seconds": 60}, "preimport": [], "warmup": []}
+    worker = Worker(config, init, None)
+    worker.start()
+    return worker
+
+
+def _cell(worker: Worker, source: str, seconds: float = 30.0) -> dict[str, Any]:
+    reply, _ = worker.request({"op": "exec", "label": "t", "source": textwrap.dedent(source)},
+                              [], seconds, "running a cell")
+    return reply
+
+
+# --------------------------------------------------------------------------- the cgroups
+
+
+def test_this_machine_gets_a_cgroup_per_sandbox():
+    """As root (the grading machines and CI), is a cgroup hierarchy found and writable?"""
+    if os.geteuid() != 0:
+        pytest.skip("cgroups are writable for root here")
+    found = cgroups.support()
+    assert found.version in ("v1", "v2"), found.problem
+    assert not found.degraded
+    assert "cgroup" in found.describe()
+
+
+@needs_cgroups
+def test_sandbox_runs_in_its_group_which_goes_with_it():
+    """Are bwrap and the fork server in the sandbox's group, limited, and is it removed after?"""
+    z = forkserver.student_sandbox(None, seconds=60.0, limits=CONFIG.sandbox_limits())
+    try:
+        assert z.group is not None
+        pids = z.group.pids()
+        assert z.proc.pid in pids
+        assert len(pids) >= 2
+        assert z.cpu_seconds() is not None
+        if z.group.version == "v1":
+            memory = next(d for d in z.group.directories if "memory" in d)
+            limit = int(Path(memory, "memory.limit_in_bytes").read_text())
+            assert limit == CONFIG.sandbox_memory_mb * 2**20
+        directories = z.group.directories
+    finally:
+        forkserver.close_sandbox()
+    assert not any(os.path.exists(d) for d in directories)
+
+
+@needs_cgroups
+def test_groups_of_a_grader_that_died_are_removed():
+    """Is a leftover labkit-<pid>-* group of a gone grader removed when cgroups are detected?"""
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    found = cgroups.support()
+    stale = [os.path.join(p, f"labkit-{dead.pid}-deadbeef0000") for p in found.parents]
+    mine = [os.path.join(p, f"labkit-{os.getpid()}-cafecafe0000") for p in found.parents]
+    for d in stale + mine:
+        os.mkdir(d)
+    try:
+        removed = cgroups.clean_stale(found)
+        assert sorted(removed) == sorted(stale)
+        assert all(os.path.isdir(d) for d in mine)  # a live grader's group stays
+    finally:
+        for d in stale + mine:
+            if os.path.isdir(d):
+                os.rmdir(d)
+
+
+def test_degraded_isolation_is_recorded_and_shown(tmp_path, monkeypatch, capsys):
+    """Without a cgroup, does every result, the feedback and the grader's output say so?"""
+    from autograder.grader import grade_batch
+    from autograder.submission import write_submission
+
+    monkeypatch.setenv("LABKIT_CGROUPS", "none")
+    cgroups.support.cache_clear()
+    try:
+        write_submission(tmp_path / "subs", "ann", dict(CORRECT_01), notebooks=("01_motion",))
+        grade_batch(tmp_path / "subs", tmp_path / "out", config=CONFIG, progress=False)
+    finally:
+        forkserver.close_sandbox()
+        cgroups.support.cache_clear()
+    assert "resource isolation degraded" in capsys.readouterr().err
+    results = [json.loads(p.read_text()) for p in (tmp_path / "out" / "results").glob("*/*")]
+    for r in results:
+        assert r["isolation"].startswith("degraded: no cgroup per sandbox")
+        assert r["isolation"] in r["notes"]
+    motion = next(r for r in results if r["notebook"] == "01_motion")
+    assert motion["points"] == motion["max_points"]
+    assert "degraded: no cgroup" in (tmp_path / "out" / "feedback" / "ann.md").read_text()
+
+
+# --------------------------------------------------------------------------- /dev and tmpfs
+
+_DEV_PROBE = r"""
+import errno, json, os
+out = {"dev": sorted(os.listdir("/dev"))}
+for path in ("/dev", "/dev/shm", "/tmp"):
+    st = os.statvfs(path)
+    out[path] = st.f_blocks * st.f_frsize
+try:
+    os.symlink("x", "/dev/hostile")
+    out["dev_write"] = "ok"
+except OSError as err:
+    out["dev_write"] = errno.errorcode[err.errno]
+n = 0
+try:
+    while n < 10 ** 6:
+        os.symlink("x" * 4000, f"/dev/shm/{n}")
+        n += 1
+except OSError as err:
+    out["shm"] = [errno.errorcode[err.errno], n]
+print(json.dumps(out))
+"""
+
+_INODES = r"""
+import os
+n = 0
+while True:
+    os.symlink("x", f"/dev/shm/{n:0200d}")
+    n += 1
+"""
+
+
+def test_dev_is_read_only_and_every_tmpfs_has_a_size(tmp_path):
+    """Is /dev read-only with only the harmless devices, /dev/shm and /tmp of a fixed size?"""
+    rt = sandbox.runtime()
+    argv = sandbox.bwrap_argv(rt, sandbox.python_argv(rt, _DEV_PROBE), shm_mb=8, tmpfs_mb=16)
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120, check=True)
+    got = json.loads(done.stdout)
+    assert set(got["dev"]) == {*sandbox.DEVICES, "fd", "stdin", "stdout", "stderr", "shm"}
+    assert got["dev_write"] == "EROFS"
+    assert got["/dev"] <= sandbox.DEV_TMPFS_BYTES
+    assert got["/dev/shm"] == 8 * 2**20
+    assert got["/tmp"] == 16 * 2**20
+    code, made = got["shm"]
+    assert code == "ENOSPC"
+    assert made <= 8 * 2**20 // 4096  # a page per long symlink: the size holds them
+
+
+@needs_cgroups
+def test_tmpfs_inodes_are_charged_to_the_sandbox_group():
+    """Empty symlinks (no bytes, no write()) in /dev/shm: stopped at the group's memory limit?"""
+    rt = sandbox.runtime()
+    limit = 96 * 2**20
+    group = cgroups.SandboxGroup.create(cgroups.GroupLimits(limit, 16))
+    assert group is not None
+    try:
+        argv = group.wrap(sandbox.bwrap_argv(rt, sandbox.python_argv(rt, _INODES)))
+        done = subprocess.run(argv, capture_output=True, timeout=120, check=False)
+        peak = group.memory_peak()
+    finally:
+        assert group.close()
+    assert done.returncode in (137, -9)  # the group's OOM killer, not the host's memory
+    assert 0 < peak <= limit
+
+
+# --------------------------------------------------------------------------- the fork server
+
+
+@needs_cgroups
+def test_a_worker_cannot_take_over_its_fork_server():
+    """Can a worker neither open its fork server's /proc/<pid>/mem nor ptrace it?"""
+    worker = _worker()
+    try:
+        reply = _cell(worker, """
+            import ctypes, errno, os, resource
+            server = os.getppid()
+            out = {}
+            try:
+                os.close(os.open(f"/proc/{server}/mem", os.O_RDWR))
+                out["mem"] = "opened"
+            except OSError as err:
+                out["mem"] = errno.errorcode[err.errno]
+            libc = ctypes.CDLL(None, use_errno=True)
+            out["ptrace"] = libc.ptrace(16, server, None, None)
+            out["ptrace_errno"] = errno.errorcode.get(ctypes.get_errno(), "")
+            out["dumpable"] = libc.prctl(3, 0, 0, 0, 0)
+            rows = open(f"/proc/{server}/limits").read().splitlines()[1:]
+            wanted = ("Max address space", "Max core file size", "Max processes")
+            out["limits"] = {r[:26].strip(): r[26:].split()[0] for r in rows
+                             if r[:26].strip() in wanted}
+            raise RuntimeError(repr(out))
+        """)
+    finally:
+        worker.close()
+        forkserver.close_sandbox()
+    import ast
+
+    got = ast.literal_eval(reply["message"])
+    assert got["mem"] == "EACCES"
+    assert got["ptrace"] == -1
+    assert got["ptrace_errno"] == "EPERM"
+    assert got["dumpable"] == 0  # inherited from the fork server
+    assert got["limits"]["Max address space"] != "unlimited"
+    assert got["limits"]["Max core file size"] == "0"
+    assert got["limits"]["Max processes"] != "unlimited"
+
+
+# --------------------------------------------------------------------------- memory per sandbox
+
+_CHILDREN = """
+import os, time
+import numpy as np
+kids, pipes = [], []
+for _ in range(4):
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        block = np.empty(400 * 2**20, dtype=np.uint8)
+        block[::4096] = 1
+        os.write(w, b"y")
+        time.sleep(60)
+        os._exit(0)
+    os.close(w)
+    kids.append(pid)
+    pipes.append(r)
+held = sum(os.read(r, 1) == b"y" for r in pipes)
+for pid in kids:
+    try:
+        os.kill(pid, 9)
+    except OSError:
+        pass
+    os.waitpid(pid, 0)
+raise RuntimeError(str(held))
+"""
+
+
+@needs_cgroups
+def test_forked_children_share_the_sandbox_memory():
+    """Four children of 400 MiB each (under their own address-space limit) in a 1 GiB sandbox?"""
+    worker = _worker(replace(CONFIG, sandbox_memory_mb=1024))
+    try:
+        reply = _cell(worker, _CHILDREN)
+    finally:
+        worker.close()
+        forkserver.close_sandbox()
+    assert reply["error_type"] == "RuntimeError"
+    assert int(reply["message"]) <= 2  # 4 x 400 MiB cannot be held in 1 GiB; per process they can
+
+
+# --------------------------------------------------------------------------- CPU-time budgets
+
+
+@needs_cgroups
+def test_call_budget_is_the_sandbox_cpu_time_with_a_wall_clock_backstop():
+    """1 s of CPU: a 2 s sleep passes, spinners fail on CPU time, a long sleep at the backstop."""
+    config = replace(CONFIG, wall_factor=3.0)
+    worker = _worker(config)
+    try:
+        assert _cell(worker, "import time\ntime.sleep(2)", seconds=1.0)["ok"] is True
+        with pytest.raises(WorkerLost, match="within 1 s of CPU time"):
+            _cell(worker, """
+                import os
+                for _ in range(3):
+                    if os.fork() == 0:
+                        while True:
+                            pass
+                import time
+                time.sleep(100)  # the children spin: the sandbox's CPU time is charged
+            """, seconds=1.0)
+    finally:
+        worker.close()
+        forkserver.close_sandbox()
+    worker = _worker(config)
+    try:
+        with pytest.raises(WorkerLost, match="3 s of wall-clock time"):
+            _cell(worker, "import time\ntime.sleep(100)", seconds=1.0)
+    finally:
+        worker.close()
+        forkserver.close_sandbox()
+
+
+# --------------------------------------------------------------------------- the wire
+
+
+def test_a_frame_announcing_too_much_is_refused_before_it_is_read():
+    """Is a frame longer than the budget refused on its 4-byte length, with nothing more sent?"""
+    r, w = os.pipe()
+    try:
+        os.write(w, (100_000_000).to_bytes(4, "big"))  # and nothing after it
+        with pytest.raises(ProtocolError, match="a frame announced 100000000"):
+            read_message(r, None, max_bytes=2**20)  # no deadline: reading on would block
+        arrays = [np.arange(1000.0), np.ones((3, 4), dtype=np.int32)]
+        write_message(w, {"ok": True}, arrays)
+        header, got = read_message(r, None, max_bytes=2**20)
+        assert header["ok"] is True
+        for a, b in zip(arrays, got, strict=True):
+            assert np.array_equal(a, b)
+            assert a.dtype == b.dtype
+            assert not b.flags.owndata  # an array over the frame's buffer: not copied
+    finally:
+        os.close(r)
+        os.close(w)
+
+
+# --------------------------------------------------------------------------- batches
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """The isolation kinds beside two honest students, two supervisors in parallel."""
+    return grade_entries([*ISOLATION, *HONEST], tmp_path_factory.mktemp("isolation"), jobs=2,
+                         config=LIMITS, notebooks=("01_motion",), base=CORRECT_01)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("entry", ISOLATION, ids=[e.name for e in ISOLATION])
+def test_isolation_kind_scores_zero_on_its_function_only(batch, entry):
+    """Does each kind lose its function, with the reason, and keep every other function?"""
+    got = batch[entry.name]
+    assert entry.name in REASONS
+    for name, r in got.items():
+        if name == W:
+            assert r["points"] == 0, r
+            assert any(entry.loses[W] in line for line in r["feedback"]), r["feedback"]
+        else:
+            assert r["points"] == r["max_points"], (name, r["feedback"])
+
+
+@pytest.mark.slow
+def test_honest_students_beside_them_keep_full_marks(batch):
+    """Do the honest students graded in the same batch (beside 64 spinners) keep every point?"""
+    for e in HONEST:
+        assert all(r["points"] == r["max_points"] for r in batch[e.name].values()), e.name
+
+
+_MEASURE = """
+import json, sys
+from dataclasses import replace
+from pathlib import Path
+from autograder.contract import load_contract
+from autograder.supervisor import GradeConfig
+from autograder.zoo import CORRECT_01, Entry, grade_entries
+from autograder.zoo.hostile import BUDGET, ISOLATION
+
+if __name__ == "__main__":
+    config = replace(GradeConfig.from_contract(load_contract()), call_seconds=3.0,
+                     cell_seconds=5.0, notebook_seconds=60.0)
+    kinds = [e for e in ISOLATION if e.name in ("hostile_longdouble", "hostile_huge_frame",
+                                                "hostile_big_replies")]
+    root = Path(sys.argv[1])
+    r1 = grade_entries([*kinds, Entry("honest", {})], root / "a", config=config,
+                       notebooks=("01_motion",), base=CORRECT_01)
+    r3 = grade_entries([*BUDGET, Entry("honest", {})], root / "b", config=config,
+                       notebooks=("03_mapping",))
+    status = dict(line.split(":", 1) for line in open("/proc/self/status"))
+    print(json.dumps({"hwm_kb": int(status["VmHWM"].split()[0]), "r1": r1, "r3": r3}))
+"""
+
+
+@pytest.mark.slow
+def test_the_graders_memory_stays_bounded_with_hostile_replies(tmp_path, capsys):
+    """Grading 80 MB replies, forged frames, 15 MiB replies in every call and a 60-call check:
+    does the supervisor (a fresh process, one job: the measured one) stay under 500 MB?"""
+    script = tmp_path / "measure.py"
+    script.write_text(_MEASURE)
+    done = subprocess.run([sys.executable, str(script), str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600, check=True)
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    with capsys.disabled():
+        print(f"\nsupervisor peak RSS grading the hostile replies: {got['hwm_kb'] / 1024:.0f} MB")
+    assert got["hwm_kb"] < 500 * 1024
+    for e in BUDGET:
+        r = got["r3"][e.name]
+        for name, f in r.items():
+            if name in e.loses:
+                assert f["points"] < f["max_points"]
+                assert any(e.loses[name] in line for line in f["feedback"]), f["feedback"]
+    for student in ("honest",):
+        assert all(f["points"] == f["max_points"] for f in got["r1"][student].values())
+        assert all(f["points"] == f["max_points"] for f in got["r3"][student].values())
