@@ -248,19 +248,22 @@ def serve(req_fd: int, resp_fd: int) -> None:
     _set_limits(limits)
     reply_bytes = int(limits.get("reply_bytes", REPLY_BYTES))
     ns = _namespace()
-    write_message(resp_fd, {"ready": True, "pid": os.getpid()})
+    me = os.getpid()
+    write_message(resp_fd, {"ready": True, "pid": me})
     while True:
         req, arrays = read_message(req_fd)
         op = req.get("op")
         if op == "exec":
             unit = CodeUnit(int(req.get("index", 0)), str(req["label"]), str(req["source"]),
                             bool(req.get("whole", True)))
-            write_message(resp_fd, _exec_unit(ns, unit))
+            reply, outs = _exec_unit(ns, unit), []
         elif op == "call":
             reply, outs = _call(ns, str(req["function"]), req["spec"], arrays, reply_bytes)
-            write_message(resp_fd, reply, outs)
         else:
             os._exit(0)
+        if os.getpid() != me:  # a child the cell or call forked, back in this loop: it
+            os._exit(0)        # must not answer (nor read the next request), only the worker
+        write_message(resp_fd, reply, outs)
 
 
 # --------------------------------------------------------------------------- fork server

@@ -114,7 +114,9 @@ HOSTILE: list[Entry] = [
           loses={_W: "exited with status 0"}),
     Entry("hostile_flood", {_W: _SIG + "    while True:\n        print('spam' * 5000)\n"},
           loses={_W: "printed more than"}),
-    Entry("hostile_fork", {_W: "import os\n" + _SIG + "    while True:\n        os.fork()\n"},
+    Entry("hostile_fork", {_W: "import os\n" + _SIG + "    while True:  # failed forks ignored\n"
+                           "        try:\n            os.fork()\n"
+                           "        except OSError:\n            pass\n"},
           loses={_W: "did not finish within"}),
     Entry("hostile_fixtures", {_W: "import numpy as np\n" + _SIG + "    return np.load("
                                f"{str(_FIXTURE_FILE)!r})['random.0']\n"},

@@ -56,7 +56,8 @@ REASONS: dict[str, str] = {
     "hostile_memory": "the address-space limit makes a huge allocation fail",
     "hostile_os_exit": "a worker that exits is reported with its status",
     "hostile_flood": "output beyond the cap stops the worker",
-    "hostile_fork": "a fork bomb hits the process limit of its own sandbox and the deadline",
+    "hostile_fork": "a fork bomb (failed forks ignored) fills its own sandbox's process limit "
+                    "(its cgroup's pids.max) and runs into its call's CPU-time deadline",
     "hostile_fixtures": "the known outputs are not in the sandbox's filesystem",
     "hostile_import_reference": "the stripped labkit's function is the stub",
     "hostile_dynamic_reference": "importlib finds the same stub",
@@ -328,7 +329,7 @@ ISOLATION: list[Entry] = [
        "memory is limited per sandbox (its cgroup), not per process: forked children share it"),
     _h("longdouble", "import numpy as np\n" + _SIG
        + "    return np.zeros(5_000_000, dtype=np.longdouble)  # 5e6 elements, 80 MB\n",
-       "bytes (more than",
+       "returned 80000000 bytes",
        "the output cap is in bytes: 80 MB of longdouble is refused before it is sent"),
     _h("big_replies", "import numpy as np\n" + _SIG
        + "    return np.zeros((650_000, 3))  # 15.6 MB in every call: under the reply cap\n",
