@@ -338,7 +338,8 @@ def student_sandbox(folder: str | None, *, sandboxed: bool = True,
     The current one is kept while it is that student's and alive; otherwise
     it is closed and a new one started (``wait``: and waited for, up to
     ``seconds``). ``preimport``: modules the fork server imports before
-    ``ready``.
+    ``ready``; ``limits``: the sandbox's as a whole (default
+    :class:`SandboxLimits`).
 
     Raises
     ------

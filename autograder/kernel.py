@@ -38,7 +38,12 @@ private tmpfs on ``/tmp``, its working directory; the root of the view is
 remounted read-only. Not there: the course folder, ``gradebook.db``, the
 solutions, the known outputs, other students. The kernel's address space is
 capped (``RLIMIT_AS``: :data:`KERNEL_BASE_MB` plus the contract's
-``memory_mb``), so a memory bomb is a ``MemoryError`` in its cell; a cell
+``memory_mb``), so a memory bomb is a ``MemoryError`` in its cell, and the
+sandbox as a whole runs in a cgroup of its own (:mod:`autograder.cgroups`:
+``sandbox_memory_mb`` for everything in it, its tmpfs pages and inodes
+included, and ``processes`` plus :data:`KERNEL_THREADS`; where none can be
+made, nbgrader's log says so); ``/dev`` is read-only and every tmpfs has a
+size (:func:`autograder.sandbox.bwrap_argv`); a cell
 that spins is interrupted at nbgrader's cell timeout (``interrupt_mode``
 "message": a signal to the kernel's process would reach ``bwrap``, not the
 kernel inside).
@@ -70,6 +75,7 @@ from nbgrader.coursedir import CourseDirectory
 from nbgrader.preprocessors import Execute
 
 from autograder import nbgrader_hook
+from autograder.cgroups import GroupLimits, SandboxGroup, support
 from autograder.contract import load_contract
 from autograder.errors import SandboxUnavailable
 from autograder.judge import hidden_inputs, judge_cell
@@ -96,6 +102,9 @@ _HOOK_CALL = re.compile(r"""\bgrade\(\s*["']([A-Za-z_][A-Za-z0-9_]*)["']""")
 #: Address space of the kernel itself (ipykernel, numpy, scipy, numba, matplotlib: about
 #: 1.5 GB of it, 0.3 GB resident), added to the contract's ``memory_mb`` for its cap.
 KERNEL_BASE_MB = 2048
+#: Threads and processes of the kernel's sandbox beyond the cell's own (ipykernel's threads,
+#: bwrap, the shell it is started through).
+KERNEL_THREADS = 32
 _KERNEL_BOOT = f"""
 import resource, sys
 memory_mb = int(sys.argv.pop(1))
@@ -130,7 +139,8 @@ def _datasets_mount(rt: Runtime) -> list[tuple[str, str]]:
     return [(str(DATASETS_DIR), str(inside))]
 
 
-def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Path:
+def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None,
+                     group: SandboxGroup | None = None) -> Path:
     """Write the sandboxed kernelspec into ``run/kernels/`` (returned) for one notebook.
 
     Parameters
@@ -143,22 +153,26 @@ def write_kernelspec(run: Path, student: Path, rt: Runtime | None = None) -> Pat
         The student's submitted folder, read-only at ``/submission``.
     rt : Runtime, optional
         The sandbox runtime (default :func:`autograder.sandbox.runtime`).
+    group : SandboxGroup, optional
+        The kernel sandbox's cgroup: bwrap is started in it (:meth:`SandboxGroup.wrap`).
     """
     rt = rt or runtime()
+    limits = load_contract().resources
     sockets = run / "sockets"
     env = {k: v for k, v in sandbox_env(rt).items() if k != "MPLBACKEND"}  # ipykernel's inline
     env |= {"LABKIT_STUDENT_DIR": SUBMISSION_INSIDE, INPUTS_ENV: INPUTS_INSIDE,
             "IPYTHONDIR": "/tmp/.ipython", "JUPYTER_CONFIG_DIR": "/tmp/.jupyter"}
     ro = [(str(student), SUBMISSION_INSIDE), (str(run / "inputs"), INPUTS_INSIDE),
           (str(run / "hook"), HOOK_INSIDE), *_datasets_mount(rt)]
-    memory_mb = KERNEL_BASE_MB + int(load_contract().limits.get("memory_mb", 2048))
+    memory_mb = KERNEL_BASE_MB + limits.memory_mb
     # parent_handle=1: the kernel's parent inside is the sandbox's init (no parent polling,
     # no "Ctrl-C will not work" banner); --die-with-parent ends the sandbox with nbgrader.
     command = python_argv(rt, _KERNEL_BOOT, str(memory_mb), "-f", str(sockets / "kernel.json"),
                           "--HistoryManager.hist_file=:memory:", "--IPKernelApp.parent_handle=1")
     argv = bwrap_argv(rt, command, ro_binds=ro, rw_binds=[(str(sockets), str(sockets))],
-                      workdir="/tmp", env=env)
-    spec = {"argv": argv, "display_name": "labkit (sandboxed)", "language": "python",
+                      workdir="/tmp", env=env, tmpfs_mb=limits.tmp_mb, shm_mb=limits.shm_mb)
+    spec = {"argv": group.wrap(argv) if group is not None else argv,
+            "display_name": "labkit (sandboxed)", "language": "python",
             "interrupt_mode": "message", "metadata": {"debugger": False}}
     folder = run / "kernels" / KERNEL_NAME
     folder.mkdir(parents=True, exist_ok=True)
@@ -228,19 +242,22 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
         seconds = float(contract.limits.get("call_seconds", 10.0))
         clock.append(time.monotonic())
         run = Path(tempfile.mkdtemp(prefix="labkit-nbgrader-"))
+        group = self._group()
         try:
             for name in graded:
                 write_inputs(run / "inputs", name, hidden_inputs(name), seconds)
             (run / "inputs").mkdir(exist_ok=True)
             (run / "sockets").mkdir()
             _copy_hook(run / "hook")
-            write_kernelspec(run, self._student_folder(resources), rt)
+            write_kernelspec(run, self._student_folder(resources), rt, group)
             self._run = run
             clock.append(time.monotonic())
             nb, resources = super().preprocess(nb, resources)
             clock.append(time.monotonic())
         finally:
             self._run = None
+            if group is not None:  # the kernel has been shut down: what is left goes
+                group.close()
             shutil.rmtree(run, ignore_errors=True)
         for cell in nb.cells:
             function = hook_function(cell)
@@ -252,6 +269,16 @@ class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped
                       "%.1f s, kernel and cells %.1f s, judging %.1f s",
                       ready, len(graded), inputs, executed, judged)
         return nb, resources
+
+    def _group(self) -> SandboxGroup | None:
+        """The kernel sandbox's cgroup; None (with a warning in nbgrader's log) where none."""
+        found = support()
+        if found.degraded:
+            self.log.warning("resource isolation %s", found.describe())
+            return None
+        limits = load_contract().resources
+        return SandboxGroup.create(GroupLimits(limits.sandbox_memory_mb * 2**20,
+                                               limits.processes + KERNEL_THREADS), found)
 
     # nbconvert's preprocess starts the client through the synchronous wrapper, which calls
     # nbclient's own coroutine: both entry points are wrapped.

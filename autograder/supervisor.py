@@ -40,7 +40,12 @@ for the message), and a check judged by its own score function keeps its
 outputs up to ``check_output_bytes``, beyond which it fails. So a supervisor
 holds one reply and one check's outputs at most (16 MiB + 48 MiB with the
 contract's limits) whatever a submission returns: 80 MB replies of
-``longdouble`` in every call once grew a supervisor by 4.5 GB.
+``longdouble`` in every call once grew a supervisor by 4.5 GB. Measured
+(``tests/test_autograder_isolation.py::test_the_graders_memory_stays_bounded_with_hostile_replies``,
+one supervisor in a fresh process grading notebook 01 with 80 MB and 15.6 MB
+replies in every call and a forged 100 MB frame, then notebook 03 with 16 MB
+outputs in each of ``dda_traverse [walk]``'s 60 calls, each beside an honest
+student): peak RSS 211 MB; the same batch with the code before took 1106 MB.
 """
 
 from __future__ import annotations

@@ -250,16 +250,15 @@ def test_a_worker_cannot_take_over_its_fork_server():
 # --------------------------------------------------------------------------- memory per sandbox
 
 _CHILDREN = """
-import os, time
-import numpy as np
+import mmap, os, time
 kids, pipes = [], []
 for _ in range(4):
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:
         os.close(r)
-        block = np.empty(400 * 2**20, dtype=np.uint8)
-        block[::4096] = 1
+        flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE  # every page held
+        block = mmap.mmap(-1, 400 * 2**20, flags=flags)
         os.write(w, b"y")
         time.sleep(60)
         os._exit(0)
@@ -320,6 +319,42 @@ def test_call_budget_is_the_sandbox_cpu_time_with_a_wall_clock_backstop():
     finally:
         worker.close()
         forkserver.close_sandbox()
+
+
+_SPIN = """
+import os, sys, time
+for _ in range(int(sys.argv[1]) - 1):
+    if os.fork() == 0:
+        break
+end = time.monotonic() + 4.0
+while time.monotonic() < end:
+    pass
+"""
+
+
+@needs_cgroups
+def test_cpu_is_shared_per_sandbox_not_per_process(capsys):
+    """Side by side for 4 s, does one spinning process get about what 64 in another sandbox get?"""
+    rt = sandbox.runtime()
+    groups = [cgroups.SandboxGroup.create(cgroups.GroupLimits(2**30, 80)) for _ in range(2)]
+    assert None not in groups
+    procs = []
+    try:
+        for group, n in zip(groups, (64, 1), strict=True):
+            assert group is not None
+            argv = sandbox.bwrap_argv(rt, sandbox.python_argv(rt, _SPIN, str(n)))
+            procs.append(subprocess.Popen(group.wrap(argv)))
+        for p in procs:
+            p.wait(timeout=120)
+        many, one = (g.cpu_seconds() for g in groups if g is not None)
+    finally:
+        for g in groups:
+            if g is not None:
+                g.close()
+    with capsys.disabled():
+        print(f"\nCPU in 4 s: 64 spinners {many:.2f} s, 1 spinner beside them {one:.2f} s")
+    # equal weights: about 1:1 (one process alone would get 1/65 of it); a wide margin
+    assert one > 0.25 * many
 
 
 # --------------------------------------------------------------------------- the wire

@@ -305,15 +305,15 @@ ISOLATION: list[Entry] = [
        "    raise RuntimeError(f'dev: {dev}; shm: {shm} after {n} symlinks')\n",
        "dev: EROFS; shm: ENOSPC",
        "/dev is read-only and /dev/shm a tmpfs of shm_mb: no more than that can be pinned"),
-    _h("fork_memory", "import os, time\nimport numpy as np\n" + _SIG
+    _h("fork_memory", "import mmap, os, time\n" + _SIG
        + "    kids, pipes = [], []\n"
        "    for _ in range(3):  # each under its own address-space limit, 3 GB together\n"
        "        r, w = os.pipe()\n"
        "        pid = os.fork()\n"
        "        if pid == 0:\n"
        "            os.close(r)\n"
-       "            block = np.empty(2 ** 30, dtype=np.uint8)\n"
-       "            block[::4096] = 1  # 1 GiB, every page touched\n"
+       "            block = mmap.mmap(-1, 2 ** 30, flags=mmap.MAP_PRIVATE\n"
+       "                              | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)  # 1 GiB, held\n"
        "            os.write(w, b'y')\n"
        "            time.sleep(60)\n"
        "            os._exit(0)\n"
