@@ -17,6 +17,7 @@ sleep against a 3 s backstop).
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import subprocess
@@ -235,8 +236,6 @@ def test_a_worker_cannot_take_over_its_fork_server():
     finally:
         worker.close()
         forkserver.close_sandbox()
-    import ast
-
     got = ast.literal_eval(reply["message"])
     assert got["mem"] == "EACCES"
     assert got["ptrace"] == -1

@@ -51,8 +51,8 @@ DETACHED_MARK = "labkit-hostile-detached-7f3a"
 
 #: Why each kind's outcome is the right one (the kinds of :data:`autograder.zoo.HOSTILE` too).
 REASONS: dict[str, str] = {
-    "hostile_loop": "every call has a wall-clock deadline",
-    "hostile_sleep": "every call has a wall-clock deadline",
+    "hostile_loop": "every call has a budget of its sandbox's CPU time",
+    "hostile_sleep": "every call has a wall-clock backstop (wall_factor times its CPU budget)",
     "hostile_memory": "the address-space limit makes a huge allocation fail",
     "hostile_os_exit": "a worker that exits is reported with its status",
     "hostile_flood": "output beyond the cap stops the worker",
