@@ -20,6 +20,7 @@ from __future__ import annotations
 import ast
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -110,12 +111,43 @@ def test_groups_of_a_grader_that_died_are_removed():
         os.mkdir(d)
     try:
         removed = cgroups.clean_stale(found)
-        assert sorted(removed) == sorted(stale)
+        assert set(stale) <= set(removed)
         assert all(os.path.isdir(d) for d in mine)  # a live grader's group stays
     finally:
         for d in stale + mine:
             if os.path.isdir(d):
                 os.rmdir(d)
+
+
+_KILLED = """
+from autograder.forkserver import student_sandbox
+z = student_sandbox(None)
+print(z.group.name, flush=True)
+import time
+time.sleep(600)
+"""
+
+
+@needs_cgroups
+def test_a_grader_killed_outright_leaks_no_group_past_the_next_start():
+    """SIGKILL a supervisor: its sandbox ends, and its group goes at the next grader's start?"""
+    parent = subprocess.Popen([sys.executable, "-c", _KILLED], cwd=ROOT, stdout=subprocess.PIPE,
+                              text=True, start_new_session=True)
+    try:
+        assert parent.stdout is not None
+        name = parent.stdout.readline().strip()
+    finally:
+        os.killpg(parent.pid, signal.SIGKILL)
+        parent.wait()
+        if parent.stdout is not None:
+            parent.stdout.close()
+    found = cgroups.support()
+    left = [os.path.join(p, name) for p in found.parents]
+    assert name.startswith(f"labkit-{parent.pid}-")
+    assert all(os.path.isdir(d) for d in left)  # nobody removed it: the grader was killed
+    removed = cgroups.clean_stale(found)  # what the next grader does first
+    assert set(left) <= set(removed)
+    assert not any(os.path.exists(d) for d in left)
 
 
 def test_degraded_isolation_is_recorded_and_shown(tmp_path, monkeypatch, capsys):
