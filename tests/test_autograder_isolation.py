@@ -79,6 +79,35 @@ def test_this_machine_gets_a_cgroup_per_sandbox():
     assert "cgroup" in found.describe()
 
 
+def test_hierarchy_detection_v2_then_v1_then_a_stated_reason(tmp_path):
+    """Is v2 taken only with its controllers delegated, v1 with all four, else why not?"""
+    v2 = tmp_path / "unified"
+    (v2 / "grader").mkdir(parents=True)
+    (v2 / "grader" / "cgroup.subtree_control").write_text("cpu pids\n")
+    mounts = [(str(v2), "cgroup2", {"rw"})]
+    own = {"": "/grader", "memory": "/m", "pids": "/", "cpu": "/", "cpuacct": "/"}
+    reason = cgroups._v2(mounts, own)
+    assert isinstance(reason, str)
+    assert "memory not enabled" in reason
+    (v2 / "grader" / "cgroup.subtree_control").write_text("cpu memory pids\n")
+    found = cgroups._v2(mounts, own)
+    assert isinstance(found, cgroups.Support)
+    assert (found.version, found.parents) == ("v2", (str(v2 / "grader"),))
+    for name in ("memory/m", "pids", "cpu,cpuacct"):
+        (tmp_path / name).mkdir(parents=True)
+    v1 = [(str(tmp_path / "memory"), "cgroup", {"rw", "memory"}),
+          (str(tmp_path / "cpu,cpuacct"), "cgroup", {"rw", "cpu", "cpuacct"})]
+    reason = cgroups._v1(v1, own)
+    assert reason == "no cgroup v1 pids hierarchy"
+    v1.append((str(tmp_path / "pids"), "cgroup", {"rw", "pids"}))
+    found = cgroups._v1(v1, own)
+    assert isinstance(found, cgroups.Support)
+    assert found.version == "v1"
+    assert found.parents == tuple(str(tmp_path / n) for n in ("memory/m", "pids", "cpu,cpuacct"))
+    assert found.cpu_file == "cpuacct.usage"
+    assert cgroups.Support("", problem="x").describe().startswith("degraded: no cgroup")
+
+
 @needs_cgroups
 def test_sandbox_runs_in_its_group_which_goes_with_it():
     """Are bwrap and the fork server in the sandbox's group, limited, and is it removed after?"""
