@@ -41,6 +41,23 @@ not; without a group the sandbox keeps its per-process limits and
 wall-clock deadlines only, and that degradation is recorded in every result
 file (``isolation``), noted in the feedback and printed by the grader.
 
+Measured on the grading machine (2-core VM, Linux 6.18, cgroup v1, root;
+``tests/test_autograder_isolation.py``, figures printed with ``-s``):
+
+* empty symlinks in ``/dev/shm`` of a sandbox whose group has 96 MiB: the
+  sandbox is OOM-killed, the group's peak memory stays at or below 96 MiB
+  (before: ``/dev`` was a tmpfs of half the RAM, 12 GB here, with as many
+  inodes); long symlinks stop at ``shm_mb`` with ENOSPC, ``/dev`` is EROFS;
+* four children of 400 MiB (each under its own ``RLIMIT_AS``) in a 1 GiB
+  sandbox: at most two hold their pages at once; the zoo's three of 1 GiB
+  in a 2560 MiB sandbox: two (before: all three);
+* 64 spinning processes in one sandbox beside one spinning process in
+  another, 4 s: 1.95 s / 1.31 s, 2.53 s / 1.64 s, 3.42 s / 2.74 s of CPU in
+  three runs while other sessions loaded the machine (without the groups
+  the one would get 1/65 of what the 64 get);
+* cost: starting a sandbox (to the fork server's ``ready``) 0.672 s with
+  its group, 0.688 s without; closing it 0.016 s either way.
+
 Standard library only (the supervisor's side; nothing of this is inside the sandbox).
 """
 
