@@ -32,7 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=Path, required=True, help="output folder")
     g.add_argument("--jobs", type=int, default=1, help="supervisors in parallel (default 1)")
     g.add_argument("--force", action="store_true", help="regrade finished submissions too")
-    g.add_argument("--call-seconds", type=float, default=None, help="wall clock per call")
+    g.add_argument("--call-seconds", type=float, default=None,
+                   help="CPU time of the student's sandbox per call (wall clock without cgroups)")
     g.add_argument("--notebook-seconds", type=float, default=None, help="wall clock per notebook")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--unsandboxed", action="store_true",

@@ -34,6 +34,7 @@ import pytest
 from autograder import cgroups, forkserver, sandbox
 from autograder.contract import load_contract
 from autograder.errors import WorkerLost
+from autograder.kernel import write_kernelspec
 from autograder.protocol import ProtocolError, read_message, write_message
 from autograder.supervisor import GradeConfig, Worker
 from autograder.zoo import CORRECT_01, Entry, grade_entries
@@ -200,6 +201,24 @@ def test_degraded_isolation_is_recorded_and_shown(tmp_path, monkeypatch, capsys)
     motion = next(r for r in results if r["notebook"] == "01_motion")
     assert motion["points"] == motion["max_points"]
     assert "degraded: no cgroup" in (tmp_path / "out" / "feedback" / "ann.md").read_text()
+
+
+@needs_cgroups
+def test_the_nbgrader_kernel_starts_in_a_group(tmp_path):
+    """Does the sandboxed kernelspec start bwrap through the shell that joins the group?"""
+    (tmp_path / "student").mkdir()
+    group = cgroups.SandboxGroup.create(cgroups.GroupLimits(2**30, 64))
+    assert group is not None
+    try:
+        spec = json.loads((write_kernelspec(tmp_path, tmp_path / "student", group=group)
+                           / "labkit-sandbox" / "kernel.json").read_text())
+    finally:
+        group.close()
+    argv = spec["argv"]
+    assert argv[:2] == ["/bin/sh", "-c"]
+    procs = argv[4:argv.index("--")]
+    assert procs == [os.path.join(d, "cgroup.procs") for d in group.directories]
+    assert os.path.basename(argv[argv.index("--") + 1]) == "bwrap"
 
 
 # --------------------------------------------------------------------------- /dev and tmpfs
