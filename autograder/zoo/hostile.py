@@ -24,6 +24,11 @@ replies of 80 MB of ``longdouble``, of 15.6 MB in every call and forged
 frames announcing 100 MB,
 writing the fork server's memory through ``/proc/<pid>/mem`` and
 ``ptrace``, and 64 spinning processes. They are in :data:`HOSTILE_ALL` too.
+Graded by the code before the cgroups (commit 788ecfc, 10 s per call): all
+three children held their 1 GiB at once, the fork server's memory opened
+for writing and ``PTRACE_ATTACH`` succeeded, and ``dev_full`` kept pinning
+``/dev/shm`` until its 10 s ran out; now two children hold theirs, both are
+refused, and ``/dev/shm`` is full at 64 MiB (``/dev`` itself is read-only).
 :data:`BUDGET` attacks the grader's memory through a check judged by its own
 score function, whose outputs are kept until it is judged: ``dda_traverse``'s
 ``walk`` check makes 60 calls (notebook 03).
