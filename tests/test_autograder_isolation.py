@@ -374,8 +374,8 @@ def test_forked_children_share_the_sandbox_memory():
 @needs_cgroups
 def test_call_budget_is_the_sandbox_cpu_time_with_a_wall_clock_backstop():
     """1 s of CPU: a 2 s sleep passes, spinners fail on CPU time, a long sleep at the backstop."""
-    config = replace(CONFIG, wall_factor=3.0)
-    worker = _worker(config)
+    # a backstop of 30 s while the spinners need 1 s of CPU: however loaded the machine is
+    worker = _worker(replace(CONFIG, wall_factor=30.0))
     try:
         assert _cell(worker, "import time\ntime.sleep(2)", seconds=1.0)["ok"] is True
         with pytest.raises(WorkerLost, match="within 1 s of CPU time"):
@@ -391,7 +391,7 @@ def test_call_budget_is_the_sandbox_cpu_time_with_a_wall_clock_backstop():
     finally:
         worker.close()
         forkserver.close_sandbox()
-    worker = _worker(config)
+    worker = _worker(replace(CONFIG, wall_factor=3.0))
     try:
         with pytest.raises(WorkerLost, match="3 s of wall-clock time"):
             _cell(worker, "import time\ntime.sleep(100)", seconds=1.0)
