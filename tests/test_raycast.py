@@ -663,6 +663,7 @@ def test_a_submission_wrapping_the_raycaster_earns_nothing() -> None:
     """The bundle ships the Raycaster (its z* are dda_raycast's): does a dda_traverse built on
     it (z*, then the cells of points sampled along the ray) earn 0 of the 6 points, while the
     reference earns all?"""
+    from autograder.contract import load_contract
     from autograder.zoo import score_in_process
     from autograder.zoo.bugs import BUGS
 
@@ -670,5 +671,6 @@ def test_a_submission_wrapping_the_raycaster_earns_nothing() -> None:
     namespace: dict[str, object] = {}
     exec(compile(entry.sources["dda_traverse"], "wrapper", "exec"), namespace)  # our own code
     wrapped = score_in_process("dda_traverse", namespace["dda_traverse"])
-    assert [c.points for c in wrapped.checks] == [0.0] * 5
+    assert len(wrapped.checks) == len(load_contract().function("dda_traverse").checks)
+    assert [c.points for c in wrapped.checks] == [0.0] * len(wrapped.checks)
     assert sum(c.points for c in score_in_process("dda_traverse", dda_traverse).checks) == 6.0
