@@ -1782,6 +1782,11 @@ def grade_own_notebooks(entries: list[Entry], root: Path, *, jobs: int = 2,
                         config: Any = None) -> dict[str, dict[str, Any]]:
     """Grade each entry on its own notebooks only, all in one batch.
 
+    Entries whose notebooks differ share a student folder (and so one
+    sandbox start): each notebook is graded on its own in a fresh worker,
+    and a notebook 5 entry holds the functions it uses itself, so an entry's
+    points depend on its own sources only.
+
     Parameters
     ----------
     entries : list of Entry
@@ -1801,21 +1806,26 @@ def grade_own_notebooks(entries: list[Entry], root: Path, *, jobs: int = 2,
     from autograder.supervisor import GradeConfig
 
     subs, out = root / "subs", root / "out"
-    allowed: dict[str, frozenset[str]] = {}
-    own: dict[str, tuple[str, ...]] = {}
+    owner: dict[tuple[str, str], str] = {}  # (student folder, notebook) -> entry
+    packs: list[set[str]] = []  # the notebooks each student folder already holds
     for e in entries:
-        own[e.name] = notebooks_of(e)
-        allowed[e.name] = write_submission(subs, e.name, e.sources, notebooks=own[e.name],
-                                           setup=e.setup or SETUP)
+        own = notebooks_of(e)
+        k = next((i for i, used in enumerate(packs) if not used & set(own)), len(packs))
+        if k == len(packs):
+            packs.append(set())
+        packs[k] |= set(own)
+        write_submission(subs, f"pack{k:03d}", e.sources, notebooks=own, setup=e.setup or SETUP)
+        owner.update({(f"pack{k:03d}", nb): e.name for nb in own})
     cfg = config or GradeConfig.from_contract(load_contract())
     grade_batch(subs, out, jobs=jobs, config=cfg, progress=False)
     results: dict[str, dict[str, Any]] = {}
     for path in sorted((out / "results").glob("*/*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
-        if data["notebook"] not in own.get(data["student"], ()):
+        name = owner.get((data["student"], data["notebook"]))
+        if name is None:
             continue
         for f in data["functions"]:
             lines = list(f.get("notes", [])) + [c["message"] for c in f["checks"] if c["message"]]
-            results.setdefault(data["student"], {})[f["name"]] = {
+            results.setdefault(name, {})[f["name"]] = {
                 "points": f["points"], "max_points": f["max_points"], "feedback": lines}
     return results
