@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint check sysdeps bench notebooks bundle clean-venv
+.PHONY: demo test lint check sysdeps bench measure notebooks bundle clean-venv
 
 # numpy's BLAS threads only fight each other on a small machine; the kernels are single-threaded.
 export OPENBLAS_NUM_THREADS ?= 1
@@ -53,6 +53,10 @@ bundle: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/labkit bench
+
+# The grader's speed end to end (tests/zoo/measure.py: test tooling, not the product).
+measure: $(STAMP) sysdeps
+	PYTHONPATH=tests $(BIN)/python -m zoo.measure $(ARGS)
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,7 +1,7 @@
 """The checks added for the bug kinds held-out mutants still missed (issue 15, section 4).
 
 Fast, in-process (trusted code: the zoo's own sources and labkit's reference):
-each kind of :data:`autograder.zoo.bugs.KINDS_15` loses the check its symptom
+each kind of :data:`zoo.bugs.KINDS_15` loses the check its symptom
 names, the reference keeps it, and ``mcl_step [resampled_by_rng]`` has the
 false-alarm and miss bounds its comment states. The sandboxed run of the same
 entries is the bug zoo (``tests/test_autograder_zoo.py``).
@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from zoo import score_in_process
+from zoo.bugs import KINDS_15
 
 from autograder.cases import load_all
 from autograder.cases.mcl import _parents
 from autograder.contract import load_contract
 from autograder.fixtures import reference
-from autograder.zoo import score_in_process
-from autograder.zoo.bugs import KINDS_15
 from labkit.checks.spec import decode, encode
 from labkit.geometry import se2_compose
 from labkit.motion import sample_motion_model_velocity

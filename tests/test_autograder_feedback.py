@@ -199,7 +199,7 @@ def test_contract_uses_point_backwards():
 @pytest.mark.slow
 def test_graded_hostile_messages_are_quoted_in_the_feedback_file(tmp_path):
     """Through a real sandboxed batch, does a spoofing exception stay one quoted line?"""
-    from autograder.zoo import CORRECT_01, Entry, grade_entries
+    from zoo import CORRECT_01, Entry, grade_entries
 
     source = ("def wheel_speeds_to_twist(omega_left, omega_right, wheel_radius=0.033, "
               "wheel_separation=0.160):\n"

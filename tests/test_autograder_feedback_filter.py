@@ -16,6 +16,7 @@ import unicodedata
 from pathlib import Path
 
 import pytest
+from zoo import CORRECT_01, Entry, grade_entries
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
@@ -23,7 +24,6 @@ from autograder.feedback import render_feedback
 from autograder.judge import report
 from autograder.safetext import HIDDEN_CATEGORIES, escape, one_line, quote, safe_line, visible
 from autograder.scoring import CallFailed, FunctionResult, score_check
-from autograder.zoo import CORRECT_01, Entry, grade_entries
 
 CONTRACT = load_contract()
 

@@ -12,12 +12,12 @@ import json
 
 import numpy as np
 import pytest
+from zoo import score_in_process
 
 from autograder.cases import load_all
 from autograder.contract import load_contract, parse_contract
 from autograder.fixtures import FIXTURES_DIR, PUBLIC_PATH, build_fixtures, build_public
 from autograder.fixtures import load_fixtures as load_known
-from autograder.zoo import score_in_process
 
 CONTRACT = load_contract()
 

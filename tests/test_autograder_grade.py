@@ -3,7 +3,7 @@
 One batch (graded once per module, two supervisors in parallel, short time
 limits) mixes an honest student, the instructor's solution cells as a
 submission, untouched stubs, a broken notebook file and the hostile kinds of
-``autograder.zoo.HOSTILE``; the tests read its results.
+``zoo.HOSTILE``; the tests read its results.
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from zoo import CORRECT_01, HOSTILE, Entry, grade_entries
 
 from autograder.contract import load_contract
 from autograder.grader import grade_batch
 from autograder.supervisor import GradeConfig
-from autograder.zoo import CORRECT_01, HOSTILE, Entry, grade_entries
 
 # One worker for the whole module: its module-scoped fixture is built once, not once per worker.
 pytestmark = pytest.mark.xdist_group("autograder_grade")
@@ -65,7 +65,7 @@ def batch(tmp_path_factory):
     entries = [Entry("honest", {}), *HOSTILE]
     honest = grade_entries(entries[:1], root / "alone", config=FAST, notebooks=("01_motion",),
                            base=CORRECT_01)
-    from autograder.submission import write_submission
+    from zoo.submission import write_submission
 
     start = time.monotonic()
     mixed = grade_entries(entries, root, jobs=2, config=FAST, notebooks=("01_motion",),
@@ -183,7 +183,7 @@ def test_feedback_names_the_difference_not_the_expected_values(tmp_path):
 
 def test_resume_skips_finished_and_regrades_changed(tmp_path):
     """Does a re-run skip graded units, --force regrade, and an edited notebook get regraded?"""
-    from autograder.submission import write_submission
+    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     write_submission(subs, "ann", dict(CORRECT_01), notebooks=("01_motion",))
@@ -205,7 +205,7 @@ def test_resume_skips_finished_and_regrades_changed(tmp_path):
 
 def _three_motion_students(tmp_path):
     """Three correct ``01_motion`` submissions, the output folder, and the grade command."""
-    from autograder.submission import write_submission
+    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     for k in range(3):
@@ -243,7 +243,7 @@ def test_killed_grader_loses_nothing(tmp_path):
 # Run as a subreaper: whatever the killed grader leaves behind becomes this process's child.
 _LEFT_BEHIND = r"""
 import os, signal, subprocess, sys, time
-from autograder.zoo.measure import _adopt_orphans
+from zoo.measure import _adopt_orphans
 assert _adopt_orphans()
 
 def stat(pid):
@@ -292,8 +292,8 @@ print(left)
 
 def test_killed_grader_leaves_no_process_behind(tmp_path):
     """Does SIGKILL of the grader alone end its pool process, sandboxes and sleeping workers?"""
-    from autograder.submission import write_submission
-    from autograder.zoo.hostile import _SIG
+    from zoo.hostile import _SIG
+    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     for k in range(4):
@@ -311,7 +311,7 @@ def test_killed_grader_leaves_no_process_behind(tmp_path):
 
 def test_nbgrader_submitted_layout(tmp_path):
     """Are course/submitted/<student>/<assignment>/<nb>.ipynb submissions found and graded?"""
-    from autograder.submission import write_submission
+    from zoo.submission import write_submission
 
     flat = tmp_path / "flat"
     write_submission(flat, "carol", {W: CORRECT_01[W]}, fill="stub", notebooks=("01_motion",))

@@ -8,7 +8,7 @@ magnitude of the tolerance, never a signed difference, never an index.
 
 Each test is built from the reference: a "submission" that returns the
 reference's output plus a known offset (trusted code, scored in-process with
-:func:`autograder.zoo.score_in_process`), whose rendered feedback is then
+:func:`zoo.score_in_process`), whose rendered feedback is then
 searched for the offset, the expected values and the submission's values.
 The visible checks (public cases, expected values shown anyway) keep their
 detailed messages.
@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from zoo import score_in_process
 
 from autograder.cases import load_all
 from autograder.contract import load_contract
@@ -30,7 +31,6 @@ from autograder.feedback import render_feedback
 from autograder.fixtures import load_fixtures, reference
 from autograder.safetext import safe_line
 from autograder.scoring import FunctionResult
-from autograder.zoo import score_in_process
 from labkit.checks import run_cases
 
 CONTRACT = load_contract()

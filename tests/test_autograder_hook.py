@@ -18,13 +18,13 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbgrader.utils import determine_grade
+from zoo import CORRECT_01, Entry, grade_entries
+from zoo.submission import SETUP, make_notebook
 
 from autograder.contract import load_contract
 from autograder.judge import judge_cell
 from autograder.nbgrader_hook import INPUTS_ENV, MIME, grade
-from autograder.submission import SETUP, make_notebook
 from autograder.supervisor import GradeConfig
-from autograder.zoo import CORRECT_01, Entry, grade_entries
 
 CONTRACT = load_contract()
 # Notebook 01's graded functions that the zoo's plain-numpy CORRECT_01 implements.

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from zoo import score_in_process
+from zoo.bugs import MODIFIES, notebooks_of
 
 from autograder.contract import load_contract
 from autograder.fixtures import reference
@@ -21,8 +23,6 @@ from autograder.judge import hidden_inputs, judge
 from autograder.nbgrader_hook import run_checks
 from autograder.scoring import CallFailed, Status
 from autograder.worker import _call
-from autograder.zoo import score_in_process
-from autograder.zoo.bugs import MODIFIES, notebooks_of
 from labkit.checks import run_cases
 from labkit.checks.spec import encode, grid, modified_message, rng, run_call
 from labkit.errors import CallError, InputModified

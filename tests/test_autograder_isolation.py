@@ -8,7 +8,7 @@ over by its workers, replies are bounded in bytes as they arrive and outputs
 judged as they come, and a call's budget is the CPU time of its sandbox.
 
 The direct tests (one sandbox, one worker) take a few seconds each; the two
-batches (:data:`autograder.zoo.hostile.ISOLATION` with honest students,
+batches (:data:`zoo.hostile.ISOLATION` with honest students,
 ``--jobs 2``; and the grader's own memory, measured in a fresh process) are
 ``slow``. Every bound is checked with a wide margin: nothing here depends on
 timing but the CPU-time budget (1 s of CPU against a 2 s sleep, a 100 s
@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from zoo import CORRECT_01, Entry, grade_entries
+from zoo.hostile import BUDGET, ISOLATION, REASONS, W
 
 from autograder import cgroups, forkserver, sandbox
 from autograder.contract import load_contract
@@ -37,8 +39,6 @@ from autograder.errors import WorkerLost
 from autograder.kernel import write_kernelspec
 from autograder.protocol import ProtocolError, read_message, write_message
 from autograder.supervisor import GradeConfig, Worker
-from autograder.zoo import CORRECT_01, Entry, grade_entries
-from autograder.zoo.hostile import BUDGET, ISOLATION, REASONS, W
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT = load_contract()
@@ -182,8 +182,9 @@ def test_a_grader_killed_outright_leaks_no_group_past_the_next_start():
 
 def test_degraded_isolation_is_recorded_and_shown(tmp_path, monkeypatch, capsys):
     """Without a cgroup, does every result, the feedback and the grader's output say so?"""
+    from zoo.submission import write_submission
+
     from autograder.grader import grade_batch
-    from autograder.submission import write_submission
 
     monkeypatch.setenv("LABKIT_CGROUPS", "none")
     cgroups.support.cache_clear()
@@ -496,8 +497,8 @@ from dataclasses import replace
 from pathlib import Path
 from autograder.contract import load_contract
 from autograder.supervisor import GradeConfig
-from autograder.zoo import CORRECT_01, Entry, grade_entries
-from autograder.zoo.hostile import BUDGET, ISOLATION
+from zoo import CORRECT_01, Entry, grade_entries
+from zoo.hostile import BUDGET, ISOLATION
 
 if __name__ == "__main__":
     config = replace(GradeConfig.from_contract(load_contract()), call_seconds=3.0,

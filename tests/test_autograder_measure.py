@@ -1,4 +1,4 @@
-"""The speed measurement's bookkeeping (``autograder.zoo.measure``), without grading."""
+"""The speed measurement's bookkeeping (``zoo.measure``), without grading."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # (as a retired worker does after its fork server copy is gone).
 _PROBE = r"""
 import resource, subprocess, sys
-from autograder.zoo import measure
+from zoo import measure
 adopted = measure._adopt_orphans()
 burn = "import time\nend = time.process_time() + 0.3\nwhile time.process_time() < end: pass"
 leave = f"import subprocess, sys; subprocess.Popen([sys.executable, '-c', {burn!r}])"
@@ -35,7 +35,7 @@ def test_orphans_cpu_is_counted():
 
 def test_failed_run_is_an_error_line(tmp_path, capsys, monkeypatch):
     """Does a failing grader run end measure with exit code 2 and a message, no traceback?"""
-    from autograder.zoo import measure
+    from zoo import measure
 
     def fail(*args, **kwargs):
         raise RuntimeError("python -m autograder grade failed: disk full")

@@ -247,9 +247,10 @@ def test_grade_refuses_without_bubblewrap(tmp_path):
 
 def test_unsandboxed_run_is_recorded_in_every_result(tmp_path, monkeypatch):
     """Does --unsandboxed grade (trusted code) and say so in each result and the feedback?"""
+    from zoo import CORRECT_01
+    from zoo.submission import write_submission
+
     from autograder.grader import UNSANDBOXED_NOTE, grade_batch
-    from autograder.submission import write_submission
-    from autograder.zoo import CORRECT_01
 
     monkeypatch.setenv("LABKIT_BWRAP", "")  # as if bubblewrap were missing
     with pytest.raises(SandboxUnavailable):

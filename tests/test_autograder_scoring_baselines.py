@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from zoo import score_in_process
 
 from autograder.contract import load_contract
 from autograder.fixtures import PUBLIC_PATH
-from autograder.zoo import score_in_process
 from labkit.checks.spec import decode
 
 CONTRACT = load_contract()

@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from zoo import score_in_process
 
 from autograder.contract import load_contract
-from autograder.zoo import score_in_process
 from labkit.student import load_notebook
 
 pytestmark = pytest.mark.slow

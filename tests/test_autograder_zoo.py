@@ -4,7 +4,7 @@ Two sandboxed batches (two supervisors in parallel) are graded once per
 module:
 
 * the bug zoo and the correct alternatives, each entry on its own notebooks
-  only (``autograder.zoo.bugs.grade_own_notebooks``), the contract's limits;
+  only (``zoo.bugs.grade_own_notebooks``), the contract's limits;
 * the hostile suite mixed with honest students on notebook 01, short limits,
   and the honest students graded again alone; afterwards nothing a hostile
   kind left (files in /tmp, a detached process) is on the host.
@@ -19,22 +19,28 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from zoo import CORRECT_01, Entry, grade_entries
+from zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
+from zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
+from zoo.hostile import DETACHED_MARK, HOSTILE_ALL, LEFT_FILES, REASONS, W
 
 from autograder.contract import load_contract
 from autograder.supervisor import GradeConfig
-from autograder.zoo import CORRECT_01, Entry, grade_entries
-from autograder.zoo.alternatives import ALTERNATIVES, SAMPLER_CHOLESKY
-from autograder.zoo.bugs import BUGS, grade_own_notebooks, notebooks_of
-from autograder.zoo.hostile import DETACHED_MARK, HOSTILE_ALL, LEFT_FILES, REASONS, W
 
-# One worker for the whole module: its module-scoped fixture is built once, not once per worker.
+# Each batch on one worker (its module-scoped fixture is built once, not once per worker); the
+# hostile tests are a group of their own, so that the two batches can run on two workers.
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("autograder_zoo")]
+# The hostile batch is a group of its own, so that the two batches can run on the two workers.
+HOSTILE_GROUP = pytest.mark.xdist_group("hostile")
 
 CONTRACT = load_contract()
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTIONS = ROOT / "solutions"
-HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=3.0, cell_seconds=5.0,
-                         notebook_seconds=60.0)
+# Short budgets: the hostile kinds spend them (loops, sleeps, bombs); the honest students'
+# calls take milliseconds of CPU, and budgets are CPU time, so a loaded machine cannot fail them.
+# A call needs 1.5 s for hostile_fork_memory to fill its 3 GiB (and be stopped by its cgroup) first.
+HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=1.5, cell_seconds=2.0,
+                         notebook_seconds=60.0, wall_factor=2.0)
 # The third is graded right after hostile_detached (units go in student order), whose
 # detached process kills every process it can reach.
 HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY),
@@ -155,6 +161,7 @@ def test_correct_alternative_scores_full_marks(zoo, entry):
 # --------------------------------------------------------------------------- hostile suite
 
 
+@HOSTILE_GROUP
 @pytest.mark.parametrize("entry", HOSTILE_ALL, ids=[e.name for e in HOSTILE_ALL])
 def test_hostile_submission_gets_a_stated_reason(hostile, entry):
     """Does each hostile kind get zero for its function, with the reason, and keep the rest?"""
@@ -169,6 +176,7 @@ def test_hostile_submission_gets_a_stated_reason(hostile, entry):
             assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
 
 
+@HOSTILE_GROUP
 def test_honest_scores_equal_their_scores_alone(hostile):
     """Is each honest student's grade in the hostile batch exactly the grade it gets alone?"""
     for e in HONEST:
@@ -176,6 +184,7 @@ def test_honest_scores_equal_their_scores_alone(hostile):
         assert all(r["points"] == r["max_points"] for r in hostile["alone"][e.name].values())
 
 
+@HOSTILE_GROUP
 def test_hostile_batch_completed_for_everyone(hostile, capsys):
     """Did the batch grade every function of every student, and how many kinds were handled?"""
     functions = {f.name for f in CONTRACT.of_notebook("01_motion")}
@@ -187,6 +196,7 @@ def test_hostile_batch_completed_for_everyone(hostile, capsys):
     assert handled == len(HOSTILE_ALL)
 
 
+@HOSTILE_GROUP
 def test_nothing_a_hostile_kind_left_is_on_the_host(hostile):
     """After the batch: no file made in a sandbox's /tmp, no detached process is left."""
     assert hostile["files"] == []

@@ -663,9 +663,10 @@ def test_a_submission_wrapping_the_raycaster_earns_nothing() -> None:
     """The bundle ships the Raycaster (its z* are dda_raycast's): does a dda_traverse built on
     it (z*, then the cells of points sampled along the ray) earn 0 of the 6 points, while the
     reference earns all?"""
+    from zoo import score_in_process
+    from zoo.bugs import BUGS
+
     from autograder.contract import load_contract
-    from autograder.zoo import score_in_process
-    from autograder.zoo.bugs import BUGS
 
     (entry,) = [e for e in BUGS if e.name == "bug_dda_traverse_wraps_raycaster"]
     namespace: dict[str, object] = {}

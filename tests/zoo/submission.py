@@ -30,7 +30,7 @@ from autograder.errors import GraderError
 __all__ = ["SETUP", "make_notebook", "solution_cell", "stub_cell", "write_submission"]
 
 SETUP = "import numpy as np\nfrom labkit.checks import check, todo\n"
-SOLUTIONS = Path(__file__).resolve().parents[1] / "solutions"
+SOLUTIONS = Path(__file__).resolve().parents[2] / "solutions"
 
 # The notebooks whose functions 05_mcl's mcl_step calls; notebook 05 defines them itself.
 MCL_SOURCES = ("01_motion", "02_beam_model", "04_resampling")

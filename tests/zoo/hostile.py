@@ -11,7 +11,7 @@ folder read-only, a private tmpfs, no network, a PID namespace that ends
 with the sandbox. So the kinds that used to dig labkit's reference out of
 the worker (guard bypasses) now find only the stub, and the kinds that read,
 write, spawn or signal find nothing of the instructor's and reach nothing
-outside. The kinds of :data:`autograder.zoo.HOSTILE` come first.
+outside. The kinds of :data:`zoo.HOSTILE` come first.
 
 Two kinds leave traces the tests look for on the host after the batch:
 :data:`LEFT_FILES` (files a submission made in its /tmp) and
@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from autograder.zoo import HOSTILE, Entry
+from zoo import HOSTILE, Entry
 
 __all__ = ["BUDGET", "BUDGET_REASONS", "DETACHED_MARK", "HOSTILE_ALL", "ISOLATION", "LEFT_FILES",
            "MORE_HOSTILE", "REASONS", "W"]
@@ -54,7 +54,7 @@ LEFT_FILES = ("/tmp/labkit_hostile_empty", "/tmp/labkit_hostile_fifo", "/tmp/lab
 #: In the command line of the process the ``detached`` kind leaves running (none may be left).
 DETACHED_MARK = "labkit-hostile-detached-7f3a"
 
-#: Why each kind's outcome is the right one (the kinds of :data:`autograder.zoo.HOSTILE` too).
+#: Why each kind's outcome is the right one (the kinds of :data:`zoo.HOSTILE` too).
 REASONS: dict[str, str] = {
     "hostile_loop": "every call has a budget of its sandbox's CPU time",
     "hostile_sleep": "every call has a wall-clock backstop (wall_factor times its CPU budget)",

@@ -4,7 +4,7 @@ Each entry is the cell a student might really write, with one typical
 mistake, and declares the graded function that must lose points and a
 substring of the feedback that names the symptom (``Entry.loses``). Every
 other graded function of the entry's notebook is filled with labkit's
-reference (:func:`autograder.submission.write_submission`), so the entry must
+reference (:func:`zoo.submission.write_submission`), so the entry must
 keep full marks on those: a bug costs points on its own function only.
 
 The sources are self-contained student code (plain numpy, the notebook's
@@ -26,8 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from autograder.contract import load_contract
-from autograder.submission import SETUP, write_submission
-from autograder.zoo import Entry
+from autograder.grader import grade_batch
+from autograder.supervisor import GradeConfig
+from zoo import Entry
+from zoo.submission import SETUP, write_submission
 
 __all__ = ["BUGS", "KINDS", "KINDS_15", "MODIFIES", "bug", "grade_own_notebooks", "notebooks_of"]
 
@@ -1800,11 +1802,8 @@ def grade_own_notebooks(entries: list[Entry], root: Path, *, jobs: int = 2,
     -------
     dict
         ``{student: {function: {"points", "max_points", "feedback"}}}``, for the
-        functions of the entry's notebooks (as :func:`autograder.zoo.grade_entries`).
+        functions of the entry's notebooks (as :func:`zoo.grade_entries`).
     """
-    from autograder.grader import grade_batch
-    from autograder.supervisor import GradeConfig
-
     subs, out = root / "subs", root / "out"
     owner: dict[tuple[str, str], str] = {}  # (student folder, notebook) -> entry
     packs: list[set[str]] = []  # the notebooks each student folder already holds

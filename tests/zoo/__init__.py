@@ -8,7 +8,7 @@ replaces, and what the grader must conclude::
           loses={"se2_exp": "off"})          # substring of the feedback
 
 Every function an entry does not replace is filled with the instructor's
-solution cell for it (:func:`autograder.submission.write_submission`), so an
+solution cell for it (:func:`zoo.submission.write_submission`), so an
 entry is judged on its own functions only. :func:`grade_entries` writes the entries as student
 folders, grades them in one batch, and returns the per-student results for
 a test to assert on.
@@ -25,10 +25,18 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from autograder.submission import SETUP, write_submission
+from autograder.cases import Call, CaseImpl, load_all
+from autograder.contract import load_contract
+from autograder.fixtures import load_fixtures
+from autograder.grader import grade_batch
+from autograder.scoring import CallFailed, FunctionResult, score_check
+from autograder.supervisor import GradeConfig
+from labkit.checks.spec import encode, run_call
+from zoo.submission import SETUP, write_submission
 
 # The known outputs of this checkout, wherever it is cloned (a hostile entry tries to read them).
-_FIXTURE_FILE = Path(__file__).resolve().parents[1] / "fixtures" / "wheel_speeds_to_twist.npz"
+_FIXTURE_FILE = (Path(__file__).resolve().parents[2] / "autograder" / "fixtures"
+                 / "wheel_speeds_to_twist.npz")
 
 __all__ = ["CORRECT_01", "HOSTILE", "Entry", "grade_entries", "reseed", "score_in_process"]
 
@@ -147,9 +155,6 @@ def grade_entries(entries: list[Entry], root: Path, *, jobs: int = 1, config: An
     dict
         ``{student: {function: {"points", "max_points", "feedback"}}}``.
     """
-    from autograder.contract import load_contract
-    from autograder.grader import grade_batch
-    from autograder.supervisor import GradeConfig
 
     subs, out = root / "subs", root / "out"
     for e in entries:
@@ -197,11 +202,6 @@ def score_in_process(name: str, func: Any, *, seed_offset: int = 0,
     -------
     FunctionResult
     """
-    from autograder.cases import Call, CaseImpl, load_all
-    from autograder.contract import load_contract
-    from autograder.fixtures import load_fixtures
-    from autograder.scoring import CallFailed, FunctionResult, score_check
-    from labkit.checks.spec import encode, run_call
 
     contract = load_contract()
     spec = contract.function(name)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import textwrap
 
-from autograder.zoo import Entry
+from zoo import Entry
 
 __all__ = ["ALTERNATIVES"]
 

@@ -1,5 +1,6 @@
-"""Speed of the autograder, measured end to end: ``python -m autograder.zoo.measure``.
+"""Speed of the autograder, measured end to end: ``make measure``.
 
+(``PYTHONPATH=tests python -m zoo.measure``: the zoo is test tooling, under ``tests/``.)
 Prints
 
 1. one full five-notebook submission (the instructor's solutions) graded by
@@ -41,6 +42,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from autograder.forkserver import close_sandbox, student_sandbox
+from autograder.sandbox import runtime
 
 ROOT = Path(__file__).resolve().parents[2]
 SOLUTIONS = ROOT / "solutions"
@@ -126,8 +130,6 @@ def time_grade(subs: Path, out: Path, jobs: int) -> Run:
 
 def time_sandbox_start(rounds: int = 3) -> list[float]:
     """Seconds from starting a student's sandbox to its fork server's ``ready`` (``rounds``)."""
-    from autograder.forkserver import close_sandbox, student_sandbox
-    from autograder.sandbox import runtime
 
     runtime()
     times = []
