@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from zoo import CORRECT_01, HOSTILE, Entry, grade_entries
+from zoo import CORRECT_01, HOSTILE, Entry, grade_entries, subprocess_env
 
 from autograder.contract import load_contract
 from autograder.grader import grade_batch
@@ -303,7 +303,8 @@ def test_killed_grader_leaves_no_process_behind(tmp_path):
     cmd = [sys.executable, "-m", "autograder", "grade", str(subs), "--out", str(out),
            "--no-progress", "--jobs", "2", "--call-seconds", "100"]
     run = subprocess.run([sys.executable, "-c", _LEFT_BEHIND, *cmd], cwd=ROOT,
-                         capture_output=True, text=True, timeout=200, check=True)
+                         capture_output=True, text=True, timeout=200, check=True,
+                         env=subprocess_env())
     running, left = (int(x) for x in run.stdout.split())
     assert running >= 6  # grader, pool process, two sandboxes (bwrap, fork server, worker)
     assert left == 0

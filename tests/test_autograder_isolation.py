@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from zoo import CORRECT_01, Entry, grade_entries
+from zoo import CORRECT_01, Entry, grade_entries, subprocess_env
 from zoo.hostile import BUDGET, ISOLATION, REASONS, W
 
 from autograder import cgroups, forkserver, sandbox
@@ -522,7 +522,8 @@ def test_the_graders_memory_stays_bounded_with_hostile_replies(tmp_path, capsys)
     script = tmp_path / "measure.py"
     script.write_text(_MEASURE)
     done = subprocess.run([sys.executable, str(script), str(tmp_path)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=600, check=True)
+                          capture_output=True, text=True, timeout=600, check=True,
+                          env=subprocess_env())
     got = json.loads(done.stdout.strip().splitlines()[-1])
     with capsys.disabled():
         print(f"\nsupervisor peak RSS grading the hostile replies: {got['hwm_kb'] / 1024:.0f} MB")

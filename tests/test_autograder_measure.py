@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from zoo import subprocess_env
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # A child that leaves a grandchild behind, which burns CPU after the child has exited
@@ -27,7 +29,7 @@ print(adopted, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_sti
 def test_orphans_cpu_is_counted():
     """Is the CPU time of a descendant whose parent did not wait for it counted?"""
     run = subprocess.run([sys.executable, "-c", _PROBE], cwd=ROOT, capture_output=True,
-                         text=True, check=True, timeout=60)
+                         text=True, check=True, timeout=60, env=subprocess_env())
     adopted, cpu = run.stdout.split()
     assert adopted == "True"
     assert float(cpu) >= 0.3

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,8 @@ from zoo.submission import SETUP, write_submission
 _FIXTURE_FILE = (Path(__file__).resolve().parents[2] / "autograder" / "fixtures"
                  / "wheel_speeds_to_twist.npz")
 
-__all__ = ["CORRECT_01", "HOSTILE", "Entry", "grade_entries", "reseed", "score_in_process"]
+__all__ = ["CORRECT_01", "HOSTILE", "Entry", "grade_entries", "reseed", "score_in_process",
+           "subprocess_env"]
 
 
 @dataclass(frozen=True)
@@ -226,3 +228,10 @@ def score_in_process(name: str, func: Any, *, seed_offset: int = 0,
         result.checks.append(score_check(spec, check, impl, outcomes,
                                          fixtures.get((name, check.id), [])))
     return result
+
+
+def subprocess_env() -> dict[str, str]:
+    """The environment of a test's subprocess that imports the zoo (``tests/`` on its path)."""
+    tests = str(Path(__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH")
+    return {**os.environ, "PYTHONPATH": tests if not path else f"{tests}{os.pathsep}{path}"}
