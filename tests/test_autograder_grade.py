@@ -1,9 +1,10 @@
-"""End-to-end tests of the batch grader: sandboxed workers, hostile code, CSV, resuming.
+"""End-to-end tests of the batch grader: sandboxed workers, CSV, feedback, resuming.
 
 One batch (graded once per module, two supervisors in parallel, short time
-limits) mixes an honest student, the instructor's solution cells as a
-submission, untouched stubs, a broken notebook file and the hostile kinds of
-``zoo.HOSTILE``; the tests read its results.
+limits) holds an honest student, the instructor's solution cells as a
+submission, untouched stubs, a broken notebook file and a link out of the
+submission; the tests read its results. The hostile kinds are graded beside
+honest students once, in ``tests/test_autograder_zoo.py``'s hostile batch.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from zoo import CORRECT_01, HOSTILE, Entry, grade_entries, subprocess_env
+from zoo import CORRECT_01, Entry, grade_entries, subprocess_env
+from zoo.submission import write_submission
 
 from autograder.contract import load_contract
 from autograder.grader import grade_batch
@@ -60,19 +62,12 @@ def _results(out: Path) -> dict[str, dict[str, dict]]:
 
 @pytest.fixture(scope="module")
 def batch(tmp_path_factory):
-    """Grade the mixed batch once; return (folder, per-student per-function results)."""
+    """Grade the batch once: an honest notebook 01, the instructor's solution cells as a
+    submission, stubs, a broken file and a link (the hostile kinds are graded, beside honest
+    students, in tests/test_autograder_zoo.py's one hostile batch)."""
     root = tmp_path_factory.mktemp("batch")
-    entries = [Entry("honest", {}), *HOSTILE]
-    honest = grade_entries(entries[:1], root / "alone", config=FAST, notebooks=("01_motion",),
-                           base=CORRECT_01)
-    from zoo.submission import write_submission
-
-    start = time.monotonic()
-    mixed = grade_entries(entries, root, jobs=2, config=FAST, notebooks=("01_motion",),
-                          base=CORRECT_01)
-    seconds = time.monotonic() - start
-    # the instructor's solution cells as a submission, stubs, a broken file
     subs = root / "others"
+    write_submission(subs, "honest", CORRECT_01, notebooks=("01_motion",))
     write_submission(subs, "instructor_cells", notebooks=READY)
     write_submission(subs, "stubs", fill="stub", notebooks=READY)
     (subs / "broken").mkdir()
@@ -81,8 +76,7 @@ def batch(tmp_path_factory):
     (subs / "linked" / "01_motion.ipynb").symlink_to(
         ROOT / "solutions" / "01_motion" / "01_motion.ipynb")
     grade_batch(subs, root / "others_out", jobs=2, config=FAST, progress=False)
-    return {"root": root, "alone": honest["honest"], "mixed": mixed, "seconds": seconds,
-            "others": _results(root / "others_out")}
+    return {"root": root, "others": _results(root / "others_out")}
 
 
 def test_solution_cells_submission_scores_full_marks(batch):
@@ -94,8 +88,8 @@ def test_solution_cells_submission_scores_full_marks(batch):
 
 def test_own_implementation_scores_full_marks(batch):
     """Does an honest student's own notebook 01 (plain numpy) earn full marks?"""
-    for name, r in batch["alone"].items():
-        assert r["points"] == r["max_points"], (name, r["feedback"])
+    got = batch["others"]["honest"]["01_motion"]
+    assert got["points"] == got["max_points"] > 0, got["notes"]
 
 
 def test_stubs_score_zero_without_crashing(batch):
@@ -126,35 +120,13 @@ def test_link_to_a_file_outside_the_submission_is_ignored(batch):
     assert "outside the submission" in feedback
 
 
-@pytest.mark.parametrize("entry", HOSTILE, ids=[e.name for e in HOSTILE])
-def test_hostile_submission_graded_with_reason(batch, entry):
-    """Does each hostile kind lose its own function's points, with a stated reason, and no more?"""
-    got = batch["mixed"][entry.name]
-    for name, r in got.items():
-        if name in entry.loses:
-            assert r["points"] == 0, (name, r)
-            assert any(entry.loses[name] in line for line in r["feedback"]), r["feedback"]
-        else:
-            assert r["points"] == r["max_points"], (entry.name, name, r["feedback"])
-
-
-def test_honest_score_unaffected_by_hostile_neighbours(batch):
-    """Is the honest student's grade in the hostile batch what it is when graded alone?"""
-    assert batch["mixed"]["honest"] == batch["alone"]
-
-
-def test_hostile_batch_finishes_in_bounded_time(batch):
-    """Does the hostile batch finish in well under its worst-case time budget?"""
-    budget = len(HOSTILE) * FAST.notebook_seconds / 2
-    assert batch["seconds"] < budget
-
-
 def test_grades_csv_format(batch):
     """Has grades.csv one row per student, notebook and graded function, with sane points?"""
     out = batch["root"] / "others_out"
     rows = list(csv.DictReader((out / "grades.csv").read_text().splitlines()))
     assert list(rows[0]) == ["student", "notebook", "function", "points", "max_points"]
-    expected = {(s, f.notebook, f.name) for s in ("broken", "linked", "stubs", "instructor_cells")
+    expected = {(s, f.notebook, f.name)
+                for s in ("broken", "honest", "linked", "stubs", "instructor_cells")
                 for f in CONTRACT.functions}
     assert {(r["student"], r["notebook"], r["function"]) for r in rows} == expected
     for r in rows:
@@ -183,7 +155,6 @@ def test_feedback_names_the_difference_not_the_expected_values(tmp_path):
 
 def test_resume_skips_finished_and_regrades_changed(tmp_path):
     """Does a re-run skip graded units, --force regrade, and an edited notebook get regraded?"""
-    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     write_submission(subs, "ann", dict(CORRECT_01), notebooks=("01_motion",))
@@ -205,7 +176,6 @@ def test_resume_skips_finished_and_regrades_changed(tmp_path):
 
 def _three_motion_students(tmp_path):
     """Three correct ``01_motion`` submissions, the output folder, and the grade command."""
-    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     for k in range(3):
@@ -293,7 +263,6 @@ print(left)
 def test_killed_grader_leaves_no_process_behind(tmp_path):
     """Does SIGKILL of the grader alone end its pool process, sandboxes and sleeping workers?"""
     from zoo.hostile import _SIG
-    from zoo.submission import write_submission
 
     subs, out = tmp_path / "subs", tmp_path / "out"
     for k in range(4):
@@ -312,7 +281,6 @@ def test_killed_grader_leaves_no_process_behind(tmp_path):
 
 def test_nbgrader_submitted_layout(tmp_path):
     """Are course/submitted/<student>/<assignment>/<nb>.ipynb submissions found and graded?"""
-    from zoo.submission import write_submission
 
     flat = tmp_path / "flat"
     write_submission(flat, "carol", {W: CORRECT_01[W]}, fill="stub", notebooks=("01_motion",))
