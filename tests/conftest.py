@@ -31,3 +31,13 @@ def shared_datasets() -> Path:
     if not SHARED_DATASETS.is_dir():
         pytest.skip(f"real recordings not found at {SHARED_DATASETS} (see its README.md)")
     return SHARED_DATASETS
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Run the slow tests first (a stable sort: otherwise in collection order).
+
+    pytest-xdist hands work to its two workers in collection order; the
+    longest first (the browser, the graded batches) spreads them over both
+    workers instead of leaving one of them to finish a batch alone at the end.
+    """
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -7,11 +7,11 @@ tmpfs has a size and ``/dev`` is read-only, the fork server cannot be taken
 over by its workers, replies are bounded in bytes as they arrive and outputs
 judged as they come, and a call's budget is the CPU time of its sandbox.
 
-The direct tests (one sandbox, one worker) take a few seconds each; the two
-batches (:data:`zoo.hostile.ISOLATION` with honest students,
-``--jobs 2``; and the grader's own memory, measured in a fresh process) are
-``slow``. Every bound is checked with a wide margin: nothing here depends on
-timing but the CPU-time budget (1 s of CPU against a 2 s sleep, a 100 s
+The direct tests (one sandbox, one worker) take a few seconds each; the
+grader's own memory, measured in a fresh process, is ``slow``; the kinds of
+:data:`zoo.hostile.ISOLATION` beside honest students are graded in the one
+hostile batch of ``tests/test_autograder_zoo.py``. Every bound is checked
+with a wide margin: nothing here depends on timing but the CPU-time budget (1 s of CPU against a 2 s sleep, a 100 s
 sleep against a 3 s backstop).
 """
 
@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from zoo import CORRECT_01, Entry, grade_entries, subprocess_env
-from zoo.hostile import BUDGET, ISOLATION, REASONS, W
+from zoo import CORRECT_01, subprocess_env
+from zoo.hostile import BUDGET
 
 from autograder import cgroups, forkserver, sandbox
 from autograder.contract import load_contract
@@ -43,8 +43,6 @@ from autograder.supervisor import GradeConfig, Worker
 ROOT = Path(__file__).resolve().parents[1]
 CONTRACT = load_contract()
 CONFIG = replace(GradeConfig.from_contract(CONTRACT), startup_seconds=60.0)
-LIMITS = replace(CONFIG, call_seconds=3.0, cell_seconds=5.0, notebook_seconds=60.0)
-HONEST = [Entry("honest_a", {}), Entry("honest_z", {})]
 
 pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="bubblewrap needs Linux"),
               pytest.mark.xdist_group("autograder_isolation")]
@@ -463,32 +461,9 @@ def test_a_frame_announcing_too_much_is_refused_before_it_is_read():
 # --------------------------------------------------------------------------- batches
 
 
-@pytest.fixture(scope="module")
-def batch(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    """The isolation kinds beside two honest students, two supervisors in parallel."""
-    return grade_entries([*ISOLATION, *HONEST], tmp_path_factory.mktemp("isolation"), jobs=2,
-                         config=LIMITS, notebooks=("01_motion",), base=CORRECT_01)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("entry", ISOLATION, ids=[e.name for e in ISOLATION])
-def test_isolation_kind_scores_zero_on_its_function_only(batch, entry):
-    """Does each kind lose its function, with the reason, and keep every other function?"""
-    got = batch[entry.name]
-    assert entry.name in REASONS
-    for name, r in got.items():
-        if name == W:
-            assert r["points"] == 0, r
-            assert any(entry.loses[W] in line for line in r["feedback"]), r["feedback"]
-        else:
-            assert r["points"] == r["max_points"], (name, r["feedback"])
-
-
-@pytest.mark.slow
-def test_honest_students_beside_them_keep_full_marks(batch):
-    """Do the honest students graded in the same batch (beside 64 spinners) keep every point?"""
-    for e in HONEST:
-        assert all(r["points"] == r["max_points"] for r in batch[e.name].values()), e.name
+# Each isolation kind beside honest students, scored 0 on its function only with its reason:
+# tests/test_autograder_zoo.py's hostile batch, which holds every kind of ISOLATION (one batch,
+# graded once, not here a second time).
 
 
 _MEASURE = """
