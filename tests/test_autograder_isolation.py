@@ -11,8 +11,8 @@ The direct tests (one sandbox, one worker) take a few seconds each; the
 grader's own memory, measured in a fresh process, is ``slow``; the kinds of
 :data:`zoo.hostile.ISOLATION` beside honest students are graded in the one
 hostile batch of ``tests/test_autograder_zoo.py``. Every bound is checked
-with a wide margin: nothing here depends on timing but the CPU-time budget (1 s of CPU against a 2 s sleep, a 100 s
-sleep against a 3 s backstop).
+with a wide margin: nothing here depends on timing but the CPU-time budget
+(1 s of CPU against a 2 s sleep, a 100 s sleep against a 3 s backstop).
 """
 
 from __future__ import annotations
