@@ -5,7 +5,7 @@ in the trusted nbgrader process (:class:`autograder.kernel.SandboxedExecute`):
 
 * :func:`hidden_inputs` builds the inputs of a function's hidden checks
   (:mod:`autograder.cases`, fixed seeds), which go into the sandbox as plain
-  arrays (:func:`autograder.nbgrader_hook.write_inputs`);
+  arrays (:func:`autograder.nbgrader_record.write_inputs`);
 * :func:`judge` scores the outputs the kernel sent back (a header
   ``{"function": name, "checks": [{"id", "outcomes": [{"ok": true, "a": k} |
   {"ok": false, "error_type", ...}], "reason"}], "zero": ""}`` and the output
@@ -18,7 +18,7 @@ in the trusted nbgrader process (:class:`autograder.kernel.SandboxedExecute`):
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from numpy.typing import NDArray
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from autograder.cases import load_all
 from autograder.contract import load_contract
 from autograder.fixtures import load_fixtures
-from autograder.nbgrader_hook import MIME, CheckInputs, decode_record
+from autograder.nbgrader_record import MIME, CheckInputs, decode_record
 from autograder.safetext import LINE_LIMIT, one_line
 from autograder.scoring import (
     CallFailed,
@@ -38,7 +38,7 @@ from autograder.scoring import (
 )
 from labkit.checks.spec import encode
 
-__all__ = ["hidden_inputs", "judge", "judge_cell", "report"]
+__all__ = ["grade_here", "hidden_inputs", "judge", "judge_cell", "report"]
 
 
 def hidden_inputs(name: str) -> list[CheckInputs]:
@@ -137,3 +137,35 @@ def judge_cell(name: str, outputs: list[Mapping[str, Any]], points: float) -> tu
                               f"{name}'s"}, []
     result = judge(header, arrays)
     return report(result, printed, scale), float(round(result.points * scale, 6))
+
+
+#: What runs a function's hidden checks: :func:`autograder.nbgrader_hook.run_checks`.
+RunChecks = Callable[[str, Callable[..., object], Sequence[CheckInputs], float],
+                     tuple[dict[str, Any], list[NDArray[Any]], int]]
+
+
+def grade_here(name: str, func: object, run: RunChecks, *, points: float | None = None,
+               seconds: float | None = None) -> float:
+    """The hook outside a sandbox (an instructor's own kernel): judge here, return the points.
+
+    Builds the inputs, makes the calls with ``run``, judges, prints the
+    verdicts on stdout (trusted code only).
+
+    ``run`` is handed in (the hook's :func:`~autograder.nbgrader_hook.run_checks`), so
+    that this module does not import the hook, which imports it.
+    """
+    contract = load_contract()
+    try:
+        spec = contract.function(name)
+    except KeyError:
+        print(f"{name} is not a graded function of this course")
+        return 0.0
+    if not callable(func):
+        print(f"{name}: 0 / {spec.points:g} points\n  - {name} is not defined (did its cell run?)")
+        return 0.0
+    limit = float(seconds or contract.limits.get("call_seconds", 10.0))
+    header, arrays, printed = run(name, func, hidden_inputs(name), limit)
+    result = judge(header, arrays)
+    print(report(result, printed))
+    scale = 1.0 if points is None else float(points) / spec.points
+    return float(round(result.points * scale, 6))

@@ -74,12 +74,12 @@ from nbformat import NotebookNode, from_dict
 from nbgrader.coursedir import CourseDirectory
 from nbgrader.preprocessors import Execute
 
-from autograder import nbgrader_hook
+from autograder import nbgrader_hook, nbgrader_record
 from autograder.cgroups import GroupLimits, SandboxGroup, support
 from autograder.contract import load_contract
 from autograder.errors import SandboxUnavailable
 from autograder.judge import hidden_inputs, judge_cell
-from autograder.nbgrader_hook import INPUTS_ENV, write_inputs
+from autograder.nbgrader_record import INPUTS_ENV, write_inputs
 from autograder.sandbox import (
     SANDBOX_UID,
     Runtime,
@@ -218,6 +218,7 @@ def _copy_hook(dest: Path) -> None:
     (pkg / "__init__.py").write_text('"""The nbgrader hook, inside the sandbox."""\n',
                                      encoding="utf-8")
     shutil.copy2(nbgrader_hook.__file__, pkg / "nbgrader_hook.py")
+    shutil.copy2(nbgrader_record.__file__, pkg / "nbgrader_record.py")
 
 
 class SandboxedExecute(Execute):  # type: ignore[misc]  # nbgrader is untyped

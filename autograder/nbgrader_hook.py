@@ -32,16 +32,13 @@ library, numpy and the student edition's labkit (:mod:`labkit.checks.spec`,
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import io
-import json
 import os
 import re
 import signal
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -49,87 +46,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autograder.nbgrader_record import (
+    INPUTS_ENV,
+    MESSAGE_CHARS,
+    CheckInputs,
+    HiddenTestOutputs,
+    read_inputs,
+)
+
+try:  # the instructor's checkout judges here; the sandbox's copy of the hook has no judge
+    from autograder.judge import grade_here as judge_here
+except ImportError:
+    judge_here = None
 from labkit.cells import graded_code, read_notebook_json
 from labkit.checks.spec import InputModified, run_call
 from labkit.errors import StudentCodeError
 from labkit.student import find_notebook, graded_notebooks, load_notebook
 
-__all__ = [
-    "INPUTS_ENV",
-    "MIME",
-    "CheckInputs",
-    "HiddenTestOutputs",
-    "decode_record",
-    "grade",
-    "read_inputs",
-    "run_checks",
-    "write_inputs",
-]
-
-#: Environment variable naming the folder of hidden-test inputs inside the sandbox.
-INPUTS_ENV = "LABKIT_HIDDEN_TESTS"
-#: MIME type of the outputs record in the autograded cell's ``execute_result``.
-MIME = "application/vnd.labkit.hidden-test-outputs+json"
-#: Bounds the judge puts on a record (it comes from the untrusted kernel).
-MAX_RECORD_ARRAYS = 10_000
-MAX_RECORD_BYTES = 256 * 2**20
-_MESSAGE_CHARS = 500
-
-
-@dataclass(frozen=True)
-class CheckInputs:
-    """The calls of one hidden check (:mod:`labkit.checks.spec` call specs).
-
-    Attributes
-    ----------
-    id : str
-        The check's id in ``autograder/contract.json``.
-    calls : list of (json_value, list of ndarray)
-        One :func:`labkit.checks.spec.encode` result per call.
-    expect_error : bool
-        The check expects the calls to raise (so every call is made even after one raised).
-    """
-
-    id: str
-    calls: list[tuple[Any, list[NDArray[Any]]]]
-    expect_error: bool = False
-
-
-# --------------------------------------------------------------------------- inputs file
-
-
-def write_inputs(folder: Path, function: str, checks: Sequence[CheckInputs],
-                 seconds: float) -> None:
-    """Write ``folder/<function>.inputs.json`` and ``.inputs.npz`` (plain arrays, no pickle)."""
-    arrays: dict[str, NDArray[Any]] = {}
-    described = []
-    for check in checks:
-        calls = []
-        for spec_json, call_arrays in check.calls:
-            keys = []
-            for arr in call_arrays:
-                keys.append(f"a{len(arrays)}")
-                arrays[keys[-1]] = np.ascontiguousarray(arr)
-            calls.append({"spec": spec_json, "arrays": keys})
-        described.append({"id": check.id, "expect_error": check.expect_error, "calls": calls})
-    folder.mkdir(parents=True, exist_ok=True)
-    np.savez(folder / f"{function}.inputs.npz", **arrays)  # type: ignore[arg-type]
-    header = {"function": function, "seconds": float(seconds), "checks": described}
-    (folder / f"{function}.inputs.json").write_text(json.dumps(header), encoding="utf-8")
-
-
-def read_inputs(folder: Path, function: str) -> tuple[list[CheckInputs], float]:
-    """Inverse of :func:`write_inputs`: the checks and the time limit per call [s]."""
-    header = json.loads((folder / f"{function}.inputs.json").read_text(encoding="utf-8"))
-    with np.load(folder / f"{function}.inputs.npz", allow_pickle=False) as npz:
-        arrays = {k: npz[k] for k in npz.files}
-    checks = [CheckInputs(str(c["id"]),
-                          [(call["spec"], [arrays[k] for k in call["arrays"]])
-                           for call in c["calls"]],
-                          bool(c["expect_error"]))
-              for c in header["checks"]]
-    return checks, float(header["seconds"])
-
+__all__ = ["grade", "graded_function", "run_checks"]
 
 # --------------------------------------------------------------------------- running the calls
 
@@ -157,7 +91,7 @@ def _time_limit(seconds: float) -> Iterator[None]:
 
 def _error(err: BaseException) -> dict[str, Any]:
     try:
-        message = str(err)[:_MESSAGE_CHARS]
+        message = str(err)[:MESSAGE_CHARS]
     except BaseException:  # noqa: BLE001 - a student's __str__ may raise anything
         message = ""
     reply = {"ok": False, "error_type": type(err).__name__, "message": message,
@@ -210,72 +144,6 @@ def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInp
                     outcomes.append({"ok": True, "a": len(arrays_out) - 1})
             described.append({"id": check.id, "outcomes": outcomes, "reason": reason})
     return {"function": name, "checks": described}, arrays_out, len(printed.getvalue())
-
-
-# --------------------------------------------------------------------------- the record
-
-
-def _npy(arr: NDArray[Any]) -> str:
-    buf = io.BytesIO()
-    np.save(buf, arr, allow_pickle=False)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-class HiddenTestOutputs:
-    """What :func:`grade` returns in the sandbox: the outputs, for the judge outside.
-
-    Its ``execute_result`` has ``text/plain`` (a line for whoever reads the
-    raw notebook) and :data:`MIME`: ``{"function", "checks", "printed",
-    "arrays": [base64 .npy]}``.
-    """
-
-    def __init__(self, header: Mapping[str, Any], arrays: Sequence[NDArray[Any]],
-                 printed: int) -> None:
-        self.record = {**header, "printed": int(printed), "arrays": [_npy(a) for a in arrays]}
-
-    def _repr_mimebundle_(self, include: object = None,
-                          exclude: object = None) -> dict[str, object]:
-        text = f"outputs of {self.record['function']} for the judge outside the sandbox"
-        return {"text/plain": text, MIME: self.record}
-
-    def __repr__(self) -> str:
-        return f"<HiddenTestOutputs of {self.record['function']}>"
-
-
-def decode_record(data: object) -> tuple[dict[str, Any], list[NDArray[Any]], int]:
-    """Check and decode a record from an untrusted kernel: ``(header, arrays, printed)``.
-
-    Raises
-    ------
-    ValueError
-        If it is not a record :class:`HiddenTestOutputs` writes, or exceeds the bounds.
-    """
-    if not isinstance(data, Mapping):
-        msg = "the hidden tests' outputs are not a record"
-        raise ValueError(msg)
-    encoded = data.get("arrays")
-    checks = data.get("checks")
-    if not isinstance(encoded, list) or not isinstance(checks, list) \
-            or len(encoded) > MAX_RECORD_ARRAYS \
-            or sum(len(e) for e in encoded if isinstance(e, str)) > MAX_RECORD_BYTES:
-        msg = "the hidden tests' outputs are malformed or too large"
-        raise ValueError(msg)
-    arrays = []
-    for e in encoded:
-        try:
-            arr = np.load(io.BytesIO(base64.b64decode(str(e), validate=True)), allow_pickle=False)
-        except Exception as err:
-            msg = "the hidden tests' outputs hold an array that does not load"
-            raise ValueError(msg) from err
-        if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "biuf":
-            msg = "the hidden tests' outputs hold a non-numeric array"
-            raise ValueError(msg)
-        arrays.append(arr)
-    printed = data.get("printed")
-    header = {"function": str(data.get("function", "")),
-              "checks": [c for c in checks if isinstance(c, dict)],
-              "zero": str(data.get("zero") or "")[:_MESSAGE_CHARS]}
-    return header, arrays, printed if isinstance(printed, int) else 0
 
 
 # --------------------------------------------------------------------------- the hook
@@ -340,7 +208,7 @@ def _explain_undefined(name: str, header: Mapping[str, Any]) -> None:
                 return
             outcome["message"] = (f"{found.group(0)} in the code the grader runs: "
                                   f"{code.where_defined(found.group(1))}; define it with a def, "
-                                  "class, import or constant line")[:_MESSAGE_CHARS]
+                                  "class, import or constant line")[:MESSAGE_CHARS]
 
 
 def graded_function(name: str, namespace: Mapping[str, Any]) -> Any:
@@ -365,23 +233,8 @@ def graded_function(name: str, namespace: Mapping[str, Any]) -> Any:
 
 def _grade_here(name: str, namespace: Mapping[str, Any], points: float | None,
                 seconds: float | None) -> float:
-    """Outside a sandbox (trusted code): build the inputs, run, judge, print, return the points."""
-    from autograder.contract import load_contract
-    from autograder.judge import hidden_inputs, judge, report
-
-    contract = load_contract()
-    try:
-        spec = contract.function(name)
-    except KeyError:
-        print(f"{name} is not a graded function of this course")
-        return 0.0
-    func = namespace.get(name)
-    if not callable(func):
-        print(f"{name}: 0 / {spec.points:g} points\n  - {name} is not defined (did its cell run?)")
-        return 0.0
-    limit = float(seconds or contract.limits.get("call_seconds", 10.0))
-    header, arrays, printed = run_checks(name, func, hidden_inputs(name), limit)
-    result = judge(header, arrays)
-    print(report(result, printed))
-    scale = 1.0 if points is None else float(points) / spec.points
-    return float(round(result.points * scale, 6))
+    """Outside a sandbox (trusted code): the judge builds the inputs, runs, judges, prints."""
+    if judge_here is None:  # the sandbox's copy of the hook: no judge, no known outputs
+        msg = f"{INPUTS_ENV} is not set, and no judge is here to grade {name} outside a sandbox"
+        raise RuntimeError(msg)
+    return judge_here(name, namespace.get(name), run_checks, points=points, seconds=seconds)

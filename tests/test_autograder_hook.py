@@ -23,7 +23,8 @@ from zoo.submission import SETUP, make_notebook
 
 from autograder.contract import load_contract
 from autograder.judge import judge_cell
-from autograder.nbgrader_hook import INPUTS_ENV, MIME, grade
+from autograder.nbgrader_hook import grade
+from autograder.nbgrader_record import INPUTS_ENV, MIME
 from autograder.supervisor import GradeConfig
 
 CONTRACT = load_contract()

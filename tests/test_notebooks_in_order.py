@@ -68,7 +68,8 @@ def test_solutions_score_in_an_instructor_kernel(name: str, capsys: pytest.Captu
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """Does every hidden-test cell of a solution notebook give its function's points when the
     instructor runs it in a kernel of their own (the hook judging in-process)?"""
-    from autograder.nbgrader_hook import INPUTS_ENV, grade
+    from autograder.nbgrader_hook import grade
+    from autograder.nbgrader_record import INPUTS_ENV
     from labkit.student import load_notebook
 
     monkeypatch.delenv(INPUTS_ENV, raising=False)
