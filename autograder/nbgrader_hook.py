@@ -59,7 +59,7 @@ try:  # the instructor's checkout judges here; the sandbox's copy of the hook ha
 except ImportError:
     judge_here = None
 from labkit.cells import graded_code, read_notebook_json
-from labkit.checks.spec import InputModified, run_call
+from labkit.checks.spec import describe_error, run_call
 from labkit.errors import StudentCodeError
 from labkit.student import find_notebook, graded_notebooks, load_notebook
 
@@ -87,18 +87,6 @@ def _time_limit(seconds: float) -> Iterator[None]:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
-
-
-def _error(err: BaseException) -> dict[str, Any]:
-    try:
-        message = str(err)[:MESSAGE_CHARS]
-    except BaseException:  # noqa: BLE001 - a student's __str__ may raise anything
-        message = ""
-    reply = {"ok": False, "error_type": type(err).__name__, "message": message,
-             "mro": [c.__name__ for c in type(err).__mro__]}
-    if isinstance(err, InputModified):  # as the worker's reply: the argument it changed
-        reply["argument"] = str(err.argument)[:100]
-    return reply
 
 
 def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInputs],
@@ -136,7 +124,7 @@ def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInp
                     outcomes, reason = [], f"did not finish within {seconds:g} s"
                     break
                 except BaseException as err:  # noqa: BLE001 - student code raises anything
-                    outcomes.append(_error(err))
+                    outcomes.append(describe_error(err))
                     if not check.expect_error:
                         break
                 else:

@@ -49,7 +49,7 @@ import numpy as np
 
 from autograder.protocol import ProtocolError, read_message, write_message
 from labkit.cells import CodeUnit, new_module, run_units
-from labkit.checks.spec import InputModified, run_call
+from labkit.checks.spec import describe_error, run_call
 from labkit.errors import CallError
 
 # Modules imported before a notebook's cells run (so that no worker pays for them): the
@@ -181,23 +181,6 @@ def _set_limits(limits: dict[str, float]) -> None:
 # --------------------------------------------------------------------------- requests
 
 
-def _error_reply(err: BaseException, prefix: str = "<cell") -> dict[str, Any]:
-    where = ""
-    try:
-        for frame, lineno in traceback.walk_tb(err.__traceback__):
-            fname = frame.f_code.co_filename
-            if fname.startswith(prefix):
-                where = f"line {lineno} of {fname.strip('<>')}, in {frame.f_code.co_name}"
-    except BaseException:  # noqa: BLE001, S110 - the location is a nicety
-        pass
-    try:
-        message = str(err)[:500]
-    except BaseException:  # noqa: BLE001 - an exception whose __str__ fails
-        message = "(message unavailable)"
-    return {"ok": False, "error_type": type(err).__name__, "message": message,
-            "mro": [c.__name__ for c in type(err).__mro__], "where": where}
-
-
 def _exec_unit(ns: dict[str, Any], unit: CodeUnit) -> dict[str, Any]:
     """Run one unit of the graded code (:func:`labkit.cells.run_units`); reply its first error."""
     errors = run_units(ns, [unit], catch=BaseException)  # SystemExit too
@@ -218,14 +201,12 @@ def _call(ns: dict[str, Any], name: str, spec: Any, arrays: list[Any],
                 "mro": ["NameError"], "where": ""}, []
     try:
         out = run_call(func, spec, arrays)
-    except InputModified as err:  # right or not, it changed its caller's array
-        return {**_error_reply(err), "argument": str(err.argument)[:100]}, []
     except BaseException as err:  # noqa: BLE001 - student code may raise anything
-        return _error_reply(err), []
+        return describe_error(err, "<cell"), []
     if out.nbytes > reply_bytes:  # elements are capped, bytes are not (longdouble: 16 each)
         msg = (f"returned {out.nbytes} bytes ({out.size} elements of {out.dtype}; more than "
                f"{reply_bytes // 2**20} MiB)")
-        return _error_reply(CallError(msg)), []
+        return describe_error(CallError(msg)), []
     return {"ok": True}, [out]
 
 

@@ -36,11 +36,13 @@ HOSTILE_GROUP = pytest.mark.xdist_group("hostile")
 CONTRACT = load_contract()
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTIONS = ROOT / "solutions"
-# Short budgets: the hostile kinds spend them (loops, sleeps, bombs); the honest students'
-# calls take milliseconds of CPU, and budgets are CPU time, so a loaded machine cannot fail them.
-# A call needs 1.5 s for hostile_fork_memory to fill its 3 GiB (and be stopped by its cgroup) first.
-HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=1.5, cell_seconds=2.0,
-                         notebook_seconds=60.0, wall_factor=2.0)
+# Budgets are CPU time, so a loaded machine cannot fail the honest students (their calls take
+# milliseconds). A call keeps 4 s of the sandbox's CPU: hostile_fork_memory's three children
+# fill 3 GiB together (page zeroing, charged to the sandbox) before its cgroup stops them; on a
+# quiet machine that takes 1.2-2 s of CPU, and 1.5 s failed once on a loaded one. The wall-clock
+# backstop is 1.5x (hostile_sleep's cost: 2 x 6 s).
+HOSTILE_LIMITS = replace(GradeConfig.from_contract(CONTRACT), call_seconds=4.0, cell_seconds=5.0,
+                         notebook_seconds=60.0, wall_factor=1.5)
 # The third is graded right after hostile_detached (units go in student order), whose
 # detached process kills every process it can reach.
 HONEST = [Entry("honest", {}), Entry("honest_cholesky", SAMPLER_CHOLESKY),

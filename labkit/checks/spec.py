@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -61,6 +62,7 @@ from numpy.typing import NDArray
 from labkit.errors import CallError, InputModified
 
 __all__ = [
+    "describe_error",
     "CallError",
     "InputModified",
     "beam_params",
@@ -391,3 +393,35 @@ def run_call(func: Callable[..., Any], spec: Any, arrays: list[NDArray[Any]]) ->
         if not _unchanged(before, kwargs[key]):
             raise InputModified(key, modified_message(key))
     return plain_output(result)
+
+
+#: Characters of an error's message an outcome keeps.
+ERROR_MESSAGE_CHARS = 500
+
+
+def describe_error(err: BaseException, where_prefix: str = "") -> dict[str, Any]:
+    """The outcome of a call (or cell) that raised, as both graders send it out of the sandbox.
+
+    ``{"ok": False, "error_type", "message", "mro", "where"}``, and ``"argument"``
+    for :class:`~labkit.errors.InputModified`. ``where`` is the innermost frame
+    whose file name starts with ``where_prefix`` (empty: not looked for). The
+    exception is the student's: its ``__str__`` may raise, and nothing here may.
+    """
+    where = ""
+    if where_prefix:
+        try:
+            for frame, lineno in traceback.walk_tb(err.__traceback__):
+                fname = frame.f_code.co_filename
+                if fname.startswith(where_prefix):
+                    where = f"line {lineno} of {fname.strip('<>')}, in {frame.f_code.co_name}"
+        except BaseException:  # noqa: BLE001, S110 - the location is a nicety
+            pass
+    try:
+        message = str(err)[:ERROR_MESSAGE_CHARS]
+    except BaseException:  # noqa: BLE001 - an exception whose __str__ fails
+        message = "(message unavailable)"
+    out: dict[str, Any] = {"ok": False, "error_type": type(err).__name__, "message": message,
+                           "mro": [c.__name__ for c in type(err).__mro__], "where": where}
+    if isinstance(err, InputModified):  # right or not, it changed its caller's array
+        out["argument"] = str(err.argument)[:100]
+    return out
