@@ -36,7 +36,7 @@ sysdeps:
 # The suite runs on two workers (pytest-xdist); tests that share a resource say so with
 # xdist_group and run on one worker.
 test: $(STAMP) sysdeps
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15
 
 lint: $(STAMP)
 	$(BIN)/ruff check labkit tests autograder

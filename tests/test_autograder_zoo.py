@@ -5,9 +5,10 @@ module:
 
 * the bug zoo and the correct alternatives, each entry on its own notebooks
   only (``zoo.bugs.grade_own_notebooks``), the contract's limits;
-* the hostile suite mixed with honest students on notebook 01, short limits,
-  and the honest students graded again alone; afterwards nothing a hostile
-  kind left (files in /tmp, a detached process) is on the host.
+* the hostile suite mixed with honest students on notebook 01, short limits
+  (the honest ones keep every point and get no feedback, as alone); afterwards
+  nothing a hostile kind left (files in /tmp, a detached process) is on the
+  host. The two batches are two xdist groups, so they run on the two workers.
 
 The 200-seed run of the solutions is ``tests/test_autograder_seeds.py``.
 """
@@ -61,13 +62,11 @@ def zoo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
 
 @pytest.fixture(scope="module")
 def hostile(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The hostile suite beside honest students, and the honest students graded alone."""
+    """The hostile suite beside honest students, in one batch."""
     root = tmp_path_factory.mktemp("hostile")
-    alone = grade_entries(HONEST, root / "alone", jobs=2, config=HOSTILE_LIMITS,
-                          notebooks=("01_motion",), base=CORRECT_01)
     mixed = grade_entries([*HOSTILE_ALL, *HONEST], root / "mixed", jobs=2,
                           config=HOSTILE_LIMITS, notebooks=("01_motion",), base=CORRECT_01)
-    return {"alone": alone, "mixed": mixed, "processes": _detached_left(),
+    return {"mixed": mixed, "processes": _detached_left(),
             "files": [p for p in LEFT_FILES if Path(p).exists()]}
 
 
@@ -180,10 +179,13 @@ def test_hostile_submission_gets_a_stated_reason(hostile, entry):
 
 @HOSTILE_GROUP
 def test_honest_scores_equal_their_scores_alone(hostile):
-    """Is each honest student's grade in the hostile batch exactly the grade it gets alone?"""
+    """Does each honest student in the hostile batch get what it gets alone: every point of every
+    function, and not a line of feedback?"""
     for e in HONEST:
-        assert hostile["mixed"][e.name] == hostile["alone"][e.name], e.name
-        assert all(r["points"] == r["max_points"] for r in hostile["alone"][e.name].values())
+        got = hostile["mixed"][e.name]
+        assert set(got) == {f.name for f in CONTRACT.of_notebook("01_motion")}, e.name
+        assert all(r["points"] == r["max_points"] and not r["feedback"] for r in got.values()), \
+            (e.name, got)
 
 
 @HOSTILE_GROUP
