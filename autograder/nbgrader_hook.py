@@ -36,11 +36,9 @@ import contextlib
 import io
 import os
 import re
-import signal
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -59,34 +57,13 @@ try:  # the instructor's checkout judges here; the sandbox's copy of the hook ha
 except ImportError:
     judge_here = None
 from labkit.cells import graded_code, read_notebook_json
-from labkit.checks.spec import describe_error, run_call
+from labkit.checks.spec import CallTimedOut, describe_error, run_call, time_limit
 from labkit.errors import StudentCodeError
 from labkit.student import find_notebook, graded_notebooks, load_notebook
 
 __all__ = ["grade", "graded_function", "run_checks"]
 
 # --------------------------------------------------------------------------- running the calls
-
-
-class _CallTimeout(BaseException):  # noqa: N818 - raised into student code by the timer
-    """The per-call time limit."""
-
-
-@contextlib.contextmanager
-def _time_limit(seconds: float) -> Iterator[None]:
-    def fire(signum: int, frame: FrameType | None) -> None:
-        raise _CallTimeout
-
-    if not hasattr(signal, "setitimer"):
-        yield
-        return
-    old = signal.signal(signal.SIGALRM, fire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInputs],
@@ -117,9 +94,9 @@ def run_checks(name: str, func: Callable[..., object], checks: Sequence[CheckInp
             reason = ""
             for spec_json, arrays in check.calls:
                 try:
-                    with _time_limit(seconds):
+                    with time_limit(seconds):
                         out = run_call(func, spec_json, arrays)
-                except _CallTimeout:
+                except CallTimedOut:
                     timeouts += 1
                     outcomes, reason = [], f"did not finish within {seconds:g} s"
                     break

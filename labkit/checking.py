@@ -18,14 +18,13 @@ from __future__ import annotations
 import contextlib
 import io
 import re
-import signal
-import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from labkit.cells import graded_code, identify, read_notebook_json
 from labkit.checks import available, run_cases
+from labkit.checks.spec import CallTimedOut, time_limit
 from labkit.errors import StudentCodeError
 from labkit.student import (
     StudentFunctions,
@@ -41,28 +40,6 @@ _UNDEFINED = re.compile(r"raised NameError: name '([A-Za-z_][A-Za-z0-9_]*)' is n
 
 #: Wall-clock seconds the public cases of one function may take.
 FUNCTION_SECONDS = 30.0
-
-
-class _TimedOut(BaseException):
-    """Raised into a student function that runs past its time (not an Exception it can catch)."""
-
-
-@contextlib.contextmanager
-def _time_limit(seconds: float) -> Iterator[None]:
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def _alarm(signum: int, frame: object) -> None:
-        raise _TimedOut
-
-    previous = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 @dataclass(frozen=True)
@@ -112,9 +89,9 @@ def _check_function(path: Path, name: str, fns: StudentFunctions) -> FunctionRep
         return FunctionReport(path, name, 0, 0, "")
     sink = io.StringIO()
     try:
-        with contextlib.redirect_stdout(sink), _time_limit(FUNCTION_SECONDS):
+        with contextlib.redirect_stdout(sink), time_limit(FUNCTION_SECONDS):
             results = run_cases(name, fns[name])
-    except _TimedOut:
+    except CallTimedOut:
         return FunctionReport(path, name, 0, 0, f"its cases did not finish within "
                                                 f"{FUNCTION_SECONDS:g} s (an endless loop?)")
     except NotImplementedError as err:

@@ -49,11 +49,15 @@ same :func:`modified_message`.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import inspect
+import signal
+import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -62,6 +66,8 @@ from numpy.typing import NDArray
 from labkit.errors import CallError, InputModified
 
 __all__ = [
+    "CallTimedOut",
+    "time_limit",
     "describe_error",
     "CallError",
     "InputModified",
@@ -425,3 +431,33 @@ def describe_error(err: BaseException, where_prefix: str = "") -> dict[str, Any]
     if isinstance(err, InputModified):  # right or not, it changed its caller's array
         out["argument"] = str(err.argument)[:100]
     return out
+
+
+class CallTimedOut(BaseException):  # noqa: N818 - raised into student code by the timer
+    """A call ran past its :func:`time_limit` (not an ``Exception`` student code can catch)."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float) -> Iterator[None]:
+    """Raise :class:`CallTimedOut` into the code under it after ``seconds`` of wall-clock time.
+
+    ``SIGALRM``, so in the main thread only; elsewhere (or without
+    ``setitimer``) it does nothing. Used by ``labkit check`` and by the
+    nbgrader hook in its kernel; the batch grader's deadlines are the
+    sandbox's CPU time instead (:mod:`autograder.cgroups`).
+    """
+    if not hasattr(signal, "setitimer") or threading.current_thread() is not \
+            threading.main_thread():  # fmt: skip
+        yield
+        return
+
+    def fire(signum: int, frame: FrameType | None) -> None:
+        raise CallTimedOut
+
+    previous = signal.signal(signal.SIGALRM, fire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
