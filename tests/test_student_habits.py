@@ -337,3 +337,24 @@ def test_the_check_cell_says_what_the_grader_will_do(tmp_path: Path) -> None:
     assert "se2_exp uses `_ab`, which the grader will not have" in error["stdout"]
     assert "`_ab` is set in cell 1 by `_ab = pick(_impl)`" in error["stdout"]
     assert "[pass]" in error["stdout"]  # the kernel's function itself passes its cases
+
+
+def test_a_bad_zip_is_a_note_and_loses_nothing(tmp_path: Path) -> None:
+    """Is a corrupt zip, or one whose members leave the folder or are not notebooks, a note
+    (or skipped), while the loose notebooks beside it are still graded?"""
+    from autograder.grader import unpack_zips
+
+    student = tmp_path / "alice"
+    student.mkdir()
+    (student / "01_motion.ipynb").write_text(json.dumps(finished("01_motion")))
+    (student / "broken.zip").write_bytes(b"PK\x03\x04 truncated")
+    with zipfile.ZipFile(student / "escape.zip", "w") as zf:
+        zf.writestr("../../outside.ipynb", "{}")
+        zf.writestr("/abs.ipynb", "{}")
+        zf.writestr("script.py", "print('not a notebook')")
+        zf.writestr("02_beam_model.ipynb", json.dumps(finished("02_beam_model")))
+    folder, notes = unpack_zips(student, tmp_path / "unpacked" / "alice")
+    assert notes == ["broken.zip: not a readable zip (BadZipFile), not unpacked"]
+    got = sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
+    assert got == ["01_motion.ipynb", "escape/02_beam_model.ipynb"]
+    assert not (tmp_path / "outside.ipynb").exists()

@@ -18,7 +18,20 @@ from autograder.cases._util import (
 )
 from autograder.cases.beam import room_grid
 from labkit.checks._compare import Verdict, tolerance_units
-from labkit.checks.spec import beam_params, grid, mcl_params, raycaster, rng, rng_global
+from labkit.checks.spec import (
+    beam_params,
+    decode,
+    encode,
+    grid,
+    mcl_params,
+    raycaster,
+    rng,
+    rng_global,
+)
+from labkit.geometry import se2_compose, se2_exp, se2_inverse
+from labkit.motion import propagate
+from labkit.raycast import raycast_exact
+from labkit.sensor import scan_log_likelihood
 
 # ------------------------------------------------------------------ initialize_particles_uniform
 
@@ -232,9 +245,6 @@ def _cast(sensor_poses: np.ndarray, angles: np.ndarray = _ANGLES) -> np.ndarray:
     bit (``tests/test_raycast.py``); using it keeps numba and its kernels out of
     the supervisor, which builds these inputs before a batch can start.
     """
-    from labkit.checks.spec import decode, encode
-    from labkit.raycast import raycast_exact
-
     spec, arrays = encode(room_grid())
     return raycast_exact(decode(spec, arrays), np.atleast_2d(sensor_poses), angles, _Z_MAX)
 
@@ -242,8 +252,6 @@ def _cast(sensor_poses: np.ndarray, angles: np.ndarray = _ANGLES) -> np.ndarray:
 def _true_scan(pose: np.ndarray, offset: np.ndarray,
                angles: np.ndarray = _ANGLES) -> np.ndarray:
     """Ranges seen from ``pose`` after the motion, with the laser at ``offset`` (an input)."""
-    from labkit.motion import propagate
-
     moved = propagate(pose, _TWIST, _DT)
     c, s = np.cos(moved[2]), np.sin(moved[2])
     sensor = moved + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1],
@@ -299,9 +307,6 @@ _TURNED = np.array([0.9, 0.6, 1.4])  # a heading at which an unrotated offset is
 
 def _unrotated_decoy(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """The start pose whose laser, with ``offset`` added unrotated, is where ``pose``'s is."""
-    from labkit.geometry import se2_compose, se2_exp, se2_inverse
-    from labkit.motion import propagate
-
     moved = propagate(pose, _TWIST, _DT)
     c, s = np.cos(moved[2]), np.sin(moved[2])
     laser = moved[:2] + np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
@@ -343,10 +348,6 @@ def _one_beam_scan() -> np.ndarray:
 
 def _cluster_expect(calls: list[Call]) -> list[np.ndarray]:
     """Propagated cluster poses and their resampling probabilities (reference code)."""
-    from labkit.checks.spec import decode, encode
-    from labkit.motion import propagate
-    from labkit.sensor import scan_log_likelihood
-
     out: list[np.ndarray] = []
     for call in calls:
         particles, z = call.args[0], call.args[3]
@@ -428,8 +429,6 @@ def _rng_scan() -> np.ndarray:
 @functools.cache
 def _rng_moved() -> tuple[np.ndarray, np.ndarray]:
     """The particles after the noise-free motion, and their order by x."""
-    from labkit.motion import propagate
-
     moved = np.asarray(propagate(_rng_particles(), _TWIST, _DT))
     return moved, np.argsort(moved[:, 0], kind="stable")
 
@@ -577,10 +576,6 @@ def _prior_log_w() -> np.ndarray:
 
 def _prior_expect(calls: list[Call]) -> list[np.ndarray]:
     """Propagated cluster poses and prior x likelihood resampling probabilities (reference)."""
-    from labkit.checks.spec import decode, encode
-    from labkit.motion import propagate
-    from labkit.sensor import scan_log_likelihood
-
     out: list[np.ndarray] = []
     for call in calls:
         z = call.args[4]
